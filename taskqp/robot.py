@@ -1,0 +1,208 @@
+"""Robot: a pinocchio model with its collision geometry, limits and tool frames; the bundled robots.
+
+Collision shapes come from the URDF's ``<collision>`` tags. pinocchio's URDF parser does not read ``<capsule>``,
+so robot links are described with cylinders and spheres; taskqp reads every robot cylinder as the capsule of
+the same radius and length (a swept link has rounded ends), which keeps distances smooth and lets the
+sphere/capsule distances be computed in one batched call.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from ._checks import as_vector
+from .exceptions import InvalidInputError, UnknownNameError, URDFError
+
+
+@dataclass(frozen=True)
+class LinkShape:
+    """One robot collision shape as a capsule (a sphere has zero length), in its parent joint's frame."""
+
+    name: str              # link (body frame) name
+    geometry_index: int    # index in the robot's collision GeometryModel
+    joint: int             # parent joint id
+    a_local: np.ndarray    # one end of the capsule axis, parent joint frame, m
+    b_local: np.ndarray    # the other end, m
+    radius: float          # m
+    primitive: bool        # True for spheres and capsules (batched distances), False for boxes/meshes
+
+
+def _bundled_dir() -> Path:
+    try:
+        path = Path(str(resources.files("taskqp.robots")))
+        if (path / "lwr.urdf").exists():
+            return path
+    except ModuleNotFoundError:  # pragma: no cover - running from a source tree without install
+        pass
+    return Path(__file__).resolve().parent.parent / "robots"
+
+
+# Home configurations (rad): planar arms slightly bent so that the first step is not singular; the LWR with
+# a bent elbow and the tool pointing forward and down.
+_LWR_HOME = [0.0, -0.5, 0.0, 1.6, 0.0, -1.0, 0.0]
+BUNDLED: dict[str, dict] = {
+    "planar3": {"file": "planar3.urdf", "q_home": [0.4, -0.6, -0.6]},
+    "planar4": {"file": "planar4.urdf", "q_home": [0.3, -0.4, -0.5, -0.5]},
+    "planar5": {"file": "planar5.urdf", "q_home": [0.3, -0.3, -0.4, -0.4, -0.3]},
+    "lwr": {"file": "lwr.urdf", "q_home": _LWR_HOME},
+    "dual_lwr": {"file": "dual_lwr.urdf", "q_home": _LWR_HOME + _LWR_HOME},
+}
+
+
+def load_robot(name: str) -> Robot:
+    """Load a bundled robot: ``"planar3"``, ``"planar4"``, ``"planar5"``, ``"lwr"`` or ``"dual_lwr"``."""
+    if name not in BUNDLED:
+        raise UnknownNameError("robot", name, list(BUNDLED))
+    spec = BUNDLED[name]
+    robot = Robot.from_urdf(_bundled_dir() / spec["file"], name=name)
+    robot.q_home = robot.clip(np.array(spec["q_home"], dtype=float))
+    return robot
+
+
+class Robot:
+    """A kinematic chain (pinocchio ``Model``) with its collision ``GeometryModel``, limits and tool frames.
+
+    Attributes: ``nq``, ``nv``, ``joint_names``, ``q_min``/``q_max`` (rad or m), ``v_max`` (rad/s or m/s),
+    ``q_home``, ``end_effectors`` (tool frame names), ``links`` (the collision shapes as capsules).
+    """
+
+    def __init__(self, model: pin.Model, collision_model: pin.GeometryModel, name: str = "robot",
+                 end_effectors: list[str] | None = None, q_home: np.ndarray | None = None,
+                 v_max: np.ndarray | None = None) -> None:
+        self.model = model
+        self.collision_model = collision_model
+        self.name = name
+        self.nq = model.nq
+        self.nv = model.nv
+        self.joint_names = [model.names[j] for j in range(1, model.njoints)]
+        self.q_min = np.array(model.lowerPositionLimit, dtype=float)
+        self.q_max = np.array(model.upperPositionLimit, dtype=float)
+        self.v_max = (np.array(model.velocityLimit, dtype=float) if v_max is None
+                      else as_vector(v_max, model.nv, "v_max"))
+        self.v_max[self.v_max <= 0] = np.inf
+        self.frame_names = [f.name for f in model.frames]
+        self._frame_ids = {f.name: i for i, f in enumerate(model.frames)}
+        self.end_effectors = end_effectors if end_effectors is not None else self._find_tool_frames()
+        for frame in self.end_effectors:
+            self.frame_id(frame)
+        self.links = self._link_shapes()
+        self.link_names = sorted({shape.name for shape in self.links})
+        neutral = pin.neutral(model)
+        self.q_home = self.clip(neutral) if q_home is None else self.check_q(q_home)
+
+    # -- construction ------------------------------------------------------------------------------------
+    @classmethod
+    def from_urdf(cls, path: str | Path, name: str | None = None, end_effectors: list[str] | None = None,
+                  q_home: np.ndarray | None = None, package_dirs: list[str] | None = None) -> Robot:
+        """Load any URDF with its ``<collision>`` geometry (cylinders are read as capsules)."""
+        path = Path(path)
+        if not path.is_file():
+            raise URDFError(f"URDF file not found: {path}")
+        try:
+            model = pin.buildModelFromUrdf(str(path))
+            if package_dirs is None:
+                geometry = pin.buildGeomFromUrdf(model, str(path), pin.COLLISION)
+            else:
+                geometry = pin.buildGeomFromUrdf(model, str(path), pin.COLLISION, package_dirs)
+        except (RuntimeError, ValueError, OSError) as exc:
+            raise URDFError(f"cannot parse URDF {path}: {exc}") from None
+        if model.nv == 0:
+            raise URDFError(f"URDF {path} has no movable joint")
+        return cls(model, _capsules_from_cylinders(geometry), name or path.stem, end_effectors, q_home)
+
+    def _find_tool_frames(self) -> list[str]:
+        tools = [n for n in self.frame_names if n == "ee" or n.endswith("_ee")]
+        if tools:
+            return tools
+        bodies = [f.name for f in self.model.frames if f.type == pin.FrameType.BODY]
+        return [bodies[-1]] if bodies else [self.frame_names[-1]]
+
+    def _link_shapes(self) -> list[LinkShape]:
+        shapes = []
+        for index, obj in enumerate(self.collision_model.geometryObjects):
+            geometry = obj.geometry
+            placement = obj.placement
+            if isinstance(geometry, coal.Capsule):
+                half = np.array([0.0, 0.0, geometry.halfLength])
+                a, b = placement.act(-half), placement.act(half)
+                radius, primitive = float(geometry.radius), True
+            elif isinstance(geometry, coal.Sphere):
+                a = b = placement.translation.copy()
+                radius, primitive = float(geometry.radius), True
+            else:
+                a = b = placement.translation.copy()
+                radius, primitive = 0.0, False
+            link = self.model.frames[obj.parentFrame].name if obj.parentFrame < len(self.model.frames) \
+                else self.model.names[obj.parentJoint]
+            shapes.append(LinkShape(link, index, int(obj.parentJoint), np.array(a), np.array(b), radius,
+                                    primitive))
+        return shapes
+
+    # -- names and checks --------------------------------------------------------------------------------
+    def frame_id(self, name: str) -> int:
+        """pinocchio frame id of ``name``; an unknown name lists the robot's frames."""
+        try:
+            return self._frame_ids[name]
+        except (KeyError, TypeError):
+            raise UnknownNameError("frame", name, self.frame_names) from None
+
+    def joint_index(self, name: str) -> int:
+        """Index of joint ``name`` in q̇ (velocity vector)."""
+        if name not in self.joint_names:
+            raise UnknownNameError("joint", name, self.joint_names)
+        return self.model.joints[self.model.getJointId(name)].idx_v
+
+    def check_q(self, q: object, what: str = "q") -> np.ndarray:
+        """``q`` as a finite vector of size ``nq`` (TaskqpError otherwise)."""
+        return as_vector(q, self.nq, f"{what} for robot {self.name!r} (nq={self.nq})")
+
+    def clip(self, q: np.ndarray) -> np.ndarray:
+        """``q`` clipped into the joint limits."""
+        return np.clip(q, self.q_min, self.q_max)
+
+    def random_configuration(self, rng: np.random.Generator | None = None, margin: float = 0.0) -> np.ndarray:
+        """A uniformly random configuration within the limits shrunk by ``margin`` (rad) on each side."""
+        rng = rng or np.random.default_rng()
+        lo = np.where(np.isfinite(self.q_min), self.q_min + margin, -np.pi)
+        hi = np.where(np.isfinite(self.q_max), self.q_max - margin, np.pi)
+        return rng.uniform(lo, hi)
+
+    def integrate(self, q: np.ndarray, qdot: np.ndarray, dt: float) -> np.ndarray:
+        """q ⊕ q̇ dt on the configuration manifold (pinocchio ``integrate``)."""
+        return pin.integrate(self.model, q, qdot * dt)
+
+    def self_collision_pairs(self) -> list[tuple[int, int]]:
+        """Pairs of robot shapes that may collide (indices into ``links``): shapes on moving links more than two
+        joints apart in the chain, or on different branches (the two arms of dual_lwr)."""
+        def chain_gap(a: int, b: int) -> int:  # joints between a and b along the tree, large if unrelated
+            for start, goal in ((a, b), (b, a)):
+                steps, j = 0, start
+                while j > 0 and j != goal:
+                    j, steps = self.model.parents[j], steps + 1
+                if j == goal:
+                    return steps
+            return 1_000_000
+
+        return [(i, j) for i, a in enumerate(self.links) for j in range(i + 1, len(self.links))
+                if a.joint > 0 and self.links[j].joint > 0 and chain_gap(a.joint, self.links[j].joint) > 2]
+
+    def __repr__(self) -> str:
+        return (f"Robot({self.name!r}, nq={self.nq}, end_effectors={self.end_effectors}, "
+                f"{len(self.links)} collision shapes)")
+
+
+def _capsules_from_cylinders(geometry: pin.GeometryModel) -> pin.GeometryModel:
+    """Replace every cylinder of a collision model by the capsule of the same radius and length."""
+    for obj in geometry.geometryObjects:
+        shape = obj.geometry
+        if isinstance(shape, coal.Cylinder):
+            obj.geometry = coal.Capsule(shape.radius, 2.0 * shape.halfLength)
+        elif isinstance(shape, coal.Sphere | coal.Capsule) and shape.radius <= 0:
+            raise InvalidInputError(f"collision shape {obj.name!r} has a non-positive radius")
+    return geometry

@@ -1,0 +1,285 @@
+"""State: frame and critical-point Jacobians against finite differences, distances against closed forms."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import taskqp as tq
+from taskqp.robot import BUNDLED, load_robot
+from taskqp.scene import Box, Capsule, PointCloud, Scene, Sphere
+from taskqp.state import State
+
+ROBOTS = list(BUNDLED)
+EPS = 1e-6
+
+
+def _fd_frame_jacobian(robot, frame, q):
+    """Central differences of the frame position and of the log of its rotation, world axes."""
+    st = State(robot, q)
+    pose0 = st.frame_pose(frame)
+    cols = []
+    for i in range(robot.nv):
+        dq = np.zeros(robot.nv)
+        dq[i] = EPS
+        plus = State(robot, pin.integrate(robot.model, q, dq)).frame_pose(frame)
+        minus = State(robot, pin.integrate(robot.model, q, -dq)).frame_pose(frame)
+        lin = (plus.translation - minus.translation) / (2 * EPS)
+        ang = pin.log3(plus.rotation @ minus.rotation.T) / (2 * EPS)
+        cols.append(np.concatenate([lin, ang]))
+    return np.array(cols).T, pose0
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_frame_jacobian_matches_finite_differences(name):
+    robot = load_robot(name)
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        q = robot.random_configuration(rng, margin=0.1)
+        for frame in robot.end_effectors:
+            J_fd, _ = _fd_frame_jacobian(robot, frame, q)
+            J = State(robot, q).frame_jacobian(frame)
+            assert J.shape == (6, robot.nv)
+            np.testing.assert_allclose(J, J_fd, atol=1e-6)
+
+
+def _scene_near(robot, rng, count=4):
+    """Spheres placed around the robot's links so that every link has an obstacle within reach."""
+    st = State(robot, robot.q_home)
+    pts = [st.frame_position(s.name) for s in robot.links]
+    centre = np.mean(pts, axis=0)
+    return Scene([Sphere(0.05 + 0.05 * rng.random(), centre + rng.normal(0, 0.3, 3), name=f"ball{i}")
+                  for i in range(count)])
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_critical_point_jacobian_moves_the_attached_point(name):
+    """cp.jacobian (3 x nv) equals the finite-difference motion of the robot point fixed to its link."""
+    robot = load_robot(name)
+    rng = np.random.default_rng(2)
+    scene = _scene_near(robot, rng)
+    q = robot.q_home + rng.normal(0, 0.2, robot.nq)
+    st = State(robot, q, scene)
+    cps = st.critical_points()
+    assert cps, "the test scene must produce critical points"
+    for cp in cps[:6]:
+        frame = robot.frame_id(cp.link)
+        local = st.data.oMf[frame].actInv(cp.point_robot)
+        cols = []
+        for i in range(robot.nv):
+            dq = np.zeros(robot.nv)
+            dq[i] = EPS
+            p = [State(robot, pin.integrate(robot.model, q, s * dq)).data.oMf[frame].act(local) for s in (1, -1)]
+            cols.append((p[0] - p[1]) / (2 * EPS))
+        np.testing.assert_allclose(cp.jacobian, np.array(cols).T, atol=1e-6)
+        np.testing.assert_allclose(st.point_jacobian(cp.link, cp.point_robot), cp.jacobian, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["planar5", "lwr", "dual_lwr"])
+def test_jacobian_1d_is_the_derivative_of_the_distance(name):
+    """n^T J_o (eq. 14) is the gradient of the distance where the closest points are unique."""
+    robot = load_robot(name)
+    rng = np.random.default_rng(3)
+    scene = _scene_near(robot, rng, count=3)
+    q = robot.q_home + rng.normal(0, 0.2, robot.nq)
+    st = State(robot, q, scene)
+
+    def distances(qq):
+        s = State(robot, qq, scene)
+        return {(c.link, c.obstacle): c.distance for c in s.critical_points()}
+
+    for cp in st.critical_points()[:8]:
+        key = (cp.link, cp.obstacle)
+        grad = []
+        for i in range(robot.nv):
+            dq = np.zeros(robot.nv)
+            dq[i] = EPS
+            grad.append((distances(pin.integrate(robot.model, q, dq))[key]
+                         - distances(pin.integrate(robot.model, q, -dq))[key]) / (2 * EPS))
+        np.testing.assert_allclose(cp.jacobian_1d, np.array([grad]), atol=1e-5)
+        assert cp.jacobian_1d.shape == (1, robot.nv)
+
+
+def test_normals_are_unit_and_point_from_obstacle_to_robot():
+    robot = load_robot("lwr")
+    rng = np.random.default_rng(4)
+    st = State(robot, robot.q_home, _scene_near(robot, rng, count=6))
+    for cp in st.critical_points():
+        assert abs(np.linalg.norm(cp.normal) - 1) < 1e-12
+        if cp.distance > 1e-9:
+            direction = cp.point_robot - cp.point_obstacle
+            np.testing.assert_allclose(direction / np.linalg.norm(direction), cp.normal, atol=1e-9)
+            assert np.isclose(np.linalg.norm(direction), cp.distance)
+
+
+def test_sphere_distance_to_planar_link_side_is_closed_form():
+    """A sphere beside the middle of a planar link: distance = centre offset − sphere radius − link radius."""
+    robot = load_robot("planar3")
+    q = np.zeros(robot.nq)
+    link = robot.links[0]
+    length = np.linalg.norm(link.b_local - link.a_local)
+    mid = State(robot, q).data.oMi[link.joint].act((link.a_local + link.b_local) / 2)
+    ball = Sphere(0.1, mid + [0.0, 0.5, 0.0], name="ball")
+    st = State(robot, q, Scene([ball]))
+    cp = {c.link: c for c in st.critical_points()}[link.name]
+    assert np.isclose(cp.distance, 0.5 - 0.1 - link.radius, atol=1e-12)
+    np.testing.assert_allclose(cp.normal, [0.0, -1.0, 0.0], atol=1e-12)
+    assert length > 0
+
+
+def test_sphere_sphere_and_penetration_are_signed():
+    robot = load_robot("planar3")
+    q = np.zeros(robot.nq)
+    tip = State(robot, q).frame_position("ee")
+    last = robot.links[-1]
+    st = State(robot, q, Scene([Sphere(0.05, tip + [0.0, 0.0, 0.0], name="inside")]))
+    d = {c.link: c.distance for c in st.critical_points()}[last.name]
+    assert d < 0, "an obstacle centred on the link is a penetration: negative distance"
+
+
+def test_batched_distances_agree_with_coal():
+    """The batched capsule–sphere kernel equals coal's distance for every pair."""
+    import coal
+
+    robot = load_robot("lwr")
+    rng = np.random.default_rng(5)
+    scene = _scene_near(robot, rng, count=10)
+    st = State(robot, robot.q_home + rng.normal(0, 0.3, 7), scene)
+    geoms = robot.collision_model.geometryObjects
+    request, result = coal.DistanceRequest(), coal.DistanceResult()
+    shapes = {s.name: s for s in robot.links}
+    for cp in st.critical_points():
+        shape = shapes[cp.link]
+        obj = geoms[shape.geometry_index]
+        tf = coal.Transform3s(st.data.oMi[shape.joint] * obj.placement)
+        ball = scene[cp.obstacle]
+        d = coal.distance(obj.geometry, tf, coal.Sphere(ball.radius), coal.Transform3s(np.eye(3), ball.position),
+                          request, result)
+        result.clear()
+        assert abs(d - cp.distance) < 1e-8
+
+
+def test_moving_obstacle_is_seen_at_next_update():
+    robot = load_robot("planar5")
+    scene = Scene([Sphere(0.1, [1.0, 1.0, 0.0], name="ball")])
+    st = State(robot, robot.q_home, scene)
+    before = st.min_distance()[0]
+    scene["ball"].position = [1.0, 2.0, 0.0]
+    scene["ball"].velocity = [0.0, 0.2, 0.0]
+    st.update(robot.q_home)
+    after = st.min_distance()[0]
+    assert after > before + 0.5
+    cp = st.critical_points()[0]
+    np.testing.assert_allclose(cp.obstacle_velocity, [0.0, 0.2, 0.0])
+
+
+def test_obstacle_motion_function_of_time():
+    ball = Sphere(0.1, [0.0, 0.0, 0.0], name="ball", motion=lambda t: np.array([0.3 * t, 0.0, 0.5]))
+    scene = Scene([ball])
+    scene.set_time(2.0)
+    np.testing.assert_allclose(ball.position, [0.6, 0.0, 0.5])
+    np.testing.assert_allclose(ball.velocity, [0.3, 0.0, 0.0], atol=1e-6)
+
+
+def test_point_cloud_gives_one_closest_point_per_link():
+    robot = load_robot("planar4")
+    rng = np.random.default_rng(6)
+    pts = np.c_[rng.uniform(0.2, 1.4, 40), rng.uniform(0.3, 0.9, 40), np.zeros(40)]
+    scene = Scene([PointCloud(pts, radius=0.01, name="cloud")])
+    st = State(robot, robot.q_home, scene)
+    cps = st.critical_points()
+    assert sorted(c.link for c in cps) == sorted(robot.link_names)
+    balls = State(robot, robot.q_home, Scene([Sphere(0.01, p, name=f"p{i}") for i, p in enumerate(pts)]))
+    best = {}
+    for c in balls.critical_points():
+        best[c.link] = min(best.get(c.link, np.inf), c.distance)
+    for c in cps:
+        assert np.isclose(c.distance, best[c.link], atol=1e-12)
+
+
+def test_capsule_and_box_obstacles_through_coal():
+    robot = load_robot("lwr")
+    st0 = State(robot, robot.q_home)
+    p = st0.frame_position("ee")
+    scene = Scene([Box([0.1, 0.1, 0.1], p + [0.0, 0.0, -0.3], name="box"),
+                   Capsule.between(p + [0.3, -0.2, 0.0], p + [0.3, 0.2, 0.0], 0.05, name="bar")])
+    st = State(robot, robot.q_home, scene)
+    by_obstacle = {}
+    for c in st.critical_points():
+        by_obstacle[c.obstacle] = min(by_obstacle.get(c.obstacle, np.inf), c.distance)
+    assert set(by_obstacle) == {"box", "bar"}
+    assert by_obstacle["bar"] < 0.3
+
+
+def test_self_collision_pairs_between_the_two_arms():
+    robot = load_robot("dual_lwr")
+    st = State(robot, robot.q_home, self_collision=True)
+    pairs = {(c.link.split("_")[0], c.obstacle.split("_")[0]) for c in st.critical_points()}
+    assert ("left", "right") in pairs
+    assert all(c.distance > 0 for c in st.critical_points()), "home configuration must be collision free"
+
+
+def test_scene_add_remove_and_index():
+    scene = Scene()
+    ball = scene.add(Sphere(0.1, [0, 0, 0], name="ball"))
+    assert scene["ball"] is ball and "ball" in scene and len(scene) == 1
+    robot = load_robot("planar3")
+    st = State(robot, robot.q_home, scene)
+    assert len(st.critical_points()) == robot.nq
+    scene.remove("ball")
+    st.update(robot.q_home)
+    assert st.critical_points() == []
+
+
+# -- bad input ------------------------------------------------------------------------------------------------
+def test_unknown_robot_lists_bundled():
+    with pytest.raises(tq.UnknownNameError, match=r"unknown robot .ur5.*dual_lwr.*planar5"):
+        load_robot("ur5")
+
+
+def test_unknown_frame_lists_frames():
+    st = State(load_robot("planar3"))
+    with pytest.raises(tq.UnknownNameError) as err:
+        st.frame_pose("tool0")
+    assert "ee" in str(err.value) and "tool0" in str(err.value)
+
+
+def test_unknown_obstacle_lists_names():
+    scene = Scene([Sphere(0.1, [0, 0, 0], name="ball")])
+    with pytest.raises(tq.UnknownNameError, match="ball"):
+        scene["cube"]
+
+
+@pytest.mark.parametrize("q", [np.zeros(4), [0.0, np.nan, 0.0], [np.inf, 0, 0], "abc"])
+def test_bad_configuration(q):
+    robot = load_robot("planar3")
+    with pytest.raises(tq.TaskqpError):
+        State(robot, q)
+
+
+def test_wrong_size_gives_expected_and_received():
+    with pytest.raises(tq.ShapeError, match=r"expected shape \(3,\), received \(4,\)"):
+        State(load_robot("planar3"), np.zeros(4))
+
+
+@pytest.mark.parametrize("make", [lambda: Sphere(0.0), lambda: Sphere(-1.0), lambda: Capsule(-0.1, 0.2),
+                                  lambda: Box([0.1, 0.0, 0.1]), lambda: PointCloud(np.zeros((0, 3)))])
+def test_non_positive_sizes(make):
+    with pytest.raises(tq.InvalidInputError):
+        make()
+
+
+def test_missing_and_malformed_urdf(tmp_path):
+    with pytest.raises(tq.URDFError, match="not found"):
+        tq.Robot.from_urdf(tmp_path / "nothing.urdf")
+    bad = tmp_path / "bad.urdf"
+    bad.write_text("<robot name='x'><link name='a'></robot>")
+    with pytest.raises(tq.URDFError, match="cannot parse"):
+        tq.Robot.from_urdf(bad)
+
+
+def test_duplicate_obstacle_name():
+    scene = Scene([Sphere(0.1, [0, 0, 0], name="ball")])
+    with pytest.raises(tq.InvalidInputError, match="already"):
+        scene.add(Sphere(0.2, [1, 0, 0], name="ball"))
