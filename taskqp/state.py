@@ -47,12 +47,13 @@ class CriticalPoint:
 class CriticalSet:
     """All critical points within an influence distance as stacked arrays (K rows): the solvers' input.
 
-    ``jacobian_1d`` (K x nv, eq. 14) is computed directly; the full (K, 3, nv) ``jacobian`` on first use.
+    ``jacobian_1d`` (K x nv, eq. 14) is computed directly; the full (K, 3, nv) ``jacobian`` on first use. For a
+    self-collision pair ``jacobian_1d`` is the rate of the distance, n^T (J_robot − J_other).
     """
 
     def __init__(self, links: list[str], obstacles: list[str], distance: np.ndarray, point_robot: np.ndarray,
                  point_obstacle: np.ndarray, normal: np.ndarray, obstacle_velocity: np.ndarray,
-                 J_world: np.ndarray, mask: np.ndarray) -> None:
+                 J_world: np.ndarray, mask: np.ndarray, other_mask: np.ndarray | None = None) -> None:
         self.links = links
         self.obstacles = obstacles
         self.distance = distance                    # (K,) m, signed
@@ -63,9 +64,10 @@ class CriticalSet:
         self._J_world = J_world                     # (6, nv) world-frame joint Jacobians (a copy)
         self._mask = mask                           # (K, nv) joints that move each point
         lin, ang = J_world[:3], J_world[3:]
-        # n^T (J_v - [p]x J_w) = n^T J_v - (p x n)^T ... written as (n x p)^T J_w with the sign folded in
-        n_cross_p = _cross_rows(normal, point_robot)
-        self.jacobian_1d = (normal @ lin - n_cross_p @ ang) * mask
+        # n^T (J_v − [p]× J_ω) = n^T J_v − (n × p)^T J_ω
+        self.jacobian_1d = (normal @ lin - _cross_rows(normal, point_robot) @ ang) * mask
+        if other_mask is not None and other_mask.any():  # self-collision: the other point moves too
+            self.jacobian_1d -= (normal @ lin - _cross_rows(normal, point_obstacle) @ ang) * other_mask
         self._jacobian: np.ndarray | None = None
 
     @property
@@ -177,13 +179,17 @@ class State:
                              self._pair_distance[rows], self._pair_point_robot[rows],
                              self._pair_point_obstacle[rows], self._pair_normal[rows],
                              self._pair_obstacle_velocity[rows], self._J_world.copy(),
-                             self._support[self._pair_joint[rows]])
+                             self._support[self._pair_joint[rows]], self._support[self._pair_other_joint[rows]])
         self._cache[influence] = result
         return result
 
     def critical_points(self, influence: float = np.inf) -> list[CriticalPoint]:
         """One critical point per (robot link, obstacle) pair closer than ``influence`` (m)."""
         return self.critical_set(influence).points()
+
+    def pair_count(self) -> int:
+        """Number of candidate (link, obstacle) pairs at this update (all distances computed)."""
+        return int(self._pair_distance.shape[0])
 
     def min_distance(self) -> tuple[float, str, str]:
         """(distance in m, link, obstacle) of the closest pair; (inf, "", "") without obstacles."""
@@ -249,16 +255,18 @@ class State:
             self._pair_distance = np.zeros(0)
             self._pair_point_robot = self._pair_point_obstacle = self._pair_normal = np.zeros((0, 3))
             self._pair_obstacle_velocity = np.zeros((0, 3))
-            self._pair_joint = np.zeros(0, dtype=int)
+            self._pair_joint = self._pair_other_joint = np.zeros(0, dtype=int)
             self._pair_links, self._pair_obstacles = [], []
             return
         if len(tables) == 1:
             table = tables[0]
         else:
             cols = list(zip(*tables, strict=True))
-            table = [np.concatenate(c) for c in cols[:6]] + [[n for t in c for n in t] for c in cols[6:]]
+            table = ([np.concatenate(c) for c in cols[:6]] + [[n for t in c for n in t] for c in cols[6:8]]
+                     + [np.concatenate(cols[8])])
         (self._pair_distance, self._pair_point_robot, self._pair_point_obstacle, self._pair_normal,
-         self._pair_joint, self._pair_obstacle_velocity, self._pair_links, self._pair_obstacles) = table
+         self._pair_joint, self._pair_obstacle_velocity, self._pair_links, self._pair_obstacles,
+         self._pair_other_joint) = table
 
     def _batched_point_pairs(self, H: np.ndarray) -> tuple | None:
         """Capsule (robot) – point (obstacle) distances for every pair in a few vectorised operations."""
@@ -295,7 +303,8 @@ class State:
         point_robot = point_obstacle + normal * d[:, None]
         return (d, point_robot, point_obstacle, normal, self._prim_joints[rows], self._pts_vel[cols],
                 [self._prim_names[r] for r in rows] if self._has_clouds else self._pair_link_names,
-                [self._pts_owner[c] for c in cols] if self._has_clouds else self._pair_obstacle_names)
+                [self._pts_owner[c] for c in cols] if self._has_clouds else self._pair_obstacle_names,
+                np.zeros(len(d), dtype=int))
 
     def _coal_pair_table(self) -> tuple:
         """Pairs involving a non-point obstacle, a non-primitive robot shape, or two robot shapes (coal)."""
@@ -322,17 +331,17 @@ class State:
                 entries.append(min(candidates, key=lambda e: e[0]))
         for i, j in self._self_pairs:
             entries.append(self._coal_entry(i, shapes[i], placements[i], shapes[j], placements[j],
-                                            links[j].name, np.zeros(3), request))
+                                            links[j].name, np.zeros(3), request, other_joint=links[j].joint))
         if not entries:
             return (np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, int),
-                    np.zeros((0, 3)), [], [])
-        d, pr, po, nrm, jt, vel, ln, on = zip(*entries, strict=True)
+                    np.zeros((0, 3)), [], [], np.zeros(0, int))
+        d, pr, po, nrm, jt, vel, ln, on, oj = zip(*entries, strict=True)
         return (np.array(d), np.array(pr), np.array(po), np.array(nrm), np.array(jt, dtype=int), np.array(vel),
-                list(ln), list(on))
+                list(ln), list(on), np.array(oj, dtype=int))
 
     def _coal_entry(self, i: int, shape: object, tf_robot: coal.Transform3s, other_shape: object,
                     tf_other: coal.Transform3s, other: str, velocity: np.ndarray,
-                    request: coal.DistanceRequest) -> tuple:
+                    request: coal.DistanceRequest, other_joint: int = 0) -> tuple:
         """One coal distance query between robot shape ``i`` and another shape, as a table row."""
         result = coal.DistanceResult()
         d = coal.distance(shape, tf_robot, other_shape, tf_other, request, result)
@@ -342,7 +351,7 @@ class State:
         if np.linalg.norm(normal) < 1e-12:
             normal = _unit(p_robot - p_other)
         link = self.robot.links[i]
-        return (d, p_robot, p_other, normal, link.joint, np.asarray(velocity, float), link.name, other)
+        return (d, p_robot, p_other, normal, link.joint, np.asarray(velocity, float), link.name, other, other_joint)
 
 
 def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:

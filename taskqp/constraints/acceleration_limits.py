@@ -1,0 +1,36 @@
+"""AccelerationLimits: |q̇ − q̇_previous| ≤ a_max dt, from the previous step's joint velocity."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .._checks import as_vector
+from ..exceptions import InvalidInputError
+from .base import Constraint, ConstraintRows, StepContext, bounds_only
+
+if TYPE_CHECKING:
+    from ..state import State
+
+
+class AccelerationLimits(Constraint):
+    """``q̇_prev − a_max dt ≤ q̇ ≤ q̇_prev + a_max dt`` with ``a_max`` (rad/s², scalar or per joint)."""
+
+    name = "acceleration_limits"
+
+    def __init__(self, a_max: float | np.ndarray) -> None:
+        self.a_max = np.atleast_1d(as_vector(np.atleast_1d(np.asarray(a_max, float)), None,
+                                             "AccelerationLimits.a_max"))
+        if np.any(self.a_max <= 0):
+            raise InvalidInputError(f"AccelerationLimits.a_max must be > 0 rad/s^2, received {self.a_max}")
+
+    def rows(self, state: State, context: StepContext) -> ConstraintRows:
+        nv = state.robot.nv
+        a = np.broadcast_to(self.a_max, (nv,)) if self.a_max.size in (1, nv) else None
+        if a is None:
+            raise InvalidInputError(f"AccelerationLimits.a_max: expected 1 or {nv} values, "
+                                    f"received {self.a_max.size}")
+        previous = np.zeros(nv) if context.qdot_previous is None else context.qdot_previous
+        step = a * context.dt
+        return bounds_only(previous - step, previous + step)

@@ -1,0 +1,49 @@
+"""CollisionConstraint: the velocity damper on every critical point within d_i.
+
+``n^T J_o q̇ ≥ −ξ (d − d_s)/(d_i − d_s) + n^T v_obstacle``: the distance may shrink no faster than a rate that
+vanishes at the safety distance d_s, so d ≥ d_s is kept (Faverjon–Tournassoud). Moving obstacles enter with
+their velocity; self-collision pairs (``State(..., self_collision=True)``) with the other link's motion.
+The number of rows is fixed (``max_rows``, default: every candidate pair): pairs beyond d_i are relaxed rows
+(−inf lower bound), so a solver kept alive across steps sees the same problem size and warm-starts.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .._checks import positive
+from ..exceptions import InvalidInputError
+from .base import Constraint, ConstraintRows, StepContext
+
+if TYPE_CHECKING:
+    from ..state import State
+
+
+class CollisionConstraint(Constraint):
+    """Hard collision avoidance: d_s safety distance (m), d_i influence (m), ξ the approach-rate gain (m/s)."""
+
+    name = "collision"
+
+    def __init__(self, d_s: float = 0.05, d_i: float = 0.3, xi: float = 0.5, max_rows: int | None = None) -> None:
+        self.d_s = positive(d_s, "CollisionConstraint.d_s", allow_zero=True)
+        self.d_i = positive(d_i, "CollisionConstraint.d_i")
+        if self.d_i <= self.d_s:
+            raise InvalidInputError(f"CollisionConstraint: d_i ({d_i} m) must exceed d_s ({d_s} m)")
+        self.xi = positive(xi, "CollisionConstraint.xi")
+        self.max_rows = max_rows
+
+    def rows(self, state: State, context: StepContext) -> ConstraintRows:
+        cs = state.critical_set(self.d_i)
+        k = len(cs)
+        size = max(k, self.max_rows if self.max_rows is not None else state.pair_count())
+        nv = state.robot.nv
+        G = np.zeros((size, nv))
+        lower = np.full(size, -np.inf)
+        G[:k] = cs.jacobian_1d
+        approach = np.einsum("ki,ki->k", cs.normal, cs.obstacle_velocity) if k else np.zeros(0)
+        lower[:k] = -self.xi * (cs.distance - self.d_s) / (self.d_i - self.d_s) + approach
+        names = [f"collision:{a}-{b}" for a, b in zip(cs.links, cs.obstacles, strict=True)]
+        names += [f"collision:inactive[{i}]" for i in range(size - k)]
+        return ConstraintRows(G, lower, np.full(size, np.inf), names)

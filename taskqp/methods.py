@@ -1,0 +1,231 @@
+"""The paper's obstacle-avoidance controllers as pure array functions (Petrič et al., eq. 14-31).
+
+No tasks and no robot: the inputs are the end-effector Jacobian ``J`` (m × n) and its commanded
+velocity ``ẋ`` (m,), and per active obstacle i the 1 × n reduced Jacobian ``J_do,i = n_o^T J_o`` (14)
+with its scalar avoidance velocity ``ẋ_o,i`` (15). ``damping=λ`` > 0 uses DLS inverses, 0 the
+pseudo-inverse; null-space projectors are always exact (as in :mod:`taskqp.solvers.closed_form`).
+Every controller returns ``q̇`` of shape (n,) and reduces to ``J# ẋ`` without obstacles.
+
+For one obstacle, ``ex_solve`` equals ``nullspace_solve([J, J_do], ..., compensating=True)``,
+``ap_solve`` the non-compensating one, and ``primary_solve`` is ``nullspace_solve([J_a, J_b], ...)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ._checks import as_matrix, as_vector, positive
+from .exceptions import InvalidInputError, ShapeError
+from .solvers.closed_form import RCOND, _complement, _ginv, _matrix, _nullspace
+
+Array = NDArray[np.float64]
+
+ALPHA_V_MIN_DISTANCE = 1e-3
+"""α_v (16) clamps the distance to ``ALPHA_V_MIN_DISTANCE * d_m``, so α_v <= 10⁶ - 1 even at d <= 0."""
+
+__all__ = [
+    "ALPHA_V_MIN_DISTANCE",
+    "alpha_h",
+    "alpha_v",
+    "ap_solve",
+    "avoidance_velocity",
+    "ex_solve",
+    "obstacle_weights",
+    "primary_solve",
+    "smooth_solve",
+]
+
+
+# --------------------------------------------------------------------------- gains (15), (16), (18), (20)
+def _scalar_or_array(x: Array) -> float | Array:
+    return float(x) if x.ndim == 0 else x
+
+
+def _distances(distance: ArrayLike, what: str = "distance") -> Array:
+    d = np.asarray(distance, dtype=float)
+    if not np.all(np.isfinite(d)):
+        raise InvalidInputError(f"{what}: contains NaN or inf: {d}")
+    return d
+
+
+def alpha_h(distance: ArrayLike, d_m: float, d_i: float, printed: bool = False) -> float | Array:
+    """Homogeneous-solution gain α_h (18), corrected: 1 for d <= d_m, 0 for d >= d_i, and in between
+    ``½(1 + cos(π (d - d_m)/(d_i - d_m)))`` (continuous, smooth). ``printed=True`` uses the printed
+    ``½(1 - cos(...))`` in between (0 at d_m, 1 at d_i: discontinuous at both ends, see EQUATIONS.md).
+    Accepts a scalar (returns a float) or an array of distances."""
+    d = _distances(distance)
+    d_m = positive(d_m, "d_m")
+    if not d_i > d_m:
+        raise InvalidInputError(f"d_i: must be > d_m = {d_m}, received {d_i!r}")
+    t = np.clip((d - d_m) / (d_i - d_m), 0.0, 1.0)
+    if not printed:
+        return _scalar_or_array(0.5 * (1.0 + np.cos(np.pi * t)))
+    inside = 0.5 * (1.0 - np.cos(np.pi * t))
+    return _scalar_or_array(np.where(d <= d_m, 1.0, np.where(d >= d_i, 0.0, inside)))
+
+
+def alpha_v(distance: ArrayLike, d_m: float) -> float | Array:
+    """Avoidance gain α_v (16): ``(d_m/d)² - 1`` for d < d_m, else 0 (so 0 at d_m, continuous).
+
+    Distances below ``ALPHA_V_MIN_DISTANCE * d_m``, penetration (d <= 0) included, are clamped to
+    it: α_v stays finite (<= 10⁶ - 1) and keeps growing as the robot goes deeper."""
+    d = _distances(distance)
+    d_m = positive(d_m, "d_m")
+    ratio = d_m / np.maximum(d, ALPHA_V_MIN_DISTANCE * d_m)
+    return _scalar_or_array(np.where(d < d_m, ratio * ratio - 1.0, 0.0))
+
+
+def avoidance_velocity(distance: ArrayLike, d_m: float, v_o: float) -> float | Array:
+    """Desired critical-point velocity away from the obstacle ``ẋ_o = α_v v_o`` (15)."""
+    return _scalar_or_array(np.asarray(alpha_v(distance, d_m)) * positive(v_o, "v_o", allow_zero=True))
+
+
+def obstacle_weights(distances: ArrayLike, d_i: float) -> Array:
+    """Weights (20) of the active obstacles' homogeneous solutions, ``w_i ∝ d_i - ‖d_o,i‖``, sum 1.
+
+    An obstacle at or beyond d_i gets weight 0; when all are (nothing to weigh by), the weights are
+    equal. ``distances`` has one entry per obstacle; an empty input gives an empty array."""
+    d = as_vector(distances, None, "distances")
+    slack = np.maximum(positive(d_i, "d_i") - d, 0.0)
+    total = slack.sum()
+    return slack / total if total > 0.0 else np.full(d.shape, 1.0 / max(d.size, 1))
+
+
+# --------------------------------------------------------------------------- validation
+def _task(J: ArrayLike, xdot: ArrayLike, what: str = "J") -> tuple[Array, Array]:
+    J = _matrix(J, None, what)
+    return J, as_vector(xdot, J.shape[0], f"xdot for {what}")
+
+
+def _rows(J_a: ArrayLike, n: int, what: str) -> Array:
+    """Stacked avoidance rows (k × n); a 1-D array is one row, an empty input is 0 × n."""
+    return np.zeros((0, n)) if np.size(J_a) == 0 else _matrix(J_a, n, what)
+
+
+def _obstacles(J_do_list: Sequence[ArrayLike], xdo_list: Sequence[ArrayLike] | ArrayLike, n: int
+               ) -> tuple[Array, Array]:
+    """One 1 × n row J_do,i and one scalar ẋ_o,i per obstacle, as a k × n matrix and a k vector."""
+    k = len(J_do_list)
+    try:  # rows given as (n,) or (1, n), velocities as scalars or 1-element arrays
+        R = np.asarray(J_do_list, dtype=float).reshape(k, -1) if k else np.zeros((0, n))
+        xo = np.asarray(xdo_list, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(f"J_do_list / xdo_list: expected k rows of length {n} and k scalars "
+                                f"({exc})") from None
+    if R.shape != (k, n):
+        raise ShapeError("J_do_list", f"{k} rows of shape (1, {n}) or ({n},)", np.shape(J_do_list))
+    return as_matrix(R, (k, n), "J_do_list"), as_vector(xo, k, "xdo_list")
+
+
+def _gains(values: ArrayLike | None, k: int, what: str, default: float, upper: float | None = 1.0
+           ) -> Array:
+    """Per-row gains: None gives ``default``, a scalar is broadcast; finite, in [0, ``upper``]."""
+    if values is None:
+        return np.full(k, default)
+    if np.ndim(values) == 0:
+        values = np.full(k, values)
+    g = as_vector(values, k, what)
+    if np.any(g < 0) or (upper is not None and np.any(g > upper)):
+        raise InvalidInputError(f"{what}: must lie in [0, {'inf' if upper is None else upper}], received {g}")
+    return g
+
+
+def _row_gains(R: Array, damping: float, ref_sq: Array | None = None) -> Array:
+    """``1/(‖r_i‖² + λ²)`` per row, so that ``r_i# = r_i^T * gain_i``; 0 where ``‖r_i‖ <= RCOND * ref_i``
+    (``ref_sq``: the squared norms of the unprojected rows; default the rows' own)."""
+    sq = np.einsum("ij,ij->i", R, R)
+    keep = sq > RCOND * RCOND * (sq if ref_sq is None else ref_sq)
+    return np.divide(1.0, sq + damping * damping, out=np.zeros_like(sq), where=keep)
+
+
+def _end_effector(J: Array, damping: float) -> tuple[Array, Array]:
+    """``J#`` and the exact projector ``N = I - J+ J`` (5), from one SVD."""
+    Jinv, V = _ginv(J, damping)
+    return Jinv, _complement(V)
+
+
+# --------------------------------------------------------------------------- controllers
+def ex_solve(J: ArrayLike, xdot: ArrayLike, J_do_list: Sequence[ArrayLike],
+             xdo_list: Sequence[ArrayLike] | ArrayLike, alpha_h: ArrayLike | None = None,
+             weights: ArrayLike | None = None, damping: float = 0.0) -> Array:
+    """Exact solution EX (17)-(20), with the commanded ẋ in both terms (erratum (11))::
+
+        q̇ = J# ẋ + Σ_i w_i α_h,i (J_do,i N)# (ẋ_o,i - J_do,i J# ẋ)
+
+    ``alpha_h`` (one per obstacle, in [0, 1]) defaults to 1; ``weights`` (20) default to equal
+    weights 1/k. ``(J_do,i N)#`` is a scalar division (section 4.2). With one obstacle, α_h = w = 1 and
+    enough redundancy, ``J q̇ = ẋ`` and ``J_do q̇ = ẋ_o`` hold exactly."""
+    J, xdot = _task(J, xdot)
+    R, xo = _obstacles(J_do_list, xdo_list, J.shape[1])
+    k = R.shape[0]
+    a = _gains(alpha_h, k, "alpha_h", 1.0)
+    w = _gains(weights, k, "weights", 1.0 / max(k, 1), upper=None)
+    damping = positive(damping, "damping", allow_zero=True)
+    Jinv, N = _end_effector(J, damping)
+    q0 = Jinv @ xdot
+    if k == 0:
+        return q0
+    RN = R @ N  # rows J_do,i N (N symmetric); (J_do,i N)# = (J_do,i N)^T * gain_i
+    gain = _row_gains(RN, damping, np.einsum("ij,ij->i", R, R))
+    return q0 + RN.T @ (w * a * gain * (xo - R @ q0))
+
+
+def ap_solve(J: ArrayLike, xdot: ArrayLike, J_do_list: Sequence[ArrayLike],
+             xdo_list: Sequence[ArrayLike] | ArrayLike, damping: float = 0.0,
+             alpha_h: ArrayLike | None = None) -> Array:
+    """Approximate solution AP (21)-(23): ``q̇ = J# ẋ + N Σ_i α_h,i J_do,i# ẋ_o,i``, N computed once.
+
+    ``alpha_h`` (default 1) optionally scales each obstacle's term. The end-effector task stays exact;
+    the critical-point velocity is in general smaller than ẋ_o (no compensation of J_do J# ẋ)."""
+    J, xdot = _task(J, xdot)
+    R, xo = _obstacles(J_do_list, xdo_list, J.shape[1])
+    a = _gains(alpha_h, R.shape[0], "alpha_h", 1.0)
+    damping = positive(damping, "damping", allow_zero=True)
+    Jinv, N = _end_effector(J, damping)
+    q0 = Jinv @ xdot
+    if R.shape[0] == 0:
+        return q0
+    gain = _row_gains(R, damping)
+    return q0 + N @ (R.T @ (a * gain * xo))
+
+
+def primary_solve(J_a: ArrayLike, xdot_a: ArrayLike, J_b: ArrayLike, xdot_b: ArrayLike,
+                  damping: float = 0.0, compensating: bool = True) -> Array:
+    """Avoidance as the primary task (24)-(25); ``J_a`` stacks the avoidance rows J_do (k × n, k >= 0).
+
+    ``compensating=True``: ``J_a# ẋ_a + (J_b N_a)# (ẋ_b - J_b J_a# ẋ_a)`` (what a strict-hierarchy QP
+    gives); ``False``: the printed (25) ``J_a# ẋ_a + N_a J_b# ẋ_b``."""
+    J_b, xdot_b = _task(J_b, xdot_b, "J_b")
+    J_a = _rows(J_a, J_b.shape[1], "J_a")
+    xdot_a = as_vector(xdot_a, J_a.shape[0], "xdot_a")
+    damping = positive(damping, "damping", allow_zero=True)
+    return _nullspace([J_a, J_b], [xdot_a, xdot_b], damping, compensating, RCOND)
+
+
+def smooth_solve(J_a: ArrayLike, xdot_a: ArrayLike, alpha_h: ArrayLike, J_b: ArrayLike,
+                 xdot_b: ArrayLike, damping: float = 0.0, scale_avoidance: bool = True) -> Array:
+    """Smooth transition between avoidance (primary) and end effector (26)-(31), errata (27), (31)::
+
+        q̇ = J_a# A ẋ_a + N'_a J_b# ẋ_b,   N'_a = I - J_a+ A J_a,   A = diag(α_h)
+
+    one α_h in [0, 1] per avoidance row (a scalar is broadcast; with one row it is the paper's
+    λ(x_a)). The printed (30) leaves ``J_a# ẋ_a`` unscaled; scaling it by α_h (``scale_avoidance``,
+    the default) changes nothing on the paper's schedule, where ẋ_a = α_v v_o is nonzero only below
+    d_m and there α_h = 1, but makes α_h = 0 give exactly the plain ``J_b# ẋ_b`` for any ẋ_a, and α_h = 1
+    gives the strict primary form (25) (``primary_solve(..., compensating=False)``) for any λ.
+    ``scale_avoidance=False`` is the printed (30)."""
+    J_b, xdot_b = _task(J_b, xdot_b, "J_b")
+    J_a = _rows(J_a, J_b.shape[1], "J_a")
+    k = J_a.shape[0]
+    xdot_a = as_vector(xdot_a, k, "xdot_a")
+    a = _gains(alpha_h, k, "alpha_h", 1.0)
+    damping = positive(damping, "damping", allow_zero=True)
+    qb = _ginv(J_b, damping)[0] @ xdot_b
+    if k == 0:
+        return qb
+    Ja_inv = _ginv(J_a, damping)[0]
+    Ja_pinv = _ginv(J_a)[0] if damping else Ja_inv
+    return qb + Ja_inv @ (a * xdot_a if scale_avoidance else xdot_a) - Ja_pinv @ (a * (J_a @ qb))

@@ -1,0 +1,234 @@
+"""``tq.solve(state, stack, method=...)``: one call for every closed form, paper controller and QP.
+
+The stack is a list in priority order (first highest); an inner list is one level whose tasks are weighted by
+their ``weight``. Every method returns a ``Solution``; a method that cannot take the stack raises
+``UnsupportedStackError`` saying why, it never drops a task.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ._checks import positive
+from .constraints.base import Constraint, StepContext
+from .exceptions import InvalidInputError, UnknownNameError, UnsupportedStackError
+from .methods import ap_solve, ex_solve, primary_solve, smooth_solve
+from .solvers import closed_form as cf
+from .solvers import qp_bridge
+from .state import State
+from .tasks.avoidance import AvoidanceTask, AvoidanceTerms
+from .tasks.base import Task, TaskTerms
+
+CLOSED_FORM = ("pinv", "dls", "nullspace", "nullspace_approx", "extended", "pwdls")
+PAPER = ("ex", "ap", "primary", "smooth")
+QP = ("wqp", "hqp")
+METHODS = CLOSED_FORM + PAPER + QP
+
+#: Default damping λ of the least-squares methods ("dls", "pwdls", "wqp", "hqp"); the exact forms use 0.
+DEFAULT_DAMPING = 1e-3
+_LEAST_SQUARES = ("dls", "pwdls", "wqp", "hqp")
+#: Relative singular value below which "pinv" reports "singular" and truncates (no huge velocities).
+SINGULAR_RCOND = 1e-3
+
+
+@dataclass
+class Solution:
+    """Result of one ``solve``: joint velocities (rad/s), status, per-task residuals, binding constraint rows.
+
+    ``status`` is ``"ok"``, ``"singular"`` (pinv hit a singularity and truncated it), ``"infeasible"`` (a QP
+    level failed: ``info["level"]``, ``info["rows"]`` and ``info["problem"]`` say where; ``qdot`` is the
+    documented fallback) or ``"failed"``. ``residuals[name]`` is ‖J q̇ − ẋ‖ of each task (task units/s).
+    ``halted`` is True while an AvoidanceTask is below its stop distance d_b.
+    """
+
+    qdot: np.ndarray
+    status: str
+    residuals: dict[str, float]
+    active: list[str]
+    method: str
+    halted: bool = False
+    solve_time: float = 0.0
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.status in ("ok", "singular")
+
+    def report(self, state: State | None = None, stack: Sequence[Any] | None = None) -> str:
+        """A readable status: method and status, then per task its priority, weight and residual."""
+        lines = [f"method {self.method}: {self.status}, |q̇| = {np.linalg.norm(self.qdot):.3g} rad/s, "
+                 f"{self.solve_time * 1e6:.0f} µs"]
+        priority = {}
+        if stack is not None:
+            for level, tasks in enumerate(normalize_stack(stack)):
+                for task in tasks:
+                    priority[task.name] = level
+        for name, r in self.residuals.items():
+            lines.append(f"  [{priority.get(name, '-')}] {name:<28s} residual {r:.3e}")
+        if self.active:
+            lines.append(f"  binding: {', '.join(self.active)}")
+        return "\n".join(lines)
+
+
+def normalize_stack(stack: Sequence[Any]) -> list[list[Task]]:
+    """The stack as a list of levels, each a non-empty list of tasks (first level highest)."""
+    if isinstance(stack, Task):
+        return [[stack]]
+    if not isinstance(stack, list | tuple) or not stack:
+        raise InvalidInputError("stack: expected a non-empty list of tasks or of lists of tasks (levels)")
+    levels = []
+    for item in stack:
+        level = list(item) if isinstance(item, list | tuple) else [item]
+        if not level:
+            raise InvalidInputError("stack: an inner list (a level) is empty")
+        for task in level:
+            if not isinstance(task, Task):
+                raise InvalidInputError(f"stack: expected tasks, received {type(task).__name__}")
+        levels.append(level)
+    return levels
+
+
+def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: Sequence[Constraint] = (),
+          damping: float | None = None, backend: str | None = None, dt: float = 0.01,
+          qdot_previous: np.ndarray | None = None, compensating: bool = False) -> Solution:
+    """Joint velocities for ``stack`` at ``state`` with ``method`` (see ``METHODS``).
+
+    ``damping`` λ adds λ²‖q̇‖² (default 0 for the exact forms, ``DEFAULT_DAMPING`` for "dls", "pwdls",
+    "wqp", "hqp"); ``constraints`` (QP methods only) use ``dt`` (s) and ``qdot_previous`` (rad/s);
+    ``compensating=True`` makes "primary" the compensating form instead of the printed (25).
+    """
+    start = time.perf_counter()
+    if method not in METHODS:
+        raise UnknownNameError("method", method, list(METHODS))
+    if not isinstance(state, State):
+        raise InvalidInputError(f"solve: expected a taskqp State, received {type(state).__name__}")
+    levels = normalize_stack(stack)
+    lam = (DEFAULT_DAMPING if method in _LEAST_SQUARES else 0.0) if damping is None else \
+        positive(damping, "damping", allow_zero=True)
+    dt = positive(dt, "dt")
+    if constraints and method not in QP:
+        raise UnsupportedStackError(f"method {method!r} is a closed form and cannot honour constraints; "
+                                    f"use 'wqp' or 'hqp'")
+    terms = [[task.evaluate(state) for task in level] for level in levels]
+    _check_terms(state, levels, terms)
+    info: dict[str, Any] = {}
+    active: list[str] = []
+    status = "ok"
+    if method in CLOSED_FORM:
+        qdot, status = _closed_form(method, levels, terms, lam, info)
+    elif method in PAPER:
+        qdot = _paper(method, levels, terms, lam, compensating)
+    else:
+        context = StepContext(dt, qdot_previous)
+        rows = [c.rows(state, context) for c in _check_constraints(constraints)]
+        qdot, status, active = qp_bridge.solve_qp(state, method, levels, terms, rows, lam, backend, info)
+    if not np.all(np.isfinite(qdot)):
+        qdot, status = np.zeros(state.robot.nv), "failed"
+        info["reason"] = "non-finite joint velocity replaced by zero"
+    residuals = {task.name: float(np.linalg.norm(t.jacobian @ qdot - t.velocity))
+                 for level, level_terms in zip(levels, terms, strict=True)
+                 for task, t in zip(level, level_terms, strict=True)}
+    halted = any(isinstance(task, AvoidanceTask) and task.halts(state) for level in levels for task in level)
+    return Solution(qdot, status, residuals, active, method, halted, time.perf_counter() - start, info)
+
+
+# -- helpers ---------------------------------------------------------------------------------------------------
+def _check_terms(state: State, levels: list[list[Task]], terms: list[list[TaskTerms]]) -> None:
+    nv = state.robot.nv
+    for level, level_terms in zip(levels, terms, strict=True):
+        for task, t in zip(level, level_terms, strict=True):
+            if t.jacobian.ndim != 2 or t.jacobian.shape[1] != nv or t.velocity.shape != (t.jacobian.shape[0],):
+                raise InvalidInputError(f"task {task.name!r}: Jacobian {t.jacobian.shape} and velocity "
+                                        f"{t.velocity.shape} do not fit nv = {nv}")
+
+
+def _check_constraints(constraints: Sequence[Constraint]) -> list[Constraint]:
+    out = list(constraints)
+    for c in out:
+        if not isinstance(c, Constraint):
+            raise InvalidInputError(f"constraints: expected taskqp constraints, received {type(c).__name__}")
+    return out
+
+
+def weighted_level(level_terms: list[TaskTerms]) -> tuple[np.ndarray, np.ndarray]:
+    """One level stacked with rows scaled by √weight (weighted least squares inside the level)."""
+    if len(level_terms) == 1 and np.all(level_terms[0].weights == 1.0):
+        return level_terms[0].jacobian, level_terms[0].velocity
+    scale = [np.sqrt(t.weights) for t in level_terms]
+    J = np.vstack([s[:, None] * t.jacobian for s, t in zip(scale, level_terms, strict=True)])
+    x = np.concatenate([s * t.velocity for s, t in zip(scale, level_terms, strict=True)])
+    return J, x
+
+
+def _no_inequalities(levels: list[list[Task]], method: str) -> None:
+    for level in levels:
+        for task in level:
+            if isinstance(task, AvoidanceTask) and task.inequality:
+                raise UnsupportedStackError(f"method {method!r} cannot take the inequality task {task.name!r}; "
+                                            "use 'wqp' or 'hqp', or an equality AvoidanceTask")
+
+
+def _closed_form(method: str, levels: list[list[Task]], terms: list[list[TaskTerms]], lam: float,
+                 info: dict[str, Any]) -> tuple[np.ndarray, str]:
+    _no_inequalities(levels, method)
+    status = "ok"
+    if method in ("pinv", "dls", "extended"):
+        J, x = weighted_level([t for level in terms for t in level])
+        if J.shape[0] == 0:
+            return np.zeros(J.shape[1]), status
+        if method == "pinv":
+            s = np.linalg.svd(J, compute_uv=False)
+            info["sigma_min"] = float(s[min(J.shape) - 1]) if s.size else 0.0
+            singular = s.size and (s[min(J.shape) - 1] < SINGULAR_RCOND * s[0] or s[0] == 0)
+            if singular:
+                status = "singular"
+            return cf.pinv(J, rcond=SINGULAR_RCOND if singular else cf.RCOND) @ x, status
+        if method == "dls":
+            return cf.dls_pinv(J, lam) @ x, status
+        return cf.extended_solve([J], [x], lam), status
+    if method == "pwdls":
+        flat = [t for level in terms for t in level]
+        Js = [t.jacobian for t in flat if t.jacobian.shape[0]]
+        xs = [t.velocity for t in flat if t.jacobian.shape[0]]
+        p = [1.0 / t.weights[0] for t in flat if t.jacobian.shape[0]]
+        if not Js:
+            return np.zeros(flat[0].jacobian.shape[1]), status
+        return cf.pwdls_solve(Js, xs, p, lam), status
+    stacked = [weighted_level(level) for level in terms]
+    stacked = [(J, x) for J, x in stacked if J.shape[0]]
+    if not stacked:
+        return np.zeros(terms[0][0].jacobian.shape[1]), status
+    return cf.nullspace_solve([J for J, _ in stacked], [x for _, x in stacked], lam,
+                              compensating=(method == "nullspace")), status
+
+
+def _paper(method: str, levels: list[list[Task]], terms: list[list[TaskTerms]], lam: float,
+           compensating: bool) -> np.ndarray:
+    _no_inequalities(levels, method)
+    avoid_at = 1 if method in ("ex", "ap") else 0
+    order = "[main task(s), AvoidanceTask]" if avoid_at == 1 else "[AvoidanceTask, main task(s)]"
+    if len(levels) != 2 or len(levels[avoid_at]) != 1 or not isinstance(levels[avoid_at][0], AvoidanceTask):
+        raise UnsupportedStackError(f"method {method!r} takes exactly two levels {order}; received "
+                                    f"{[[t.name for t in lv] for lv in levels]}")
+    if any(isinstance(t, AvoidanceTask) for t in levels[1 - avoid_at]):
+        raise UnsupportedStackError(f"method {method!r}: the main level must not hold an AvoidanceTask")
+    avoid: AvoidanceTerms = terms[avoid_at][0]  # type: ignore[assignment]
+    if avoid.rows_per_point != 1:
+        raise UnsupportedStackError(f"method {method!r} uses the 1-D avoidance task (eq. 14); the 3-D task "
+                                    f"(mode='3d') can be solved with 'nullspace' or 'hqp'")
+    J, x = weighted_level(terms[1 - avoid_at])
+    R, xo = avoid.jacobian, avoid.velocity
+    if method == "ex":
+        return ex_solve(J, x, list(R), xo, avoid.alpha_h, avoid.obstacle_weights, lam)
+    if method == "ap":
+        return ap_solve(J, x, list(R), xo, lam, avoid.alpha_h)
+    task: AvoidanceTask = levels[0][0]  # type: ignore[assignment]
+    if method == "primary":  # the strict form acts on the points inside the critical distance d_m
+        inside = avoid.critical.distance <= task.d_m
+        return primary_solve(R[inside], xo[inside], J, x, lam, compensating)
+    return smooth_solve(R, xo, avoid.alpha_h, J, x, lam)

@@ -1,0 +1,449 @@
+"""One weighted least-squares level as a QP (the ``"wqp"`` method, and PWDLS (38) with weights 1/p_i).
+
+``solve_weighted`` minimises ::
+
+    Σ_i ‖diag(√w_i) (A_i x − b_i)‖²  +  λ² ‖x‖²
+    subject to  lower ≤ G x ≤ upper,   lb ≤ x ≤ ub
+
+that is the QP ``½ xᵀ H x + gᵀ x`` with ``H = 2 (Σ A_iᵀ W_i A_i + λ² I)`` and ``g = −2 Σ A_iᵀ W_i b_i``.
+Without constraints it is the closed form ``x = (Σ AᵀWA + λ² I)⁻¹ Σ AᵀWb`` (the minimum-norm least-squares
+solution when λ = 0), computed directly (Cholesky) and never handed to a QP solver.
+
+The data classes validate shapes and bounds when built; NaN in an objective term is detected from the
+result (it always poisons the solution), so the successful path pays for no extra scan of the data.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..exceptions import InvalidInputError, ShapeError
+from .backends import (
+    DEFAULT_BACKEND,
+    INFEASIBLE,
+    OPTIMAL,
+    Backend,
+    QPProblem,
+    QPResult,
+    QPWorkspace,
+    get_backend,
+)
+
+try:  # direct LAPACK: 3-4x less overhead than numpy.linalg on 7x7 problems
+    from scipy.linalg.lapack import dposv as _dposv
+except ImportError:  # pragma: no cover - scipy comes with qpsolvers
+    _dposv = None
+
+__all__ = [
+    "DEFAULT_DAMPING",
+    "LSQTerm",
+    "LinearConstraints",
+    "assemble_normal_equations",
+    "diagnose_infeasibility",
+    "solve_weighted",
+]
+
+#: Default damping λ of the least-squares methods (λ² ‖q̇‖² is added to the cost).
+DEFAULT_DAMPING = 1e-3
+
+
+@dataclass(slots=True)
+class LSQTerm:
+    """One least-squares objective term ``Σ_rows weight · (A x − b)²``.
+
+    Attributes:
+        A: (m, n) matrix (for example a task Jacobian); a 1-D array is one row.
+        b: (m,) target (for example the commanded task velocity).
+        weight: scalar, or (m,) vector of per-row weights; every weight ≥ 0.
+        name: label used in reports.
+
+    Raises (at construction):
+        ShapeError: b or the weights do not match the rows of A.
+        InvalidInputError: a negative or NaN weight.
+    """
+
+    A: np.ndarray
+    b: np.ndarray
+    weight: float | np.ndarray = 1.0
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        A = np.asarray(self.A, dtype=float)
+        if A.ndim != 2:
+            if A.ndim != 1:
+                raise ShapeError(f"LSQTerm {self.name!r} matrix A", "(m, n)", A.shape)
+            A = A.reshape(1, -1)
+        b = np.asarray(self.b, dtype=float)
+        if b.ndim == 0:
+            b = b.reshape(1)
+        if b.shape != (A.shape[0],):
+            raise ShapeError(f"LSQTerm {self.name!r} target b", (A.shape[0],), b.shape)
+        w = self.weight
+        if type(w) is not float:
+            w = np.asarray(w, dtype=float)
+            if w.ndim == 0:
+                w = float(w)
+            elif w.shape != (A.shape[0],):
+                raise ShapeError(f"LSQTerm {self.name!r} weights", (A.shape[0],), w.shape)
+            elif w.size and not w.min() >= 0.0:  # also catches NaN
+                raise InvalidInputError(f"LSQTerm {self.name!r}: weights must be >= 0, received {w}")
+        if type(w) is float and not (w >= 0.0 and w != math.inf):
+            raise InvalidInputError(f"LSQTerm {self.name!r}: weight must be finite and >= 0, received {w!r}")
+        self.A, self.b, self.weight = A, b, w
+
+    @property
+    def m(self) -> int:
+        """Number of rows."""
+        return int(self.A.shape[0])
+
+    def row_weights(self) -> np.ndarray:
+        """The weights as an (m,) vector."""
+        w = self.weight
+        return np.full(self.m, w) if type(w) is float else w  # type: ignore[return-value]
+
+
+@dataclass(slots=True)
+class LinearConstraints:
+    """Two-sided linear rows ``lower ≤ G x ≤ upper`` and simple bounds ``lb ≤ x ≤ ub``.
+
+    Attributes:
+        G: (m, n) row matrix; ``np.zeros((0, n))`` for none.
+        lower, upper: (m,) row bounds (None = −inf / +inf; a scalar fills).  ±inf allowed: a row with
+            both sides infinite is inactive (the way to switch a row off while keeping the size fixed).
+        lb, ub: (n,) variable bounds, or both None (no bounds); ±inf entries allowed.
+        names: m row labels naming the rows of an infeasibility; None = ``"row i"``
+            (see :meth:`row_names`).
+        bound_names: n labels of the variables for the bounds; None = ``"x[j]"``.
+
+    Raises (at construction):
+        ShapeError: mismatched shapes.
+        InvalidInputError: NaN or inf in G, NaN in a bound, lower > upper or lb > ub (the message names
+            the rows).
+    """
+
+    G: np.ndarray
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
+    lb: np.ndarray | None = None
+    ub: np.ndarray | None = None
+    names: list[str] | None = None
+    bound_names: list[str] | None = None
+
+    def __post_init__(self) -> None:
+        G = np.asarray(self.G, dtype=float)
+        if G.ndim != 2:
+            raise ShapeError("LinearConstraints matrix G", "(m, n)", G.shape)
+        m, n = G.shape
+        if m and not math.isfinite(G.sum()):
+            raise InvalidInputError("LinearConstraints matrix G: contains NaN or inf")
+        self.G = G
+        lo = self.lower = _bound(self.lower, m, -math.inf, "LinearConstraints lower")
+        hi = self.upper = _bound(self.upper, m, math.inf, "LinearConstraints upper")
+        if self.names is not None and len(self.names) != m:
+            raise ShapeError("LinearConstraints names", (m,), (len(self.names),))
+        if self.bound_names is not None and len(self.bound_names) != n:
+            raise ShapeError("LinearConstraints bound_names", (n,), (len(self.bound_names),))
+        if m and not (lo <= hi).all():  # one comparison catches NaN and contradictory rows
+            _raise_order(lo, hi, self.row_names(), "LinearConstraints rows")
+        if self.lb is not None or self.ub is not None:
+            lb = self.lb = _bound(self.lb, n, -math.inf, "LinearConstraints lb")
+            ub = self.ub = _bound(self.ub, n, math.inf, "LinearConstraints ub")
+            if not (lb <= ub).all():
+                _raise_order(lb, ub, self.variable_names(), "LinearConstraints bounds")
+
+    # ------------------------------------------------------------------------------------------------
+    @classmethod
+    def empty(cls, n: int) -> LinearConstraints:
+        """No rows and no bounds for n variables."""
+        return cls(np.zeros((0, n)))
+
+    @classmethod
+    def stack(cls, constraints: Sequence[LinearConstraints | None], n: int | None = None
+              ) -> LinearConstraints:
+        """Stack several constraint sets: rows concatenated, bounds intersected (max of lb, min of ub).
+
+        None entries are skipped; ``n`` is needed only when every entry is None.  Names are kept (default
+        names are made explicit when at least one set has names).  Intersected bounds may contradict
+        each other (InvalidInputError naming the variables): report that as an infeasibility by putting
+        one of the sets in rows instead.
+        """
+        items = [c for c in constraints if c is not None]
+        if not items:
+            if n is None:
+                raise InvalidInputError("LinearConstraints.stack: nothing to stack and n not given")
+            return cls.empty(n)
+        n0 = items[0].n if n is None else n
+        for c in items:
+            if c.n != n0:
+                raise ShapeError("LinearConstraints.stack: number of variables", (n0,), (c.n,))
+        if len(items) == 1:
+            return items[0]
+        rows = [c for c in items if c.m]
+        if rows:
+            G = np.concatenate([c.G for c in rows])
+            lower = np.concatenate([c.lower for c in rows])  # type: ignore[misc]
+            upper = np.concatenate([c.upper for c in rows])  # type: ignore[misc]
+        else:
+            G, lower, upper = np.zeros((0, n0)), np.zeros(0), np.zeros(0)
+        names = None
+        if any(c.names is not None for c in rows):
+            names = [s for c in rows for s in c.row_names()]
+        lb = ub = None
+        bound_names = None
+        for c in items:
+            if c.lb is not None:
+                lb = c.lb if lb is None else np.maximum(lb, c.lb)
+                ub = c.ub if ub is None else np.minimum(ub, c.ub)  # type: ignore[type-var]
+            if bound_names is None and c.bound_names is not None:
+                bound_names = c.bound_names
+        return cls(G, lower, upper, lb, ub, names, bound_names)
+
+    @property
+    def n(self) -> int:
+        """Number of variables."""
+        return int(self.G.shape[1])
+
+    @property
+    def m(self) -> int:
+        """Number of rows."""
+        return int(self.G.shape[0])
+
+    @property
+    def has_bounds(self) -> bool:
+        """Whether simple bounds are present."""
+        return self.lb is not None
+
+    @property
+    def is_empty(self) -> bool:
+        """No rows and no bounds."""
+        return self.G.shape[0] == 0 and self.lb is None
+
+    def row_names(self) -> list[str]:
+        """The labels of the rows (``names``, or ``"row i"``)."""
+        if self.names is not None:
+            return [str(s) for s in self.names]
+        return [f"row {i}" for i in range(self.m)]
+
+    def variable_names(self) -> list[str]:
+        """The labels of the bounds (``bound_names``, or ``"x[j]"``)."""
+        if self.bound_names is not None:
+            return [str(s) for s in self.bound_names]
+        return [f"x[{j}]" for j in range(self.n)]
+
+    def violation(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Signed violations at x: rows (m,) and bounds (n,; zeros without bounds); 0 where satisfied."""
+        v = self.G @ x
+        rows = np.maximum(v - self.upper, 0.0) + np.minimum(v - self.lower, 0.0)  # type: ignore[operator]
+        if self.lb is None:
+            return rows, np.zeros(self.n)
+        bounds = np.maximum(x - self.ub, 0.0) + np.minimum(x - self.lb, 0.0)  # type: ignore[operator]
+        return rows, bounds
+
+    def active(self, x: np.ndarray, tol: float = 1e-7) -> list[str]:
+        """Names of the rows and bounds at (within ``tol``·(1+|bound|)) or beyond a finite bound at x."""
+        out: list[str] = []
+        if self.m:
+            hit = _near(self.G @ x, self.lower, self.upper, tol)  # type: ignore[arg-type]
+            if hit.any():
+                names = self.row_names()
+                out += [names[i] for i in np.flatnonzero(hit)]
+        if self.lb is not None:
+            hit = _near(x, self.lb, self.ub, tol)  # type: ignore[arg-type]
+            if hit.any():
+                names = self.variable_names()
+                out += [names[j] for j in np.flatnonzero(hit)]
+        return out
+
+
+def _near(v: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float) -> np.ndarray:
+    """Mask of the entries of v at or beyond a finite bound (no inf − inf: |bounds| capped at 1e300)."""
+    return (v >= hi - tol * (1.0 + np.minimum(np.abs(hi), 1e300))) | (
+        v <= lo + tol * (1.0 + np.minimum(np.abs(lo), 1e300)))
+
+
+def _bound(value: Any, size: int, default: float, what: str) -> np.ndarray:
+    if value is None:
+        return np.full(size, default)
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (size,):
+        if arr.ndim:
+            raise ShapeError(what, (size,), arr.shape)
+        arr = np.full(size, float(arr))
+    return arr
+
+
+def _raise_order(lo: np.ndarray, hi: np.ndarray, names: list[str], what: str) -> None:
+    nan = np.flatnonzero(np.isnan(lo) | np.isnan(hi))
+    if nan.size:
+        raise InvalidInputError(f"{what}: NaN bound for {[names[i] for i in nan]}")
+    bad = np.flatnonzero(lo > hi)
+    i = int(bad[0])
+    raise InvalidInputError(f"{what}: lower bound above upper bound for {names[i]!r} "
+                            f"({lo[i]!r} > {hi[i]!r}); all such: {[names[j] for j in bad]}")
+
+
+# ---------------------------------------------------------------------------------------------------
+def assemble_normal_equations(rows: Sequence[LSQTerm], n: int, damping: float
+                              ) -> tuple[np.ndarray, np.ndarray]:
+    """``N = Σ AᵀWA + λ² I`` and ``r = Σ AᵀWb`` (the halves of H and −g), freshly allocated."""
+    N = np.zeros((n, n))
+    r = np.zeros(n)
+    for t in rows:
+        A = t.A
+        if A.shape[1] != n:
+            raise ShapeError(f"LSQTerm {t.name!r} matrix A", (A.shape[0], n), A.shape)
+        w = t.weight
+        if type(w) is float:
+            if w == 0.0:
+                continue
+            AtW = A.T if w == 1.0 else A.T * w
+        else:
+            AtW = A.T * w  # per-row weights broadcast over the columns of Aᵀ
+        N += AtW @ A
+        r += AtW @ t.b
+    if damping:
+        N.flat[:: n + 1] += damping * damping
+    return N, r
+
+
+def _spd_solve(N: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Solve N x = r for symmetric N: Cholesky when positive definite, else minimum-norm least squares."""
+    if _dposv is not None:
+        _, x, info = _dposv(N.T, r)  # N symmetric: the transposed view is Fortran-ordered, no copy
+        if info == 0:
+            return x
+    elif N.size:  # pragma: no cover
+        try:
+            return np.linalg.solve(N, r)
+        except np.linalg.LinAlgError:
+            pass
+    return np.linalg.lstsq(N, r, rcond=1e-12)[0]
+
+
+def _check_damping(damping: float) -> float:
+    try:
+        lam = float(damping)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"damping: expected a number, received {damping!r}") from None
+    if not (lam >= 0.0 and lam != math.inf):
+        raise InvalidInputError(f"damping: must be finite and >= 0, received {damping!r}")
+    return lam
+
+
+def _raise_if_nan(rows: Sequence[LSQTerm], what: str) -> None:
+    """Raise InvalidInputError naming the terms with NaN or inf (called only once a result is bad)."""
+    bad = [t.name or f"term {i}" for i, t in enumerate(rows)
+           if not (np.isfinite(t.A).all() and np.isfinite(t.b).all())]
+    if bad:
+        raise InvalidInputError(f"{what}: NaN or inf in the objective terms {bad}")
+
+
+def solve_weighted(rows: Sequence[LSQTerm], n: int, damping: float = DEFAULT_DAMPING,
+                   constraints: LinearConstraints | None = None,
+                   backend: str | Backend | None = DEFAULT_BACKEND,
+                   workspace: QPWorkspace | None = None) -> QPResult:
+    """Minimise ``Σ_i w_i ‖A_i x − b_i‖² + λ² ‖x‖²`` subject to ``constraints`` (one weighted level).
+
+    Args:
+        rows: the objective terms.
+        n: number of variables.
+        damping: λ ≥ 0 (enters as λ² ‖x‖², as in (38)).
+        constraints: rows ``lower ≤ G x ≤ upper`` and bounds; None or empty → closed form, no QP.
+        backend: QP backend name (or Backend) for the constrained case.
+        workspace: a :class:`~taskqp.solvers.backends.QPWorkspace` of size
+            ``(n, constraints.m, 0, constraints.has_bounds)`` kept across control steps (warm start, no
+            reallocation); None → a one-shot direct solve (a workspace made and dropped).
+
+    Returns:
+        QPResult with ``objective`` = ½xᵀHx + gᵀx (the least-squares cost minus the constant Σ w‖b‖²) and
+        ``info["path"]`` ``"closed_form"`` or ``"qp"``.  On infeasibility ``status`` is ``"infeasible"``,
+        ``x`` the fallback of :func:`~taskqp.solvers.backends.fallback_x` (zero velocity, clipped into the
+        bounds), ``info["rows"]`` names the rows and bounds involved (those a least-violation solve has
+        to relax), ``info["least_violating"]`` is that least-violation point and ``info["problem"]`` the
+        QP that failed.
+
+    Raises:
+        ShapeError: a term or the constraints do not have n columns, or the workspace has another size.
+        InvalidInputError: negative or non-finite damping, NaN or inf in the objective terms.
+    """
+    lam = _check_damping(damping)
+    N, r = assemble_normal_equations(rows, n, lam)
+    if constraints is None or constraints.is_empty:
+        if constraints is not None and constraints.G.shape[1] != n:
+            raise ShapeError("constraints matrix G", (0, n), constraints.G.shape)
+        x = _spd_solve(N, r)
+        if not math.isfinite(x.sum()):
+            _raise_if_nan(rows, "solve_weighted")
+        return QPResult(x, OPTIMAL, None, -float(r @ x), {"path": "closed_form"})
+    if constraints.G.shape[1] != n:
+        raise ShapeError("constraints matrix G", (constraints.m, n), constraints.G.shape)
+    N *= 2.0  # H
+    r *= -2.0  # g
+    m, box = constraints.G.shape[0], constraints.lb is not None
+    if workspace is None:
+        workspace = get_backend(backend).workspace(n, m, 0, box)
+    elif workspace.n != n or workspace.n_in != m or workspace.n_eq != 0 or workspace.box != box:
+        raise ShapeError("workspace size (n, n_in, n_eq, box)", (n, m, 0, box),
+                         (workspace.n, workspace.n_in, workspace.n_eq, workspace.box))
+    res = workspace.solve(N, r, constraints.G, constraints.upper, constraints.lower, constraints.lb,
+                          constraints.ub)
+    res.info["path"] = "qp"
+    if res.status != OPTIMAL:
+        _raise_if_nan(rows, "solve_weighted")
+        if res.status == INFEASIBLE:
+            names, x_lv = diagnose_infeasibility(constraints, backend=workspace.backend or backend)
+            res.info["rows"] = names
+            res.info["least_violating"] = x_lv
+        res.info["problem"] = QPProblem(N, r, constraints.G, constraints.upper, constraints.lower,
+                                        constraints.lb, constraints.ub)
+    return res
+
+
+def diagnose_infeasibility(constraints: LinearConstraints, backend: str | Backend | None = DEFAULT_BACKEND,
+                           tol: float = 1e-7) -> tuple[list[str], np.ndarray]:
+    """Names of the rows and bounds involved in an infeasibility, and the least-violating point.
+
+    Solves the always-feasible elastic problem ``min ½‖s‖² + ½‖t‖² + ½·1e-8‖x‖²`` subject to
+    ``lower ≤ G x − s ≤ upper`` and ``lb ≤ x − t ≤ ub``; the rows and bounds whose slack exceeds
+    ``tol``·(1 + |bound|) are the ones that cannot hold together.  Returns ``([], x)`` when nothing
+    needs relaxing.
+    """
+    n, m = constraints.n, constraints.m
+    box = constraints.has_bounds
+    nt = n if box else 0
+    nv = n + m + nt
+    H = np.eye(nv)
+    H.flat[: n * nv : nv + 1] = 1e-8
+    C = np.zeros((m + nt, nv))
+    C[:m, :n] = constraints.G
+    C[:m, n:n + m] = -np.eye(m)
+    lo = [constraints.lower]
+    hi = [constraints.upper]
+    if box:
+        C[m:, :n] = np.eye(n)
+        C[m:, n + m:] = -np.eye(n)
+        lo.append(constraints.lb)
+        hi.append(constraints.ub)
+    lo_all = np.concatenate(lo)  # type: ignore[arg-type]
+    hi_all = np.concatenate(hi)  # type: ignore[arg-type]
+    res = get_backend(backend).workspace(nv, m + nt, 0, False).solve(H, np.zeros(nv), C, hi_all, lo_all)
+    if not res.ok:  # pragma: no cover - the elastic problem is always feasible
+        return constraints.row_names() + (constraints.variable_names() if box else []), np.zeros(n)
+    x = res.x[:n]
+    slack = np.abs(res.x[n:])
+    scale = np.maximum(np.where(np.isfinite(lo_all), np.abs(lo_all), 0.0),
+                       np.where(np.isfinite(hi_all), np.abs(hi_all), 0.0))
+    hit = slack > tol * (1.0 + scale)
+    names: list[str] = []
+    if hit[:m].any():
+        rn = constraints.row_names()
+        names += [rn[i] for i in np.flatnonzero(hit[:m])]
+    if box and hit[m:].any():
+        vn = constraints.variable_names()
+        names += [vn[j] for j in np.flatnonzero(hit[m:])]
+    return names, x

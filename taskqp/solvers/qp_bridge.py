@@ -1,0 +1,111 @@
+"""From tasks and constraints to the array-level QPs: ``"wqp"`` (one weighted level) and ``"hqp"`` (hierarchy).
+
+Solver workspaces live on the State (one cache per method and backend), so a control loop that reuses its
+State warm-starts every step without the user holding solver objects.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..constraints.base import ConstraintRows
+from ..tasks.avoidance import AvoidanceTask, AvoidanceTerms
+from .backends import DEFAULT_BACKEND, OPTIMAL, WorkspaceCache, get_backend
+from .hqp import HARD_LEVEL, Level, solve_hierarchy
+from .qp import LinearConstraints, LSQTerm, solve_weighted
+
+if TYPE_CHECKING:
+    from ..state import State
+    from ..tasks.base import Task, TaskTerms
+
+
+def _cache(state: State, method: str, backend: str | None) -> WorkspaceCache:
+    caches: dict[tuple[str, str], WorkspaceCache] = state.__dict__.setdefault("_qp_caches", {})
+    name = backend or DEFAULT_BACKEND
+    key = (method, name)
+    if key not in caches:
+        caches[key] = WorkspaceCache(get_backend(name))
+    return caches[key]
+
+
+def _hard(rows: list[ConstraintRows], state: State) -> LinearConstraints | None:
+    """Stack the constraints' rows and intersect their bounds."""
+    if not rows:
+        return None
+    nv = state.robot.nv
+    G = np.vstack([r.G for r in rows]) if rows else np.zeros((0, nv))
+    lower = np.concatenate([r.lower for r in rows])
+    upper = np.concatenate([r.upper for r in rows])
+    names = [n for r in rows for n in r.names]
+    lb = ub = None
+    for r in rows:
+        if r.lb is not None:
+            lb = r.lb if lb is None else np.maximum(lb, r.lb)
+            ub = r.ub if ub is None else np.minimum(ub, r.ub)
+    return LinearConstraints(G, lower, upper, lb, ub, names, list(state.robot.joint_names) if lb is not None
+                             else None)
+
+
+def _inequality_rows(task: AvoidanceTask, t: AvoidanceTerms, nv: int) -> LinearConstraints:
+    """``J_do q̇ ≥ ẋ_o`` for the critical points inside d_m (avoid only when needed)."""
+    inside = t.critical.distance < task.d_m if t.critical is not None else np.zeros(0, bool)
+    if t.rows_per_point != 1:
+        inside = np.repeat(inside, t.rows_per_point)
+    G = t.jacobian[inside].reshape(-1, nv)
+    names = [n for n, keep in zip(t.names, inside, strict=True) if keep]
+    return LinearConstraints(G, t.velocity[inside], np.full(G.shape[0], np.inf), names=names)
+
+
+def _term(task: Task, t: TaskTerms) -> LSQTerm:
+    return LSQTerm(t.jacobian, t.velocity, t.weights, task.name)
+
+
+def solve_qp(state: State, method: str, levels: list[list[Task]], terms: list[list[TaskTerms]],
+             rows: list[ConstraintRows], damping: float, backend: str | None,
+             info: dict[str, Any]) -> tuple[np.ndarray, str, list[str]]:
+    """Solve with ``"wqp"`` or ``"hqp"``; returns (q̇, status, binding rows) and fills ``info``."""
+    nv = state.robot.nv
+    hard = _hard(rows, state)
+    cache = _cache(state, method, backend)
+    if method == "wqp":
+        lsq, extra = [], []
+        for level, level_terms in zip(levels, terms, strict=True):
+            for task, t in zip(level, level_terms, strict=True):
+                if isinstance(task, AvoidanceTask) and task.inequality:
+                    extra.append(_inequality_rows(task, t, nv))  # type: ignore[arg-type]
+                elif t.jacobian.shape[0]:
+                    lsq.append(_term(task, t))
+        constraints = LinearConstraints.stack([hard, *extra], nv) if (hard is not None or extra) else None
+        workspace = None
+        if constraints is not None and not constraints.is_empty:
+            workspace = cache.get(0, nv, constraints.m, 0, constraints.has_bounds)
+        result = solve_weighted(lsq, nv, damping, constraints, cache.backend, workspace)
+        info["path"] = result.info.get("path")
+        status = "ok" if result.status == OPTIMAL else result.status
+        if result.status != OPTIMAL:
+            info.update(level=0, rows=result.info.get("rows", []), problem=result.info.get("problem"),
+                        least_violating=result.info.get("least_violating"))
+        active = constraints.active(result.x) if constraints is not None and result.ok else []
+        return result.x, status, active
+    hqp_levels = []
+    for level, level_terms in zip(levels, terms, strict=True):
+        lsq, ineq = [], []
+        for task, t in zip(level, level_terms, strict=True):
+            if isinstance(task, AvoidanceTask) and task.inequality:
+                ineq.append(_inequality_rows(task, t, nv))  # type: ignore[arg-type]
+            elif t.jacobian.shape[0]:
+                lsq.append(_term(task, t))
+        inequalities = LinearConstraints.stack(ineq, nv) if ineq else None
+        hqp_levels.append(Level(lsq, inequalities, "+".join(task.name for task in level)))
+    result = solve_hierarchy(hqp_levels, nv, damping, hard, cache.backend, cache)
+    info["paths"] = result.info.get("paths")
+    info["level_residuals"] = result.residuals
+    if result.status != OPTIMAL:
+        level = result.failed_level
+        info.update(level="hard constraints" if level == HARD_LEVEL else level, rows=result.failed_rows,
+                    problem=result.problem)
+        return result.x, result.status, []
+    active = list(result.active_hard) + [name for level_active in result.active for name in level_active]
+    return result.x, "ok", active

@@ -1,0 +1,107 @@
+"""AvoidanceTask: one 1-D task per critical point within d_i, in the reduced operational space (eq. 14–20).
+
+Row i asks ``J_do,i q̇ = ẋ_o,i`` with ``J_do = n_o^T J_o`` (14) and the avoiding velocity
+``ẋ_o = α_v v_o`` (15–16) (plus the obstacle's approach speed along n_o when it moves). α_h (18, corrected:
+1 at d_m, 0 at d_i) blends the avoidance in or out, the weights (20) share it among several obstacles, and below
+``d_b`` the end-effector task should halt. ``mode="3d"`` gives the full critical-point task (9–11): three rows
+``J_o q̇ = ẋ_o n_o`` per critical point, for comparison. ``inequality=True`` turns the rows into
+``J_do q̇ ≥ ẋ_o`` for the points inside d_m only (avoid only when needed; QP methods only).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .._checks import positive
+from ..exceptions import InvalidInputError
+from ..methods import alpha_h, alpha_v, obstacle_weights
+from .base import Task, TaskTerms
+
+if TYPE_CHECKING:
+    from ..state import CriticalSet, State
+
+
+@dataclass
+class AvoidanceTerms(TaskTerms):
+    """TaskTerms plus what the paper's controllers need per critical point."""
+
+    critical: CriticalSet | None = None
+    alpha_h: np.ndarray | None = None          # (K,) homogeneous-solution gains (18)
+    obstacle_weights: np.ndarray | None = None  # (K,) weights of (20), sum 1
+    rows_per_point: int = 1
+
+
+class AvoidanceTask(Task):
+    """Keep every robot link away from the obstacles (the paper's obstacle-avoidance task).
+
+    d_m: critical distance (m) below which the robot is pushed away; d_i: influence distance (m) beyond which
+    a critical point is ignored; v_o: nominal avoiding speed (m/s); d_b: stop distance (m) below which the main
+    task halts (None: never).
+    """
+
+    unit = "m"
+
+    def __init__(self, d_m: float = 0.2, d_i: float = 0.4, v_o: float = 0.3, d_b: float | None = None,
+                 weight: float = 1.0, mode: str = "1d", inequality: bool = False,
+                 obstacle_velocity: bool = True, name: str = "avoidance") -> None:
+        super().__init__(name, 0.0, weight)
+        self.d_m = positive(d_m, f"{name}.d_m")
+        self.d_i = positive(d_i, f"{name}.d_i")
+        if self.d_i <= self.d_m:
+            raise InvalidInputError(f"{name}: the influence distance d_i ({d_i} m) must exceed d_m ({d_m} m)")
+        self.v_o = positive(v_o, f"{name}.v_o", allow_zero=True)
+        self.d_b = None if d_b is None else positive(d_b, f"{name}.d_b", allow_zero=True)
+        if mode not in ("1d", "3d"):
+            raise InvalidInputError(f"{name}: mode must be '1d' (eq. 14) or '3d' (eq. 9-11), received {mode!r}")
+        self.mode = mode
+        self.inequality = inequality
+        self.obstacle_velocity = obstacle_velocity
+
+    def critical(self, state: State) -> CriticalSet:
+        """Critical points within the influence distance d_i."""
+        return state.critical_set(self.d_i)
+
+    def desired_speeds(self, cs: CriticalSet) -> np.ndarray:
+        """ẋ_o,i = α_v v_o (15–16) plus the obstacle's speed towards the robot along n_o (m/s)."""
+        speeds = alpha_v(cs.distance, self.d_m) * self.v_o
+        if self.obstacle_velocity and len(cs):
+            speeds = speeds + np.maximum(np.einsum("ki,ki->k", cs.normal, cs.obstacle_velocity), 0.0)
+        return speeds
+
+    def compute_error(self, state: State) -> np.ndarray:
+        """Penetration of the critical distance, max(d_m − d, 0) per critical point (m)."""
+        return np.maximum(self.d_m - self.critical(state).distance, 0.0)
+
+    def compute_jacobian(self, state: State) -> np.ndarray:
+        return self.evaluate(state).jacobian
+
+    def evaluate(self, state: State) -> AvoidanceTerms:
+        cs = self.critical(state)
+        speeds = self.desired_speeds(cs)
+        error = np.maximum(self.d_m - cs.distance, 0.0)
+        names = [f"{self.name}:{link}-{obs}" for link, obs in zip(cs.links, cs.obstacles, strict=True)]
+        if self.mode == "1d":
+            J, xdot, per = cs.jacobian_1d, speeds, 1
+        else:
+            J = cs.jacobian.reshape(3 * len(cs), state.robot.nv)
+            xdot = (speeds[:, None] * cs.normal).reshape(-1)
+            names = [f"{n}.{a}" for n in names for a in "xyz"]
+            per = 3
+        self.last_error = error
+        return AvoidanceTerms(J, xdot, error, np.full(J.shape[0], self.weight), names, cs,
+                              alpha_h(cs.distance, self.d_m, self.d_i), obstacle_weights(cs.distance, self.d_i),
+                              per)
+
+    def halts(self, state: State) -> bool:
+        """True while some link is closer than the stop distance d_b (the main task should stop)."""
+        return self.d_b is not None and state.min_distance()[0] < self.d_b
+
+    def status(self, state: State) -> str:
+        d, link, obstacle = state.min_distance()
+        active = len(self.critical(state))
+        where = f"{link}-{obstacle}" if link else "no obstacle"
+        return (f"{self.name:<24s} min d = {d:.3f} m ({where}), {active} critical points within "
+                f"{self.d_i} m, weight {self.weight:g}")

@@ -1,0 +1,106 @@
+"""FrameTask: the pose of a robot frame (position and orientation) follows a target pose (eq. 4, 12, 13)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pinocchio as pin
+
+from .._checks import as_matrix, as_vector
+from .base import AXES, Task, parse_axes
+
+if TYPE_CHECKING:
+    from ..state import State
+
+
+class FrameTask(Task):
+    """Track a target pose of ``frame``: e = [p_d − p; log3(R_d R^T)] in world axes, J the frame Jacobian.
+
+    ``axes`` selects rows among ``x y z rx ry rz`` (e.g. ``"xy"`` for a planar arm). ``gain`` K (1/s) is a
+    scalar or one value per selected row. Until a target is set the task holds the pose it first sees.
+    """
+
+    _allowed = AXES
+    unit = "m|rad"
+
+    def __init__(self, frame: str, gain: float | np.ndarray = 10.0, weight: float = 1.0,
+                 axes: str | list[str] | None = None, name: str | None = None) -> None:
+        super().__init__(name or f"{type(self).__name__.replace('Task', '').lower()}:{frame}", gain, weight)
+        self.frame = frame
+        self._rows = np.array([AXES.index(a) for a in self._allowed])[parse_axes(axes, self._allowed, self.name)]
+        self.target_position: np.ndarray | None = None
+        self.target_rotation: np.ndarray | None = None
+        self.target_velocity = np.zeros(6)  # [v (m/s); ω (rad/s)], world axes
+
+    @property
+    def dimension(self) -> int:
+        return len(self._rows)
+
+    def set_target(self, target: pin.SE3 | np.ndarray, velocity: np.ndarray | None = None) -> None:
+        """Target pose (pinocchio.SE3 or 4 x 4), position (3,) in m, or rotation (3 x 3).
+
+        ``velocity`` is the target's feed-forward velocity: [v (m/s); ω (rad/s)] or one value per axis.
+        """
+        if isinstance(target, pin.SE3):
+            self.target_position = np.array(target.translation)
+            self.target_rotation = np.array(target.rotation)
+        else:
+            arr = np.asarray(target, dtype=float)
+            if arr.shape == (3, 3):
+                self.target_rotation = as_matrix(arr, (3, 3), f"{self.name} target rotation").copy()
+            elif arr.shape == (4, 4):
+                M = as_matrix(arr, (4, 4), f"{self.name} target")
+                self.target_position, self.target_rotation = M[:3, 3].copy(), M[:3, :3].copy()
+            else:
+                self.target_position = as_vector(arr, 3, f"{self.name} target position")
+        self.target_velocity = self._velocity_vector(velocity)
+
+    def set_target_from(self, state: State) -> None:
+        """Take the frame's current pose as the target (zero feed-forward)."""
+        self.set_target(state.frame_pose(self.frame))
+
+    def _velocity_vector(self, velocity: np.ndarray | None) -> np.ndarray:
+        out = np.zeros(6)
+        if velocity is None:
+            return out
+        v = np.asarray(velocity, dtype=float)
+        if v.shape == (len(self._rows),):
+            out[self._rows] = as_vector(v, len(self._rows), f"{self.name} velocity")
+        elif v.shape == (len(self._allowed),):
+            out[[AXES.index(a) for a in self._allowed]] = as_vector(v, len(self._allowed), f"{self.name} velocity")
+        else:
+            out = as_vector(v, 6, f"{self.name} velocity (one value per selected axis, per axis of "
+                                  f"{self._allowed}, or [v; ω])")
+        return out
+
+    def _ensure_target(self, state: State) -> pin.SE3:
+        pose = state.frame_pose(self.frame)
+        if self.target_position is None:
+            self.target_position = np.array(pose.translation)
+        if self.target_rotation is None:
+            self.target_rotation = np.array(pose.rotation)
+        return pose
+
+    def compute_error(self, state: State) -> np.ndarray:
+        """[p_d − p (m); log3(R_d R^T) (rad)], world axes, selected rows."""
+        pose = self._ensure_target(state)
+        error = np.empty(6)
+        error[:3] = self.target_position - pose.translation
+        error[3:] = pin.log3(self.target_rotation @ pose.rotation.T)
+        return error[self._rows]
+
+    def compute_jacobian(self, state: State) -> np.ndarray:
+        """Rows of the world-aligned frame Jacobian (6 x nv)."""
+        return state.frame_jacobian(self.frame)[self._rows]
+
+    def feedforward(self, state: State) -> np.ndarray:
+        return self.target_velocity[self._rows]
+
+    def row_names(self, m: int) -> list[str]:
+        return [f"{self.name}.{AXES[r]}" for r in self._rows]
+
+    def position_error(self, state: State) -> float:
+        """Norm of the selected position error, m."""
+        e = self.compute_error(state)
+        return float(np.linalg.norm(e[self._rows < 3]))

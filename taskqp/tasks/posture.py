@@ -1,0 +1,48 @@
+"""PostureTask: all joints follow a target configuration, J = I, e = q_d ⊖ q (rad)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pinocchio as pin
+
+from .._checks import as_vector
+from .base import Task
+
+if TYPE_CHECKING:
+    from ..state import State
+
+
+class PostureTask(Task):
+    """Joint-space task: q̇ = K (q_d − q) + q̇_d on every joint (a regulariser at the lowest priority)."""
+
+    unit = "rad"
+
+    def __init__(self, target: np.ndarray, gain: float | np.ndarray = 1.0, weight: float = 1.0,
+                 name: str = "posture") -> None:
+        super().__init__(name, gain, weight)
+        self.target = as_vector(target, None, f"{name} target")
+        self.target_velocity: np.ndarray | None = None
+        self._identity: np.ndarray | None = None
+
+    def set_target(self, target: np.ndarray, velocity: np.ndarray | None = None) -> None:
+        """New joint target (rad) and optional joint-velocity feed-forward (rad/s)."""
+        self.target = as_vector(target, self.target.shape[0], f"{self.name} target")
+        self.target_velocity = None if velocity is None else as_vector(velocity, None, f"{self.name} velocity")
+
+    def compute_error(self, state: State) -> np.ndarray:
+        state.robot.check_q(self.target, f"{self.name} target")
+        return pin.difference(state.model, state.q, self.target)
+
+    def compute_jacobian(self, state: State) -> np.ndarray:
+        nv = state.robot.nv
+        if self._identity is None or self._identity.shape[0] != nv:
+            self._identity = np.eye(nv)
+        return self._identity
+
+    def feedforward(self, state: State) -> np.ndarray | float:
+        return 0.0 if self.target_velocity is None else self.target_velocity
+
+    def row_names(self, m: int) -> list[str]:
+        return [f"{self.name}[{i}]" for i in range(m)]

@@ -1,0 +1,56 @@
+"""RelativeFrameTask: the pose of frame b seen from frame a follows a target (e.g. two hands holding a plate)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pinocchio as pin
+
+from .base import AXES, Task, parse_axes
+
+if TYPE_CHECKING:
+    from ..state import State
+
+_LOCAL = pin.ReferenceFrame.LOCAL
+
+
+class RelativeFrameTask(Task):
+    """Hold T_ab = T_a^-1 T_b at a target: e = log6(T_ab^-1 T_ab,d) in frame b, J = J_b − Ad(T_ba) J_a (local).
+
+    Without a target the first evaluation's relative pose is kept. ``axes`` selects rows among x y z rx ry rz of
+    frame b.
+    """
+
+    unit = "m|rad"
+
+    def __init__(self, frame_a: str, frame_b: str, gain: float | np.ndarray = 10.0, weight: float = 1.0,
+                 axes: str | list[str] | None = None, name: str | None = None) -> None:
+        super().__init__(name or f"relative:{frame_a}->{frame_b}", gain, weight)
+        self.frame_a, self.frame_b = frame_a, frame_b
+        self._rows = parse_axes(axes, AXES, self.name)
+        self.target: pin.SE3 | None = None
+
+    def set_target(self, relative_pose: pin.SE3) -> None:
+        """Target pose of frame b in frame a."""
+        self.target = pin.SE3(relative_pose)
+
+    def relative_pose(self, state: State) -> pin.SE3:
+        return state.frame_pose(self.frame_a).actInv(state.frame_pose(self.frame_b))
+
+    def compute_error(self, state: State) -> np.ndarray:
+        current = self.relative_pose(state)
+        if self.target is None:
+            self.target = pin.SE3(current)
+        return pin.log6(current.actInv(self.target)).vector[self._rows]
+
+    def compute_jacobian(self, state: State) -> np.ndarray:
+        model, data = state.model, state.data
+        ia, ib = state.robot.frame_id(self.frame_a), state.robot.frame_id(self.frame_b)
+        J_a = pin.getFrameJacobian(model, data, ia, _LOCAL)
+        J_b = pin.getFrameJacobian(model, data, ib, _LOCAL)
+        b_M_a = data.oMf[ib].actInv(data.oMf[ia])
+        return (J_b - b_M_a.action @ J_a)[self._rows]
+
+    def row_names(self, m: int) -> list[str]:
+        return [f"{self.name}.{AXES[r]}" for r in self._rows]
