@@ -1,0 +1,33 @@
+"""Visualisation: a live meshcat view, standalone HTML animations, and headless-chromium helpers."""
+
+from .animation import record_animation, subsample_indices
+from .browser import launch_chromium, screenshot
+from .meshcat_view import (
+    MeshcatServer,
+    MeshcatView,
+    build_scene_tree,
+    close_all,
+    distance_color,
+    obstacle_path,
+    start_server,
+    target_path,
+    tool_path,
+    trace_path,
+)
+
+__all__ = [
+    "MeshcatServer",
+    "MeshcatView",
+    "build_scene_tree",
+    "close_all",
+    "distance_color",
+    "launch_chromium",
+    "obstacle_path",
+    "record_animation",
+    "screenshot",
+    "start_server",
+    "subsample_indices",
+    "target_path",
+    "tool_path",
+    "trace_path",
+]
