@@ -191,14 +191,15 @@ def _closed_form(method: str, levels: list[list[Task]], terms: list[list[TaskTer
         if method == "dls":
             return cf.dls_pinv(J, lam) @ x, status
         return cf.extended_solve([J], [x], lam), status
-    if method == "pwdls":
+    if method == "pwdls":  # priority factors p = 1/weight per row (39); rows of weight 0 do not count
         flat = [t for level in terms for t in level]
-        Js = [t.jacobian for t in flat if t.jacobian.shape[0]]
-        xs = [t.velocity for t in flat if t.jacobian.shape[0]]
-        p = [1.0 / t.weights[0] for t in flat if t.jacobian.shape[0]]
-        if not Js:
+        w = np.concatenate([t.weights for t in flat])
+        keep = w > 0
+        if not keep.any():
             return np.zeros(flat[0].jacobian.shape[1]), status
-        return cf.pwdls_solve(Js, xs, p, lam), status
+        J_E = np.vstack([t.jacobian for t in flat])[keep]
+        x_E = np.concatenate([t.velocity for t in flat])[keep]
+        return cf.pwdls_inverse(J_E, 1.0 / w[keep], lam) @ x_E, status
     stacked = [weighted_level(level) for level in terms]
     stacked = [(J, x) for J, x in stacked if J.shape[0]]
     if not stacked:

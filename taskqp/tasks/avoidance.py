@@ -6,6 +6,9 @@ Row i asks ``J_do,i q̇ = ẋ_o,i`` with ``J_do = n_o^T J_o`` (14) and the avoid
 ``d_b`` the end-effector task should halt. ``mode="3d"`` gives the full critical-point task (9–11): three rows
 ``J_o q̇ = ẋ_o n_o`` per critical point, for comparison. ``inequality=True`` turns the rows into
 ``J_do q̇ ≥ ẋ_o`` for the points inside d_m only (avoid only when needed; QP methods only).
+
+Row weights are ``weight · α_h``: a critical point enters the weighted methods ("pwdls", "wqp", and a level of
+"hqp") smoothly as it crosses d_i and with full weight inside d_m, the weighted analogue of (26)–(31).
 """
 
 from __future__ import annotations
@@ -46,7 +49,7 @@ class AvoidanceTask(Task):
 
     def __init__(self, d_m: float = 0.2, d_i: float = 0.4, v_o: float = 0.3, d_b: float | None = None,
                  weight: float = 1.0, mode: str = "1d", inequality: bool = False,
-                 obstacle_velocity: bool = True, name: str = "avoidance") -> None:
+                 obstacle_velocity: bool = True, d_h: float | None = None, name: str = "avoidance") -> None:
         super().__init__(name, 0.0, weight)
         self.d_m = positive(d_m, f"{name}.d_m")
         self.d_i = positive(d_i, f"{name}.d_i")
@@ -57,6 +60,11 @@ class AvoidanceTask(Task):
         if mode not in ("1d", "3d"):
             raise InvalidInputError(f"{name}: mode must be '1d' (eq. 14) or '3d' (eq. 9-11), received {mode!r}")
         self.mode = mode
+        #: Distance (m) at and below which α_h = 1; (18) uses d_m. A smaller d_h lets the main task act
+        #: partly inside d_m (a softer transition: closer approach, fewer local minima).
+        self.d_h = self.d_m if d_h is None else positive(d_h, f"{name}.d_h", allow_zero=True)
+        if self.d_h >= self.d_i:
+            raise InvalidInputError(f"{name}: d_h ({self.d_h} m) must be below d_i ({self.d_i} m)")
         self.inequality = inequality
         self.obstacle_velocity = obstacle_velocity
 
@@ -91,8 +99,9 @@ class AvoidanceTask(Task):
             names = [f"{n}.{a}" for n in names for a in "xyz"]
             per = 3
         self.last_error = error
-        return AvoidanceTerms(J, xdot, error, np.full(J.shape[0], self.weight), names, cs,
-                              alpha_h(cs.distance, self.d_m, self.d_i), obstacle_weights(cs.distance, self.d_i),
+        gains = alpha_h(cs.distance, self.d_h, self.d_i)
+        weights = np.repeat(self.weight * gains, per)
+        return AvoidanceTerms(J, xdot, error, weights, names, cs, gains, obstacle_weights(cs.distance, self.d_i),
                               per)
 
     def halts(self, state: State) -> bool:

@@ -35,8 +35,11 @@ class Task:
 
     unit = ""  # unit of the error, for status lines
 
-    def __init__(self, name: str, gain: float | np.ndarray = 1.0, weight: float = 1.0) -> None:
+    def __init__(self, name: str, gain: float | np.ndarray = 1.0, weight: float = 1.0,
+                 max_feedback: float | None = None) -> None:
         self.name = name
+        #: Cap on ‖K e‖ (task units/s): a far target does not command an absurd velocity. None: no cap.
+        self.max_feedback = None if max_feedback is None else positive(max_feedback, f"{name}.max_feedback")
         self.weight = positive(weight, f"{name}.weight")
         self._gain = gain
         if np.ndim(gain) == 0:
@@ -78,17 +81,24 @@ class Task:
             positive(float(value), f"{self.name}.gain", allow_zero=True)
         self._gain = value
 
+    def _velocity(self, state: State, error: np.ndarray) -> np.ndarray:
+        feedback = self.gain_for(error.shape[0]) * error
+        if self.max_feedback is not None:
+            norm = float(np.linalg.norm(feedback))
+            if norm > self.max_feedback:
+                feedback = feedback * (self.max_feedback / norm)
+        return self.feedforward(state) + feedback
+
     def compute_velocity(self, state: State) -> np.ndarray:
-        """Desired task velocity ẋ = ẋ_d + K e (eq. 4, 12, 13)."""
-        error = self.compute_error(state)
-        return self.feedforward(state) + self.gain_for(error.shape[0]) * error
+        """Desired task velocity ẋ = ẋ_d + K e (eq. 4, 12, 13), K e capped at ``max_feedback``."""
+        return self._velocity(state, self.compute_error(state))
 
     def evaluate(self, state: State) -> TaskTerms:
         """Jacobian, desired velocity, error and row weights at ``state``."""
         J = self.compute_jacobian(state)
         error = self.compute_error(state)
         self.last_error = error
-        velocity = self.feedforward(state) + self.gain_for(error.shape[0]) * error
+        velocity = self._velocity(state, error)
         m = J.shape[0]
         return TaskTerms(J, np.asarray(velocity, dtype=float).reshape(m), error, np.full(m, self.weight),
                          self.row_names(m))

@@ -18,15 +18,18 @@ class FrameTask(Task):
     """Track a target pose of ``frame``: e = [p_d − p; log3(R_d R^T)] in world axes, J the frame Jacobian.
 
     ``axes`` selects rows among ``x y z rx ry rz`` (e.g. ``"xy"`` for a planar arm). ``gain`` K (1/s) is a
-    scalar or one value per selected row. Until a target is set the task holds the pose it first sees.
+    scalar or one value per selected row; ``max_feedback`` caps ‖K e‖ (m/s|rad/s). Until a target is set the
+    task holds the pose it first sees.
     """
 
     _allowed = AXES
     unit = "m|rad"
 
     def __init__(self, frame: str, gain: float | np.ndarray = 10.0, weight: float = 1.0,
-                 axes: str | list[str] | None = None, name: str | None = None) -> None:
-        super().__init__(name or f"{type(self).__name__.replace('Task', '').lower()}:{frame}", gain, weight)
+                 axes: str | list[str] | None = None, name: str | None = None,
+                 max_feedback: float | None = None) -> None:
+        super().__init__(name or f"{type(self).__name__.replace('Task', '').lower()}:{frame}", gain, weight,
+                         max_feedback)
         self.frame = frame
         self._rows = np.array([AXES.index(a) for a in self._allowed])[parse_axes(axes, self._allowed, self.name)]
         self.target_position: np.ndarray | None = None
