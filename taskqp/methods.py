@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ._checks import as_matrix, as_vector, positive
 from .exceptions import InvalidInputError, ShapeError
-from .solvers.closed_form import RCOND, _complement, _ginv, _matrix, _nullspace
+from .solvers.closed_form import RCOND, _complement, _ginv, _inverse, _matrix, _nullspace, _ranked_svd
 
 Array = NDArray[np.float64]
 
@@ -57,7 +57,7 @@ def alpha_h(distance: ArrayLike, d_m: float, d_i: float, printed: bool = False) 
     ``½(1 - cos(...))`` in between (0 at d_m, 1 at d_i: discontinuous at both ends, see EQUATIONS.md).
     Accepts a scalar (returns a float) or an array of distances."""
     d = _distances(distance)
-    d_m = positive(d_m, "d_m")
+    d_m, d_i = positive(d_m, "d_m"), positive(d_i, "d_i")
     if not d_i > d_m:
         raise InvalidInputError(f"d_i: must be > d_m = {d_m}, received {d_i!r}")
     t = np.clip((d - d_m) / (d_i - d_m), 0.0, 1.0)
@@ -226,6 +226,7 @@ def smooth_solve(J_a: ArrayLike, xdot_a: ArrayLike, alpha_h: ArrayLike, J_b: Arr
     qb = _ginv(J_b, damping)[0] @ xdot_b
     if k == 0:
         return qb
-    Ja_inv = _ginv(J_a, damping)[0]
-    Ja_pinv = _ginv(J_a)[0] if damping else Ja_inv
+    U, s, Vt, r = _ranked_svd(J_a)  # one SVD for J_a# (damped) and J_a+ (exact projector)
+    Ja_inv = _inverse(U, s, Vt, damping, r)
+    Ja_pinv = _inverse(U, s, Vt, 0.0, r) if damping else Ja_inv
     return qb + Ja_inv @ (a * xdot_a if scale_avoidance else xdot_a) - Ja_pinv @ (a * (J_a @ qb))

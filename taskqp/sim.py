@@ -101,7 +101,7 @@ def simulate(robot: Robot, scene: Scene, q0: np.ndarray, stack: Sequence[Any], e
     for task in ee_task, *[t for item in stack for t in (item if isinstance(item, list | tuple) else [item])]:
         if not isinstance(task, Task):
             raise InvalidInputError(f"simulate: the stack holds a {type(task).__name__}, not a task")
-    steps = int(round(duration / dt)) + 1
+    steps = round(duration / dt) + 1
     q = robot.check_q(q0, "q0").copy()
     scene.set_time(0.0)
     state = State(robot, q, scene)
@@ -119,10 +119,8 @@ def simulate(robot: Robot, scene: Scene, q0: np.ndarray, stack: Sequence[Any], e
         scene.set_time(t)
         state.update(q)
         position, _ = _sample(trajectory, traj_time)
-        if halted:
-            velocity = np.zeros(3)
-        else:  # the discrete feed-forward: exactly the target's motion over this step
-            velocity = (_sample(trajectory, traj_time + dt)[0] - position) / dt
+        # the discrete feed-forward: exactly the target's motion over this step (zero while halted)
+        velocity = np.zeros(3) if halted else (_sample(trajectory, traj_time + dt)[0] - position) / dt
         ee_task.set_target(position, velocity=velocity)
         solution = solve(state, stack, method=method, constraints=constraints, damping=damping, backend=backend,
                          dt=dt, qdot_previous=qdot_prev, **solve_options)
@@ -159,7 +157,7 @@ def simulate(robot: Robot, scene: Scene, q0: np.ndarray, stack: Sequence[Any], e
     goal = _sample(trajectory, 1e9)[0]
     ee_arr = np.array(log["ee"])
     final_gap = float(np.linalg.norm((goal - ee_arr[-1])[rows]))
-    window = max(1, int(round(stuck_window / dt)))
+    window = max(1, round(stuck_window / dt))
     progress_made = float(np.linalg.norm((goal - ee_arr[-min(window, len(ee_arr))])[rows])) - final_gap
     result = SimLog(scenario, method, list(robot.joint_names), np.array(log["t"]), np.array(log["q"]),
                     np.array(log["qdot"]), ee_arr, np.array(log["target"]), np.array(log["err"]),

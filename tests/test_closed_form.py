@@ -290,9 +290,13 @@ def test_pwdls_minimises_weighted_damped_cost(stack, lam, p):
     q = pwdls_solve(Js, xs, p, lam)
     gradient = lam**2 * q - sum(J.T @ (x - J @ q) / pi for J, x, pi in zip(Js, xs, p, strict=True))
     assert_close(gradient, np.zeros_like(q), 1e-8)
-    H = lam**2 * np.eye(len(q)) + sum(J.T @ J / pi for J, pi in zip(Js, p, strict=True))
-    rhs = sum(J.T @ x / pi for J, x, pi in zip(Js, xs, p, strict=True))
-    assert_close(q, np.linalg.solve(H, rhs), 1e-7)
+    # the cost is ‖[W^½ (ẋ_E - J_E q̇); λ q̇]‖²: an ordinary least-squares problem (stabler than the
+    # normal equations, whose condition number is ~‖J‖²/λ²)
+    w = np.repeat(1.0 / np.sqrt(p), [len(J) for J in Js])
+    A = np.vstack([np.vstack(Js) * w[:, None], lam * np.eye(len(q))])
+    b = np.concatenate([np.concatenate(xs) * w, np.zeros(len(q))])
+    conditioning = (np.linalg.norm(A, 2) / lam) ** 2 * np.finfo(float).eps  # LS sensitivity
+    assert_close(q, np.linalg.lstsq(A, b, rcond=None)[0], max(1e-9, 10 * conditioning))
 
 
 @SETTINGS

@@ -25,6 +25,7 @@ from taskqp.solvers.qp import LinearConstraints, LSQTerm, solve_weighted
 
 BACKENDS = available_backends()
 DIRECT = [b for b in ("daqp", "proxqp") if b in BACKENDS]
+EXACT = "quadprog" if "quadprog" in BACKENDS else "daqp"  # an exact active-set reference (generic path)
 HYP = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
@@ -160,6 +161,19 @@ def test_all_backends_agree(seed: int) -> None:
         assert res.objective == pytest.approx(ref.objective, abs=1e-6)
         assert np.all(p["C"] @ res.x <= p["u"] + 1e-6)
         assert np.all(res.x <= p["ub"] + 1e-6) and np.all(res.x >= p["lb"] - 1e-6)
+
+
+@pytest.mark.parametrize("name", BACKENDS)
+def test_solve_once_equals_generic(name: str) -> None:
+    rng = np.random.default_rng(11)
+    for _ in range(4):
+        p = random_qp(rng, 7, 20, 0)
+        del p["A_eq"], p["b_eq"]
+        once = get_backend(name).solve_once(**p)
+        assert once.ok, once.info
+        np.testing.assert_allclose(once.x, get_backend("daqp").solve(**p).x, atol=1e-6)
+    with pytest.raises(InvalidInputError):
+        get_backend(name).solve_once(np.eye(2), np.zeros(2), lb=[1.0, 0.0], ub=[0.0, 0.0])
 
 
 @pytest.mark.parametrize("name", BACKENDS)
@@ -510,3 +524,85 @@ def test_hierarchy_bad_input() -> None:
         solve_hierarchy([], 3, damping=float("nan"))
     with pytest.raises(UnknownNameError):
         solve_hierarchy([], 3, hard=LinearConstraints(np.ones((1, 3)), [0.0], [1.0]), backend="nope")
+
+
+@pytest.mark.parametrize("lam", [0.0, 1e-6, 1e-5])
+def test_hierarchy_tiny_damping_with_constraints_stays_optimal(lam: float) -> None:
+    """A nearly singular level Hessian at tiny damping must not be reported as infeasible."""
+    rng = np.random.default_rng(0)
+    n, m = 7, 20
+    J = rng.standard_normal((6, n))
+    hard = LinearConstraints(rng.standard_normal((m, n)), None, rng.uniform(0.1, 1.0, m), -0.5 * np.ones(n),
+                             0.5 * np.ones(n))
+    levels = [Level([LSQTerm(J, 3.0 * rng.standard_normal(6))]), Level([LSQTerm(np.eye(n), np.zeros(n))])]
+    ref = solve_hierarchy(levels, n, 1e-4, hard, backend="clarabel")
+    for name in DIRECT:
+        res = solve_hierarchy(levels, n, lam, hard, backend=name)
+        assert res.status == "optimal", (name, res.info)
+        np.testing.assert_allclose(res.x, ref.x, atol=1e-5)
+
+
+def textbook_lexicographic(levels: list[dict], n: int, lam: float, lb: np.ndarray, ub: np.ndarray,
+                           backend: str) -> np.ndarray:
+    """Independent reference for hierarchies with inequalities: each level a QP in (x, s) with the
+    higher equality rows passed to the solver as equality constraints (needs full-row-rank levels)."""
+    eqA: list[np.ndarray] = []
+    eqb: list[np.ndarray] = []
+    prevG: list[np.ndarray] = []
+    prevlo: list[np.ndarray] = []
+    prevhi: list[np.ndarray] = []
+    x = np.zeros(n)
+    for lv in levels:
+        A, b, G, lo, hi = lv["A"], lv["b"], lv["G"], lv["lo"], lv["hi"]
+        ns = G.shape[0]
+        nv = n + ns
+        H = np.zeros((nv, nv))
+        H[:n, :n] = 2.0 * (A.T @ A + lam**2 * np.eye(n))
+        H[n:, n:] = 2.0 * np.eye(ns)
+        g = np.concatenate([-2.0 * A.T @ b, np.zeros(ns)])
+        rows = [np.hstack([Gj, np.zeros((Gj.shape[0], ns))]) for Gj in prevG]
+        rows.append(np.hstack([G, -np.eye(ns)]))
+        C = np.vstack(rows)
+        l = np.concatenate([*prevlo, lo])
+        u = np.concatenate([*prevhi, hi])
+        A_eq = np.hstack([np.vstack(eqA), np.zeros((sum(a.shape[0] for a in eqA), ns))]) if eqA else None
+        b_eq = np.concatenate(eqb) if eqA else None
+        for name in (backend, "daqp"):  # quadprog gives up on degenerate active sets (> n active rows)
+            res = get_backend(name).solve(H, g, C, u, l, np.concatenate([lb, np.full(ns, -np.inf)]),
+                                          np.concatenate([ub, np.full(ns, np.inf)]), A_eq, b_eq)
+            if res.ok:
+                break
+        assert res.ok, res.info
+        x = res.x[:n]
+        if A.shape[0]:
+            eqA.append(A)
+            eqb.append(A @ x)
+        v = G @ x
+        prevG.append(G)
+        prevlo.append(np.minimum(lo, v - 1e-9))  # 1e-9 margin: degenerate active sets upset quadprog
+        prevhi.append(np.maximum(hi, v + 1e-9))
+    return x
+
+
+@pytest.mark.parametrize("seed", range(15))
+def test_hierarchy_with_inequalities_matches_textbook_qp(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(4, 9))
+    budget = n - 1  # total equality rows stay below n: the textbook equality constraints keep full rank
+    levels = []
+    for _ in range(int(rng.integers(2, 4))):
+        m = int(rng.integers(0, min(3, budget) + 1))
+        budget -= m
+        ns = int(rng.integers(0, 4))
+        G = rng.standard_normal((ns, n))
+        mid = G @ rng.uniform(-0.3, 0.3, n) + rng.normal(0.0, 0.5, ns)  # some rows unreachable
+        levels.append({"A": rng.standard_normal((m, n)), "b": 2.0 * rng.standard_normal(m), "G": G,
+                       "lo": mid - rng.uniform(0.0, 0.2, ns), "hi": mid + rng.uniform(0.0, 0.2, ns)})
+    lb, ub = -np.ones(n), np.ones(n)
+    lam = 1e-2
+    ref = textbook_lexicographic(levels, n, lam, lb, ub, EXACT)
+    ours = solve_hierarchy(
+        [Level([LSQTerm(lv["A"], lv["b"])], LinearConstraints(lv["G"], lv["lo"], lv["hi"])) for lv in levels],
+        n, lam, LinearConstraints(np.zeros((0, n)), lb=lb, ub=ub))
+    assert ours.status == "optimal"
+    np.testing.assert_allclose(ours.x, ref, atol=1e-5)

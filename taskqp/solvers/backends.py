@@ -10,14 +10,18 @@ Every backend solves the same dense convex QP::
 Two ways to solve it:
 
 * :meth:`Backend.solve` — the generic one-shot path through ``qpsolvers.solve_problem``; it works for
-  every backend and is the reference the fast path is tested against (≈ 10–20 µs of overhead per call,
-  several hundred µs for osqp/clarabel that set up a sparse problem each time).
+  every backend and is the reference the fast paths are tested against.  It validates and converts the
+  data on every call: ≈ 55 µs for daqp on a 7-variable QP with 14 bounds and 20 rows (``daqp.solve``
+  itself ≈ 7 µs, ``qpsolvers.solve_qp`` ≈ 16 µs), ≈ 1–2 ms for osqp/clarabel (sparse setup per call).
 * :meth:`Backend.workspace` — a :class:`QPWorkspace` kept alive across control steps for a fixed problem
   size (n variables, fixed numbers of inequality and equality rows).  ``daqp`` and ``proxqp`` call the
-  solver directly (``daqp.Model`` set up once then ``update``/``solve``; ``proxsuite.proxqp.dense.QP``
-  initialised once, warm-started from the previous result, preconditioner kept).  The other backends
-  fall back to the generic path with the previous solution as initial guess.  A row that is inactive at
-  a step is *relaxed* (its bound set to ±inf), never removed, so the size stays fixed.
+  solver directly (``daqp.Model`` set up once then ``update``/``solve``, ≈ 8–9 µs on the problem above
+  with ≈ 1 active-set iteration per step instead of ≈ 8.5 cold; ``proxsuite.proxqp.dense.QP``
+  initialised once, warm-started from the previous result, preconditioner kept, ≈ 70–90 µs).  The other
+  backends fall back to the generic path with the previous solution as initial guess.  A row that is
+  inactive at a step is *relaxed* (its bound set to ±inf), never removed, so the size stays fixed.
+* :meth:`Backend.solve_once` — the fastest stateless call (daqp: one ``daqp.solve``), used by the
+  weighted and hierarchical solvers when no workspace is kept.
 
 Statuses are ``"optimal"``, ``"infeasible"`` and ``"failed"``.  A result never holds NaN: when the solver
 does not return an optimal point, ``x`` is the *fallback*: the point of the bound box ``[lb, ub]`` closest
@@ -57,11 +61,13 @@ OPTIMAL = "optimal"
 INFEASIBLE = "infeasible"
 FAILED = "failed"
 
-#: Backend used when none is named: direct daqp (active set, exact on these small dense problems,
-#: fastest measured path: ≈ 3–5 µs for a 7-variable QP with 14 bounds and 20 rows).
+#: Backend used when none is named: daqp called directly (dual active set, exact on these small dense
+#: problems; the fastest path measured: ≈ 7 µs one-shot, ≈ 8–9 µs through a warm workspace including the
+#: Python copies, for a 7-variable QP with 14 bounds and 20 rows; proxqp ≈ 70 µs, osqp/clarabel ≈ 1 ms).
 DEFAULT_BACKEND = "daqp"
 
 _INF = math.inf
+_F64 = np.dtype(np.float64)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -174,7 +180,7 @@ def _mat(value: Any, shape: tuple[int | None, int | None], what: str, finite: bo
     arr = np.asarray(value, dtype=float)
     if arr.ndim != 2 or any(e is not None and e != r for e, r in zip(shape, arr.shape, strict=True)):
         raise ShapeError(what, tuple("any" if e is None else e for e in shape), arr.shape)
-    if finite and not np.isfinite(arr).all():
+    if finite and arr.size and not math.isfinite(arr.sum()):
         raise InvalidInputError(f"{what}: contains NaN or inf")
     return arr
 
@@ -185,21 +191,23 @@ def _vec(value: Any, size: int | None, what: str, finite: bool = False) -> np.nd
         arr = np.full(size, float(arr))
     if arr.ndim != 1 or (size is not None and arr.shape[0] != size):
         raise ShapeError(what, (size if size is not None else "n",), arr.shape)
-    if finite:
-        if not np.isfinite(arr).all():
-            raise InvalidInputError(f"{what}: contains NaN or inf")
-    elif np.isnan(arr).any():
-        raise InvalidInputError(f"{what}: contains NaN")
+    if finite and arr.size and not math.isfinite(arr.sum()):
+        raise InvalidInputError(f"{what}: contains NaN or inf")
     return arr
 
 
 def _check_order(lo: np.ndarray, hi: np.ndarray, what: str) -> None:
+    """lo ≤ hi everywhere (one comparison, which also rejects NaN bounds)."""
+    if (lo <= hi).all():
+        return
+    nan = np.flatnonzero(np.isnan(lo) | np.isnan(hi))
+    if nan.size:
+        raise InvalidInputError(f"{what}: NaN bound at row(s) {nan.tolist()}")
     bad = np.flatnonzero(lo > hi)
-    if bad.size:
-        i = int(bad[0])
-        raise InvalidInputError(
-            f"{what}: lower bound above upper bound at row {i} ({lo[i]!r} > {hi[i]!r}); "
-            f"{bad.size} such row(s)")
+    i = int(bad[0])
+    raise InvalidInputError(
+        f"{what}: lower bound above upper bound at row {i} ({lo[i]!r} > {hi[i]!r}); "
+        f"{bad.size} such row(s)")
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -226,13 +234,13 @@ _SPECS: dict[str, _Spec] = {
                       (("tol_gap_abs", 1e-10), ("tol_gap_rel", 1e-10), ("tol_feas", 1e-10))),
     "quadprog": _Spec("quadprog", "quadprog", "pip install taskqp[quadprog]", ()),
 }
-# preference order of available_backends(): fastest first
+# preference order of available_backends(): the direct paths first, then by measured speed
 _ORDER = ("daqp", "proxqp", "quadprog", "clarabel", "osqp")
 _BACKENDS: dict[str, Backend] = {}
 
 
 def available_backends() -> list[str]:
-    """Names of the known backends whose solver package is installed, fastest first."""
+    """Names of the known backends whose solver package is installed, in order of preference (daqp first)."""
     return [name for name in _ORDER if importlib.util.find_spec(_SPECS[name].module) is not None]
 
 
@@ -294,6 +302,22 @@ class Backend:
             return ProxqpWorkspace(n, n_in, n_eq, box)
         return GenericWorkspace(self, n, n_in, n_eq, box)
 
+    def solve_once(self, H: np.ndarray, g: np.ndarray, C: np.ndarray | None = None,
+                   u: np.ndarray | None = None, l: np.ndarray | None = None, lb: np.ndarray | None = None,
+                   ub: np.ndarray | None = None, *, check: bool = True) -> QPResult:
+        """One QP by the fastest direct path, without keeping state (no equality rows).
+
+        daqp: one ``daqp.solve`` call on stacked bounds (≈ setup + solve in C, no workspace to allocate);
+        proxqp and the others: a workspace made for this call.  Same arguments, checks and results as
+        :meth:`QPWorkspace.solve`.
+        """
+        if self.name != "daqp":
+            n = int(np.shape(g)[0])
+            m = 0 if C is None else int(np.shape(C)[0])
+            return self.workspace(n, m, 0, lb is not None or ub is not None).solve(
+                H, g, C, u, l, lb, ub, check=check)
+        return _daqp_once(H, g, C, u, l, lb, ub, check)
+
     def solve(self, H: Any, g: Any, C: Any = None, u: Any = None, l: Any = None, lb: Any = None,
               ub: Any = None, A_eq: Any = None, b_eq: Any = None, *, x0: np.ndarray | None = None
               ) -> QPResult:
@@ -336,6 +360,49 @@ class Backend:
         return QPResult(fallback_x(n, problem.lb, problem.ub), status, iterations,
                         info={"backend": self.name, "solver_status": _generic_status_text(sol.extras),
                               "path": "generic"})
+
+
+def _daqp_once(H: Any, g: Any, C: Any, u: Any, l: Any, lb: Any, ub: Any, check: bool) -> QPResult:
+    """``daqp.solve`` on [bounds; rows] stacked (the one-shot direct path)."""
+    import daqp
+
+    H = np.asarray(H, dtype=float)
+    g = np.asarray(g, dtype=float)
+    n = g.shape[0] if g.ndim == 1 else -1
+    if g.ndim != 1 or H.shape != (n, n):
+        raise ShapeError("QP Hessian H / gradient g", "(n, n) / (n,)", (H.shape, g.shape))
+    if C is None:
+        C = np.zeros((0, n))
+        m = 0
+    else:
+        C = np.asarray(C, dtype=float)
+        m = C.shape[0] if C.ndim == 2 else -1
+        if C.ndim != 2 or C.shape[1] != n:
+            raise ShapeError("QP inequality matrix C", ("m", n), C.shape)
+    box = lb is not None or ub is not None
+    nb = n if box else 0
+    bu = np.empty(nb + m)
+    bl = np.empty(nb + m)
+    try:
+        if box:
+            bu[:nb] = _INF if ub is None else ub
+            bl[:nb] = -_INF if lb is None else lb
+        bu[nb:] = _INF if u is None else u
+        bl[nb:] = -_INF if l is None else l
+    except ValueError:
+        raise ShapeError("QP bounds (lb, ub: n; l, u: rows of C)", (n, m),
+                         tuple(np.shape(v) for v in (lb, ub, l, u))) from None
+    if check and not (bl <= bu).all():
+        bad = int(np.flatnonzero(~(bl <= bu))[0])
+        raise InvalidInputError(f"QP: NaN bound or lower bound above upper bound at constraint {bad} "
+                                f"(lower {float(bl[bad])}, upper {float(bu[bad])}; the bounds on x come "
+                                f"first, then the rows)")
+    x, fval, exitflag, info = daqp.solve(H, g, C, bu, bl, np.zeros(nb + m, dtype=np.intc))
+    if exitflag > 0 and math.isfinite(fval):
+        return QPResult(x, OPTIMAL, info["iterations"], fval, {"backend": "daqp", "solver_status": exitflag})
+    status = INFEASIBLE if exitflag == -1 else FAILED
+    xf = fallback_x(n, bl[:nb], bu[:nb]) if box else np.zeros(n)
+    return QPResult(xf, status, info["iterations"], math.nan, {"backend": "daqp", "solver_status": int(exitflag)})
 
 
 def _size(value: int, what: str, minimum: int = 0) -> int:
@@ -436,11 +503,12 @@ def _classify_failure(problem: QPProblem) -> str:
 class QPWorkspace(ABC):
     """Solver state kept across control steps for problems of one fixed size.
 
-    ``solve`` takes the same arrays as :meth:`Backend.solve` and copies them into preallocated buffers
-    (shapes are checked by the copy: a mismatch raises ShapeError).  ``C`` is required when
-    ``n_in > 0`` and ``A_eq``/``b_eq`` when ``n_eq > 0``; ``u``/``l``/``lb``/``ub`` default to ±inf.
-    To switch a row off at one step, set its bounds to ±inf.  Data are not checked for NaN here (the
-    fast path); a NaN result is reported as ``"failed"`` with the fallback x.
+    ``solve`` takes the same arrays as :meth:`Backend.solve`; shapes are checked (ShapeError).  ``C`` is
+    required when ``n_in > 0`` and ``A_eq``/``b_eq`` when ``n_eq > 0``; ``u``/``l``/``lb``/``ub`` default
+    to ±inf.  To switch a row off at one step, set its bounds to ±inf.  With ``check=True`` (default)
+    the bounds are checked for NaN and lower > upper (InvalidInputError; one vector comparison);
+    callers whose bounds are already validated (``LinearConstraints``) pass ``check=False``.  H, g and C
+    are not scanned for NaN: a NaN result is reported as ``"failed"`` with the fallback x.
     """
 
     backend: str = ""
@@ -457,8 +525,8 @@ class QPWorkspace(ABC):
     @abstractmethod
     def solve(self, H: np.ndarray, g: np.ndarray, C: np.ndarray | None = None,
               u: np.ndarray | None = None, l: np.ndarray | None = None, lb: np.ndarray | None = None,
-              ub: np.ndarray | None = None, A_eq: np.ndarray | None = None, b_eq: np.ndarray | None = None
-              ) -> QPResult:
+              ub: np.ndarray | None = None, A_eq: np.ndarray | None = None, b_eq: np.ndarray | None = None,
+              *, check: bool = True) -> QPResult:
         """Solve the QP of this size, warm-started from the previous solve when the backend can."""
 
     def reset(self) -> None:  # noqa: B027 - optional hook
@@ -543,9 +611,24 @@ class DaqpWorkspace(QPWorkspace):
 
     def solve(self, H: np.ndarray, g: np.ndarray, C: np.ndarray | None = None,
               u: np.ndarray | None = None, l: np.ndarray | None = None, lb: np.ndarray | None = None,
-              ub: np.ndarray | None = None, A_eq: np.ndarray | None = None, b_eq: np.ndarray | None = None
-              ) -> QPResult:
+              ub: np.ndarray | None = None, A_eq: np.ndarray | None = None, b_eq: np.ndarray | None = None,
+              *, check: bool = True) -> QPResult:
         """Solve with daqp; see :class:`QPWorkspace`."""
+        nd = np.ndarray
+        if (type(H) is nd and type(g) is nd and type(C) is nd and type(u) is nd and type(l) is nd
+                and type(lb) is nd and type(ub) is nd and A_eq is None and not self.n_eq and self._nb
+                and H.shape == self._Hs and g.shape == self._gs and C.shape == self._Cs
+                and u.shape == l.shape == self._bu_in.shape and lb.shape == ub.shape == self._gs
+                and H.dtype == g.dtype == C.dtype == _F64):
+            # fast path (the control loop): every array given with its exact shape
+            self._H, self._g, self._cur_A = H, g, C
+            self._bu_box[...] = ub
+            self._bl_box[...] = lb
+            self._bu_in[...] = u
+            self._bl_in[...] = l
+            if check and not (self._bl <= self._bu).all():
+                self._raise_bounds()
+            return self._run(True)
         H = np.asarray(H, dtype=float)
         g = np.asarray(g, dtype=float)
         if H.shape != self._Hs:
@@ -591,6 +674,8 @@ class DaqpWorkspace(QPWorkspace):
             _copy_into(self._Aeq, A_eq, 0.0, "QP equality matrix A_eq")
             _copy_into(self._bu_eq, b_eq, 0.0, "QP equality right-hand side b_eq")
             self._bl_eq[...] = self._bu_eq
+        if check and not (self._bl <= self._bu).all():
+            self._raise_bounds()
         return self._run(True)
 
     def _run(self, retry: bool) -> QPResult:
@@ -617,12 +702,17 @@ class DaqpWorkspace(QPWorkspace):
             return self._run(False)
         return self._fail(exitflag, info["iterations"])
 
-    def _fail(self, flag: int, iterations: int | None) -> QPResult:
-        bad = np.flatnonzero(self._bl > self._bu)
+    def _raise_bounds(self) -> None:
+        bl, bu = self._bl, self._bu
+        bad = np.flatnonzero(~(bl <= bu))
         if bad.size:
             i = int(bad[0])
-            raise InvalidInputError(f"QP: lower bound above upper bound at constraint {i} "
-                                    f"({self._bl[i]!r} > {self._bu[i]!r}; bounds first, then rows)")
+            raise InvalidInputError(f"QP: NaN bound or lower bound above upper bound at constraint {i} "
+                                    f"(lower {float(bl[i])}, upper {float(bu[i])}; the bounds on x come "
+                                    f"first, then the rows)")
+
+    def _fail(self, flag: int, iterations: int | None) -> QPResult:
+        self._raise_bounds()
         nb = self._nb
         x = fallback_x(self.n, self._bl_box, self._bu_box) if nb else np.zeros(self.n)
         status = INFEASIBLE if flag == -1 else FAILED
@@ -679,8 +769,8 @@ class ProxqpWorkspace(QPWorkspace):
 
     def solve(self, H: np.ndarray, g: np.ndarray, C: np.ndarray | None = None,
               u: np.ndarray | None = None, l: np.ndarray | None = None, lb: np.ndarray | None = None,
-              ub: np.ndarray | None = None, A_eq: np.ndarray | None = None, b_eq: np.ndarray | None = None
-              ) -> QPResult:
+              ub: np.ndarray | None = None, A_eq: np.ndarray | None = None, b_eq: np.ndarray | None = None,
+              *, check: bool = True) -> QPResult:
         """Solve with proxqp; see :class:`QPWorkspace`."""
         self._fill_cost(H, g)
         if self._C is not None:
@@ -693,7 +783,8 @@ class ProxqpWorkspace(QPWorkspace):
             _copy_into(uu, u, _INF, "QP inequality upper bound u")
             ul = self._u[m:]  # type: ignore[index]
             _copy_into(ul, l, -_INF, "QP inequality lower bound l")
-            _check_order(ul, uu, "QP inequality rows")
+            if check:
+                _check_order(ul, uu, "QP inequality rows")
             np.negative(ul, out=ul)
         elif C is not None and np.size(C):
             raise ShapeError("QP inequality matrix C", (0, self.n), np.shape(C))
@@ -705,7 +796,8 @@ class ProxqpWorkspace(QPWorkspace):
         if self._lb is not None:
             _copy_into(self._lb, lb, -_INF, "QP lower bound lb")
             _copy_into(self._ub, ub, _INF, "QP upper bound ub")  # type: ignore[arg-type]
-            _check_order(self._lb, self._ub, "QP variable bounds")  # type: ignore[arg-type]
+            if check:
+                _check_order(self._lb, self._ub, "QP variable bounds")  # type: ignore[arg-type]
         elif lb is not None or ub is not None:
             raise InvalidInputError("this workspace was made with box=False: lb/ub not accepted")
         return self._run(retry=True)
@@ -783,8 +875,8 @@ class GenericWorkspace(QPWorkspace):
 
     def solve(self, H: np.ndarray, g: np.ndarray, C: np.ndarray | None = None,
               u: np.ndarray | None = None, l: np.ndarray | None = None, lb: np.ndarray | None = None,
-              ub: np.ndarray | None = None, A_eq: np.ndarray | None = None, b_eq: np.ndarray | None = None
-              ) -> QPResult:
+              ub: np.ndarray | None = None, A_eq: np.ndarray | None = None, b_eq: np.ndarray | None = None,
+              *, check: bool = True) -> QPResult:
         """Solve through qpsolvers; see :class:`QPWorkspace`."""
         self._fill_cost(H, g)
         if self.n_in and C is None:

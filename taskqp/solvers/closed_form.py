@@ -4,8 +4,9 @@ Pure functions of numpy arrays: no robot and no task objects. Conventions:
 
 - Every inverse comes from one thin SVD ``A = U diag(s) V^T`` as ``V diag(f(s)) U^T`` with
   ``f = 1/s`` (Moore-Penrose, singular values below a rank tolerance dropped) or
-  ``f = s/(s² + λ²)`` (damped least squares; only round-off-level singular values dropped, since
-  a tiny λ would otherwise amplify them to ~1/λ).
+  ``f = s/(s² + λ²)`` (damped least squares). The standalone DLS inverses drop only round-off-level
+  singular values (a tiny λ would amplify them to ~1/λ); the priority solvers use one rank
+  tolerance per level, ``rcond * ‖J_k‖_F``, for the inverse and the projector alike.
 - Null-space projectors are always the exact orthogonal projectors (built from the right singular
   vectors of the rank-truncated SVD), also when the task inverses are damped: damping regularises
   the task inverse, it does not change which motions disturb a higher-priority task.
@@ -64,9 +65,9 @@ def _rank(s: Array, rcond: float, scale: float | None = None) -> int:
     return int(np.count_nonzero(s > rcond * (s[0] if scale is None else scale)))
 
 
-def _noise_rcond(shape: tuple[int, ...]) -> float:
-    """Relative tolerance at round-off level (the one numpy's matrix_rank uses)."""
-    return max(shape, default=1) * _EPS
+def _rcond(damping: float, shape: tuple[int, ...]) -> float:
+    """RCOND for a pseudo-inverse; for a DLS inverse round-off level (numpy's matrix_rank tolerance)."""
+    return RCOND if damping == 0.0 else max(shape, default=1) * _EPS
 
 
 def _inverse(U: Array, s: Array, Vt: Array, damping: float, r: int) -> Array:
@@ -75,15 +76,20 @@ def _inverse(U: Array, s: Array, Vt: Array, damping: float, r: int) -> Array:
     return (Vt[:r].T * (sr / (sr * sr + damping * damping))) @ U[:, :r].T
 
 
+def _ranked_svd(A: Array, rcond: float = RCOND, scale: float | None = None
+                ) -> tuple[Array, Array, Array, int]:
+    """Thin SVD and the rank: singular values <= ``rcond * scale`` (default ``‖A‖_F``) count as zero."""
+    U, s, Vt = _svd(A)
+    return U, s, Vt, _rank(s, rcond, float(np.sqrt(s @ s)) if scale is None else scale)
+
+
 def _ginv(A: Array, damping: float = 0.0, rcond: float = RCOND, scale: float | None = None
           ) -> tuple[Array, Array]:
     """``A#`` (DLS for λ > 0, else pseudo-inverse) and the row-space basis ``V_r^T`` from one SVD.
 
-    Singular values <= ``rcond * scale`` count as zero (scale: ``‖A‖_F`` by default); ``V_r V_r^T`` is
-    the exact projector ``A+ A``.
+    Rank as in :func:`_ranked_svd`; ``V_r V_r^T`` is the exact projector ``A+ A``.
     """
-    U, s, Vt = _svd(A)
-    r = _rank(s, rcond, float(np.sqrt(s @ s)) if scale is None else scale)  # ‖A‖_F from s
+    U, s, Vt, r = _ranked_svd(A, rcond, scale)
     return _inverse(U, s, Vt, damping, r), Vt[:r]
 
 
@@ -103,17 +109,17 @@ def _nullspace(Js: Sequence[Array], xs: Sequence[Array], damping: float, compens
     last = len(Js) - 1
     for k, (J, x) in enumerate(zip(Js, xs, strict=True)):
         scale = float(np.linalg.norm(J))  # rank decisions relative to J_k, not to the projected J_k N
-        U, s, Vt = _svd(J if N is None else J @ N)
-        r = _rank(s, rcond, scale)
-        # rows of (J_k N)+ re-projected into range(N): round-off cannot leak into the levels above
-        V = Vt[:r] if N is None else Vt[:r] @ N
-        if compensating:
+        if compensating or N is None:
+            U, s, Vt = _svd(J if N is None else J @ N)
+            r = _rank(s, rcond, scale)
+            # rows of (J_k N)+ re-projected into range(N): round-off cannot leak into higher levels
+            V = Vt[:r] if N is None else Vt[:r] @ N
             q += _inverse(U, s, V, damping, r) @ (x - J @ q)
-        elif N is None:
-            q += _inverse(U, s, V, damping, r) @ x
-        else:
+        else:  # the printed (25): N_{k-1} J_k# ẋ_k, no compensation of the levels above
             q += N @ (_ginv(J, damping, rcond, scale)[0] @ x)
-        if k < last and r:
+            if k < last:
+                V = _ginv(J @ N, 0.0, rcond, scale)[1] @ N
+        if k < last and V.shape[0]:
             N = _complement(V) if N is None else N - V.T @ V  # N_k = N_{k-1} - (J_k N)+ (J_k N)
     return q
 
@@ -131,8 +137,7 @@ def _pwdls(J_E: Array, p: Array, damping: float, form: str) -> Array:
         return _finite(X.T, "pwdls form='m' inverse")
     w = 1.0 / np.sqrt(p)  # W^(1/2), W = P^-1
     U, s, Vt = _svd(J_E * w[:, None])
-    rcond = RCOND if damping == 0.0 else _noise_rcond(J_E.shape)
-    return _inverse(U, s, Vt, damping, _rank(s, rcond)) * w
+    return _inverse(U, s, Vt, damping, _rank(s, _rcond(damping, J_E.shape))) * w
 
 
 # --------------------------------------------------------------------------- validation
@@ -204,8 +209,7 @@ def dls_pinv(J: ArrayLike, damping: float) -> Array:
     J = _matrix(J, None, "J")
     damping = _damping(damping)
     U, s, Vt = _svd(J)
-    rcond = RCOND if damping == 0.0 else _noise_rcond(J.shape)
-    return _inverse(U, s, Vt, damping, _rank(s, rcond))
+    return _inverse(U, s, Vt, damping, _rank(s, _rcond(damping, J.shape)))
 
 
 def adaptive_dls_pinv(J: ArrayLike, damping_max: float, sigma_threshold: float) -> Array:
@@ -220,8 +224,7 @@ def adaptive_dls_pinv(J: ArrayLike, damping_max: float, sigma_threshold: float) 
     U, s, Vt = _svd(J)
     s_min = float(s[-1]) if s.size else 0.0
     damping = lam_max * float(np.sqrt(1.0 - (s_min / eps) ** 2)) if s_min < eps else 0.0
-    rcond = RCOND if damping == 0.0 else _noise_rcond(J.shape)
-    return _inverse(U, s, Vt, damping, _rank(s, rcond))
+    return _inverse(U, s, Vt, damping, _rank(s, _rcond(damping, J.shape)))
 
 
 def smallest_singular_value(J: ArrayLike) -> float:

@@ -21,7 +21,8 @@ can make the hierarchy infeasible.
 When there are no hard constraints and no inequalities at this or any higher level, the level is
 solved in closed form, ``z = V diag(σ/(σ² + λ²)) Uᵀ √W (b − A x)`` — the minimiser the QP finds (the
 tests check it).  With λ = 0 that is the truncated pseudo-inverse, so ``damping=0`` gives exactly the
-minimum-norm lexicographic solution; the QP levels then use λ² = ``MIN_QP_REGULARIZATION``.  The last
+minimum-norm lexicographic solution; the QP levels use at least λ² = ``MIN_QP_REGULARIZATION``·
+max(1, ‖√W A‖²_F) (and retry once with 1e-7 if a feasible level's QP fails numerically).  The last
 level skips its SVD (Cholesky of ``BᵀB + λ²I`` instead) when λ² ≥ 1e-8 ‖√W A‖²_F, where truncating
 numerically-zero singular values cannot change the result by more than ~1e-7 relative.
 
@@ -68,8 +69,10 @@ __all__ = ["HARD_LEVEL", "MIN_QP_REGULARIZATION", "HQPResult", "Level", "solve_h
 
 #: ``HQPResult.failed_level`` when the hard constraints themselves are infeasible.
 HARD_LEVEL = -1
-#: λ² used in the QP levels when damping² is smaller (keeps each QP strictly convex).
-MIN_QP_REGULARIZATION = 1e-12
+#: Floor of λ² in the QP levels, relative to max(1, ‖√W A‖²_F): keeps each QP well enough conditioned
+#: for the active-set solvers (daqp reports false infeasibility below ~1e-11).
+MIN_QP_REGULARIZATION = 1e-10
+_RETRY_REGULARIZATION = 1e-7  # floor used when a feasible level's QP failed once
 _WIDEN = 1e-12  # a bound not containing the current point (by solver tolerance) is widened to it
 _SKIP_SVD = 1e-8  # last level: no SVD when λ² ≥ _SKIP_SVD ‖√W A‖²_F
 
@@ -256,7 +259,6 @@ def solve_hierarchy(levels: Sequence[Level], n: int, damping: float = DEFAULT_DA
     """
     lam = _check_damping(damping)
     lam2 = lam * lam
-    qlam2 = max(lam2, MIN_QP_REGULARIZATION)
     K = len(levels)
     if hard is not None:
         if hard.G.shape[1] != n:
@@ -275,6 +277,7 @@ def solve_hierarchy(levels: Sequence[Level], n: int, damping: float = DEFAULT_DA
         c is not None for c in ineqs) else None)
 
     x = np.zeros(n)
+    x_zero = True  # x is still exactly zero (skips the shifts of the first level)
     Z: np.ndarray | None = None  # None = identity (nothing locked yet)
     r = n
     closed = not has_hard
@@ -307,12 +310,15 @@ def solve_hierarchy(levels: Sequence[Level], n: int, damping: float = DEFAULT_DA
             continue
         mk = WA.shape[0]
         B = WA if Z is None else WA @ Z
-        rhs = Wb - WA @ x
+        rhs = Wb if x_zero else Wb - WA @ x
         # ---- the level's numerical rank in the free directions (shared by both paths) --------------
         rank = 0
         truncated = True
+        fro2 = 0.0
         if mk:
             fro2 = float(np.vdot(WA, WA))
+            if not math.isfinite(fro2 + float(np.vdot(Wb, Wb))):
+                _raise_if_nan(levels[k].terms, f"solve_hierarchy level {k}")
             if last and lam2 >= _SKIP_SVD * fro2:
                 truncated = False
                 rank = -1
@@ -330,9 +336,11 @@ def solve_hierarchy(levels: Sequence[Level], n: int, damping: float = DEFAULT_DA
                 N.flat[:: r + 1] += lam2
                 z = _spd_solve(N, B.T @ rhs)
                 x = x + (z if Z is None else Z @ z)
+                x_zero = False
             elif rank:
                 z = Vr.T @ (cr / (sr * sr + lam2))
                 x = x + (z if Z is None else Z @ z)
+                x_zero = False
                 if not last:
                     Vn = Vt[rank:].T
                     Z = Vn if Z is None else Z @ Vn
@@ -348,6 +356,7 @@ def solve_hierarchy(levels: Sequence[Level], n: int, damping: float = DEFAULT_DA
         closed = False
         ns = ineq.G.shape[0] if ineq is not None else 0
         nv = r + ns
+        qlam2 = max(lam2, MIN_QP_REGULARIZATION * max(1.0, fro2))
         if not truncated:
             Hz = B.T @ B
             Hz.flat[:: r + 1] += qlam2
@@ -361,7 +370,8 @@ def solve_hierarchy(levels: Sequence[Level], n: int, damping: float = DEFAULT_DA
             Hz = np.zeros((r, r))
             Hz.flat[:: r + 1] = 2.0 * qlam2
             gz = np.zeros(r)
-        gz += (2.0 * qlam2) * (x if Z is None else Z.T @ x)
+        if not x_zero:
+            gz += (2.0 * qlam2) * (x if Z is None else Z.T @ x)
         if box_pending and Z is not None:  # bounds become rows once x is parametrised
             SG = np.concatenate([SG, np.eye(n)])
             Slo = np.concatenate([Slo, hard.lb])  # type: ignore[union-attr]
@@ -370,16 +380,22 @@ def solve_hierarchy(levels: Sequence[Level], n: int, damping: float = DEFAULT_DA
         nS = SG.shape[0]
         if nS:
             R = SG if Z is None else SG @ Z
-            v = SG @ x
-            lo = Slo - v
-            hi = Shi - v
+            if x_zero:  # (first level) no shift; copy only when widening writes into the bounds
+                lo, hi = (Slo.copy(), Shi.copy()) if hard_ok else (Slo, Shi)
+            else:
+                v = SG @ x
+                lo = Slo - v
+                hi = Shi - v
             if hard_ok:
                 np.minimum(lo, -_WIDEN, out=lo)
                 np.maximum(hi, _WIDEN, out=hi)
         lbz = ubz = None
         if box_pending:  # Z is None: the hard bounds stay simple bounds on z
-            lbz = hard.lb - x  # type: ignore[union-attr,operator]
-            ubz = hard.ub - x  # type: ignore[union-attr,operator]
+            if x_zero:
+                lbz, ubz = (hard.lb.copy(), hard.ub.copy()) if hard_ok else (hard.lb, hard.ub)  # type: ignore
+            else:
+                lbz = hard.lb - x  # type: ignore[union-attr,operator]
+                ubz = hard.ub - x  # type: ignore[union-attr,operator]
             if hard_ok:
                 np.minimum(lbz, -_WIDEN, out=lbz)
                 np.maximum(ubz, _WIDEN, out=ubz)
@@ -411,29 +427,45 @@ def solve_hierarchy(levels: Sequence[Level], n: int, damping: float = DEFAULT_DA
             else:
                 C, lo, hi = np.zeros((0, r)), np.zeros(0), np.zeros(0)
         n_rows = C.shape[0]
-        ws = (cache.get(k, nv, n_rows, 0, lbz is not None) if cache is not None
-              else be.workspace(nv, n_rows, 0, lbz is not None))  # type: ignore[union-attr]
-        res = ws.solve(H, g, C, hi, lo, lbz, ubz)
+        if cache is not None:
+            ws = cache.get(k, nv, n_rows, 0, lbz is not None)
+            res = ws.solve(H, g, C, hi, lo, lbz, ubz, check=False)  # bounds derived from validated data
+        else:
+            ws = None
+            res = be.solve_once(H, g, C, hi, lo, lbz, ubz, check=False)  # type: ignore[union-attr]
         if not res.ok:
             _raise_if_nan([t for lv in levels for t in lv.terms], "solve_hierarchy")
+            rows: list[str] = []
+            if not hard_ok:
+                rows, _ = diagnose_infeasibility(hard, backend=be)  # type: ignore[arg-type]
+            if not rows:
+                # the level is feasible (z = 0 is, or the hard constraints are): a numerical failure,
+                # typically a nearly singular H at tiny damping; retry once with a stronger regulariser
+                q2 = max(qlam2 * 1e3, _RETRY_REGULARIZATION * max(1.0, fro2))
+                H.flat[: r * (nv + 1): nv + 1] += 2.0 * (q2 - qlam2)
+                g[:r] += (2.0 * (q2 - qlam2)) * (x if Z is None else Z.T @ x)
+                if ws is not None:
+                    ws.reset()
+                    res = ws.solve(H, g, C, hi, lo, lbz, ubz, check=False)
+                else:
+                    res = be.solve_once(H, g, C, hi, lo, lbz, ubz, check=False)  # type: ignore[union-attr]
+                info.setdefault("regularized", []).append(k)
+        if not res.ok:
             problem = QPProblem(H, g, C if n_rows else None, hi if n_rows else None, lo if n_rows else None,
                                 lbz, ubz)
             info["Z"] = np.eye(n) if Z is None else Z
             info["x_base"] = x
             info["solver_status"] = res.info.get("solver_status")
-            if not hard_ok:
-                rows, _ = diagnose_infeasibility(hard, backend=be)  # type: ignore[arg-type]
-                if rows or res.status == INFEASIBLE:
-                    status, failed_level, failed_rows = INFEASIBLE, HARD_LEVEL, rows
-                    x = np.zeros(n)
-                else:
-                    status, failed_level = FAILED, k
+            if rows:
+                status, failed_level, failed_rows = INFEASIBLE, HARD_LEVEL, rows
+                x = np.zeros(n)
             else:
                 status, failed_level = FAILED, k
             break
         hard_ok = True
         zs = res.x
         x = x + (zs[:r] if Z is None else Z @ zs[:r])
+        x_zero = False
         if ineq is not None:  # relax this level's rows by their optimal slack, for the levels below
             v = ineq.G @ x
             SG = np.concatenate([SG, ineq.G])

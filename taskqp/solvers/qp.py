@@ -291,8 +291,8 @@ def _raise_order(lo: np.ndarray, hi: np.ndarray, names: list[str], what: str) ->
 def assemble_normal_equations(rows: Sequence[LSQTerm], n: int, damping: float
                               ) -> tuple[np.ndarray, np.ndarray]:
     """``N = Σ AᵀWA + λ² I`` and ``r = Σ AᵀWb`` (the halves of H and −g), freshly allocated."""
-    N = np.zeros((n, n))
-    r = np.zeros(n)
+    N: np.ndarray | None = None
+    r: np.ndarray | None = None
     for t in rows:
         A = t.A
         if A.shape[1] != n:
@@ -304,11 +304,17 @@ def assemble_normal_equations(rows: Sequence[LSQTerm], n: int, damping: float
             AtW = A.T if w == 1.0 else A.T * w
         else:
             AtW = A.T * w  # per-row weights broadcast over the columns of Aᵀ
-        N += AtW @ A
-        r += AtW @ t.b
+        if N is None:
+            N = AtW @ A
+            r = AtW @ t.b
+        else:
+            N += AtW @ A
+            r += AtW @ t.b
+    if N is None:
+        N, r = np.zeros((n, n)), np.zeros(n)
     if damping:
         N.flat[:: n + 1] += damping * damping
-    return N, r
+    return N, r  # type: ignore[return-value]
 
 
 def _spd_solve(N: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -382,24 +388,29 @@ def solve_weighted(rows: Sequence[LSQTerm], n: int, damping: float = DEFAULT_DAM
         return QPResult(x, OPTIMAL, None, -float(r @ x), {"path": "closed_form"})
     if constraints.G.shape[1] != n:
         raise ShapeError("constraints matrix G", (constraints.m, n), constraints.G.shape)
-    N *= 2.0  # H
-    r *= -2.0  # g
+    # the QP is solved as ½xᵀNx − rᵀx (half of H = 2N, g = −2r: same minimiser, one operation less)
+    r = -r
     m, box = constraints.G.shape[0], constraints.lb is not None
     if workspace is None:
-        workspace = get_backend(backend).workspace(n, m, 0, box)
-    elif workspace.n != n or workspace.n_in != m or workspace.n_eq != 0 or workspace.box != box:
-        raise ShapeError("workspace size (n, n_in, n_eq, box)", (n, m, 0, box),
-                         (workspace.n, workspace.n_in, workspace.n_eq, workspace.box))
-    res = workspace.solve(N, r, constraints.G, constraints.upper, constraints.lower, constraints.lb,
-                          constraints.ub)
+        be = get_backend(backend)
+        res = be.solve_once(N, r, constraints.G, constraints.upper, constraints.lower, constraints.lb,
+                            constraints.ub, check=False)  # bounds validated by LinearConstraints
+    else:
+        if workspace.n != n or workspace.n_in != m or workspace.n_eq != 0 or workspace.box != box:
+            raise ShapeError("workspace size (n, n_in, n_eq, box)", (n, m, 0, box),
+                             (workspace.n, workspace.n_in, workspace.n_eq, workspace.box))
+        res = workspace.solve(N, r, constraints.G, constraints.upper, constraints.lower, constraints.lb,
+                              constraints.ub, check=False)
+        be = workspace.backend or backend  # type: ignore[assignment]
+    res.objective *= 2.0
     res.info["path"] = "qp"
     if res.status != OPTIMAL:
         _raise_if_nan(rows, "solve_weighted")
         if res.status == INFEASIBLE:
-            names, x_lv = diagnose_infeasibility(constraints, backend=workspace.backend or backend)
+            names, x_lv = diagnose_infeasibility(constraints, backend=be)
             res.info["rows"] = names
             res.info["least_violating"] = x_lv
-        res.info["problem"] = QPProblem(N, r, constraints.G, constraints.upper, constraints.lower,
+        res.info["problem"] = QPProblem(2.0 * N, 2.0 * r, constraints.G, constraints.upper, constraints.lower,
                                         constraints.lb, constraints.ub)
     return res
 
@@ -431,7 +442,7 @@ def diagnose_infeasibility(constraints: LinearConstraints, backend: str | Backen
         hi.append(constraints.ub)
     lo_all = np.concatenate(lo)  # type: ignore[arg-type]
     hi_all = np.concatenate(hi)  # type: ignore[arg-type]
-    res = get_backend(backend).workspace(nv, m + nt, 0, False).solve(H, np.zeros(nv), C, hi_all, lo_all)
+    res = get_backend(backend).solve_once(H, np.zeros(nv), C, hi_all, lo_all, check=False)
     if not res.ok:  # pragma: no cover - the elastic problem is always feasible
         return constraints.row_names() + (constraints.variable_names() if box else []), np.zeros(n)
     x = res.x[:n]
