@@ -70,12 +70,15 @@ class Scenario:
     gain: float = 50.0        # 1/s, tool-position gain K
     max_feedback: float = 0.5  # m/s, cap on ‖K e‖ of the tool task (a far target commands at most this)
     avoid_weight: float = 100.0  # weight of the avoidance rows in "pwdls" (p = 1/weight)
+    paper_damping: float = 0.0    # λ of the paper's controllers (0: the exact pseudo-inverses, as printed)
     smooth_d_h: float = 0.2       # m, distance where α_h reaches 1 in "smooth" (the paper's d_0 of section 5.1)
     pwdls_damping: float = 0.05   # λ of "pwdls" (38)
     qp_avoid_weight: float = 1e-2  # weight of the avoidance rows next to the tool task in "wqp"
     posture_weight: float = 1e-3  # weight of the posture regulariser in "wqp"
     xi: float = 0.5           # m/s, velocity-damper gain of the QP collision constraint
     methods: tuple[str, ...] = ALL_METHODS
+    plane: str = "xy"         # plane of the arm-motion figure
+    showcase: str = "hqp"     # method recorded as the meshcat animation
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -112,20 +115,24 @@ class Scenario:
         return q
 
     def stack(self, method: str, robot: Robot) -> tuple[PositionTask, list[Any], list[Any], dict[str, Any]]:
-        """(tool task, stack, constraints, solve options) of ``method`` in this scenario."""
+        """(tool task, stack, constraints, solve options) of ``method`` in this scenario.
+
+        The options may hold ``method``: the solver method when the table's name differs from it.
+        """
         ee = PositionTask("ee", gain=self.gain, axes=self.axes, max_feedback=self.max_feedback)
         avoid = AvoidanceTask(d_m=self.d_m, d_i=self.d_i, v_o=self.v_o, d_b=self.d_b)
         posture = PostureTask(robot.q_home, gain=1.0, weight=self.posture_weight)
         limits = [JointLimits(), VelocityLimits(), CollisionConstraint(d_s=self.d_s, d_i=self.d_i, xi=self.xi)]
         if method == "dls":
             return ee, [ee], [], {}
+        paper = {"damping": self.paper_damping} if self.paper_damping else {}
         if method in ("ex", "ap"):
-            return ee, [ee, avoid], [], {}
+            return ee, [ee, avoid], [], paper
         if method == "primary":
-            return ee, [avoid, ee], [], {}
+            return ee, [avoid, ee], [], paper
         if method == "smooth":
             avoid.d_h = self.smooth_d_h
-            return ee, [avoid, ee], [], {}
+            return ee, [avoid, ee], [], paper
         if method == "pwdls":
             avoid.weight = self.avoid_weight
             return ee, [[avoid, ee]], [], {"damping": self.pwdls_damping}
@@ -134,6 +141,9 @@ class Scenario:
             return ee, [[ee, avoid, posture]], limits, {}
         if method == "hqp":
             return ee, [ee, avoid, posture], limits, {}
+        if method == "exact-2d":  # section 4.2: the full critical-point task (9-11), exact null-space solution
+            full = AvoidanceTask(d_m=self.d_m, d_i=self.d_i, v_o=self.v_o, mode="3d", name="avoidance-2d")
+            return ee, [ee, full], [], {"method": "nullspace"}
         raise UnknownNameError("method", method, list(self.methods))
 
     def run(self, method: str, progress: bool | None = None, on_step: Callable | None = None,
@@ -143,20 +153,23 @@ class Scenario:
             raise UnknownNameError("method", method, list(self.methods))
         robot, scene = self.setup()
         ee, stack, constraints, options = self.stack(method, robot)
-        return simulate(robot, scene, self.start_configuration(robot), stack, ee, self.trajectory(),
-                        duration if duration is not None else self.duration, self.dt, method,
-                        constraints, scenario=self.name, progress=progress, on_step=on_step, **options)
+        solver = options.pop("method", method)
+        log = simulate(robot, scene, self.start_configuration(robot), stack, ee, self.trajectory(),
+                       duration if duration is not None else self.duration, self.dt, solver,
+                       constraints, scenario=self.name, progress=progress, on_step=on_step, **options)
+        log.method = method
+        return log
 
 
-SCENARIOS: dict[str, Scenario] = {}
+SCENARIOS: dict[str, Any] = {}
 
 
-def register(scenario: Scenario) -> Scenario:
+def register(scenario: Any) -> Any:
     SCENARIOS[scenario.name] = scenario
     return scenario
 
 
-def get_scenario(name: str) -> Scenario:
+def get_scenario(name: str) -> Any:
     """The scenario called ``name``; an unknown name lists the valid ones."""
     if name not in SCENARIOS:
         raise UnknownNameError("scenario", name, list(SCENARIOS))
@@ -185,3 +198,118 @@ register(Scenario(
     smooth_d_h=0.1,
     extra_time=3.0,
 ))
+
+
+register(Scenario(
+    name="planar3-reduced",
+    description="Section 4.2: planar 3-DOF arm, 2-D tool task; the 2-D avoidance task is not reachable, the 1-D is.",
+    robot="planar3",
+    q_seed=(0.9, -0.9, -0.9),
+    p1=(0.9, -0.3, 0.0),
+    p2=(0.9, 0.5, 0.0),
+    obstacles=[ObstacleSpec("obstacle", 0.1, (0.75, 0.75, 0.0))],
+    d_m=0.15,
+    d_i=0.3,
+    methods=("dls", "ex", "exact-2d"),
+    showcase="ex",
+))
+
+register(Scenario(
+    name="lwr-moving",
+    description="7-DOF LWR: the tool holds a line while a 0.1 m sphere sweeps through the elbow at 0.3 m/s.",
+    robot="lwr",
+    q_seed=(0.0, -0.5, 0.0, 1.6, 0.0, -1.0, 0.0),
+    p1=(0.53, -0.1, 0.39),
+    p2=(0.53, 0.1, 0.39),
+    obstacles=[ObstacleSpec("ball", 0.1, (0.2, 0.9, 0.66), velocity=(0.0, -0.3, 0.0))],
+    axes="xyz",
+    v_max=0.05,
+    extra_time=1.0,
+    dt=0.002,
+    gain=20.0,
+    paper_damping=0.02,
+    plane="yz",
+    methods=("dls", "ex", "ap", "primary", "smooth", "pwdls", "wqp", "hqp"),
+))
+
+
+@dataclass
+class PrioritiesScenario:
+    """Fig. 14: planar 4-DOF arm, three 2-D control-point tasks (ends of links 2, 3, 4), PWDLS with the four
+    priority sets p = [1,1,1], [1,a,a²], [a,1,a²], [a,a²,1] (a = 5, λ = 1e-8): each point follows its own line
+    (``shifts``, in conflicting directions), the six rows exceed the four joints, and the residuals rank by
+    priority."""
+
+    name: str = "planar4-priorities"
+    description: str = "Fig. 14: three 2-D control-point tasks on a 4-DOF arm under four PWDLS priority sets."
+    robot: str = "planar4"
+    q_seed: tuple[float, ...] = (0.3, -0.4, -0.5, -0.5)
+    frames: tuple[str, ...] = ("joint3", "joint4", "ee")
+    shifts: tuple[tuple[float, float, float], ...] = ((0.2, 0.0, 0.0), (0.0, 0.3, 0.0), (-0.2, 0.2, 0.0))  # m, lines
+    a: float = 5.0
+    damping: float = 1e-8
+    gain: float = 10.0
+    duration: float = 2.0
+    dt: float = 0.002
+    v_max: float = 0.4
+    a_max: float = 4.0
+    methods: tuple[str, ...] = ("p111", "p1aa2", "pa1a2", "paa21")
+    plane: str = "xy"
+    showcase: str = "p1aa2"
+    d_m: float | None = None
+    d_s: float | None = None
+    notes: list[str] = field(default_factory=list)
+
+    def priorities(self, method: str) -> list[float]:
+        a = self.a
+        sets = {"p111": [1.0, 1.0, 1.0], "p1aa2": [1.0, a, a * a], "pa1a2": [a, 1.0, a * a],
+                "paa21": [a, a * a, 1.0]}
+        if method not in sets:
+            raise UnknownNameError("method", method, list(sets))
+        return sets[method]
+
+    def params(self) -> dict[str, Any]:
+        out = asdict(self)
+        out.pop("description")
+        out.pop("notes")
+        return out
+
+    def setup(self) -> tuple[Robot, Scene]:
+        return load_robot(self.robot), Scene()
+
+    def start_configuration(self, robot: Robot) -> np.ndarray:
+        return np.array(self.q_seed, dtype=float)
+
+    def run(self, method: str, progress: bool | None = None, on_step: Callable | None = None,
+            duration: float | None = None) -> SimLog:
+        robot, scene = self.setup()
+        q0 = self.start_configuration(robot)
+        state = State(robot, q0)
+        tasks, lines = [], []
+        for frame, p, shift in zip(self.frames, self.priorities(method), self.shifts, strict=True):
+            task = PositionTask(frame, gain=self.gain, axes="xy", weight=1.0 / p, name=f"point:{frame}")
+            start = state.frame_position(frame)
+            tasks.append(task)
+            lines.append(LineTrajectory(start, start + np.array(shift), self.v_max, self.a_max, t0=0.1))
+        followers = _Followers(tasks[:-1], lines[:-1])
+        log = simulate(robot, scene, q0, [tasks], tasks[-1], lines[-1],
+                       duration if duration is not None else self.duration, self.dt, "pwdls",
+                       damping=self.damping, scenario=self.name, progress=progress,
+                       on_step=on_step, before_step=followers.advance)
+        log.method = method
+        return log
+
+
+class _Followers:
+    """Moves the targets of the extra control-point tasks along their lines (the tool is moved by simulate)."""
+
+    def __init__(self, tasks: list[PositionTask], lines: list[LineTrajectory]) -> None:
+        self.tasks, self.lines = tasks, lines
+
+    def advance(self, t: float, dt: float) -> None:
+        for task, line in zip(self.tasks, self.lines, strict=True):
+            position = line.sample(t)[0]
+            task.set_target(position, velocity=(line.sample(t + dt)[0] - position) / dt)
+
+
+register(PrioritiesScenario())  # type: ignore[arg-type]

@@ -53,6 +53,8 @@ class SimLog:
     step_time: np.ndarray              # (T,) s, state update + targets + solve
     halted: np.ndarray                 # (T,) bool, main task halted (distance below d_b)
     goal: np.ndarray                   # (3,) m, final target position
+    residuals: dict[str, np.ndarray] = field(default_factory=dict)  # task name -> (T,) ‖J q̇ − ẋ‖ per step
+    errors: dict[str, np.ndarray] = field(default_factory=dict)     # task name -> (T,) ‖e‖ per step
     reached_goal: bool = False
     stuck: bool = False
     info: dict[str, Any] = field(default_factory=dict)
@@ -87,12 +89,13 @@ def simulate(robot: Robot, scene: Scene, q0: np.ndarray, stack: Sequence[Any], e
              constraints: Sequence[Constraint] = (), damping: float | None = None, backend: str | None = None,
              scenario: str = "", goal_tolerance: float = 0.01, stuck_window: float = 0.5,
              on_step: Callable[[State, Any], None] | None = None, progress: bool | None = None,
-             **solve_options: Any) -> SimLog:
+             before_step: Callable[[float, float], None] | None = None, **solve_options: Any) -> SimLog:
     """Run ``method`` on ``stack`` for ``duration`` s with step ``dt`` s; ``ee_task`` follows ``trajectory``.
 
     Stuck: at the end the tool is farther than ``goal_tolerance`` (m) from the goal and moved less than a
-    millimetre towards it over the last ``stuck_window`` s. ``on_step(state, solution)`` is called each step
-    (e.g. a live viewer). A progress bar shows on a terminal unless ``progress=False``.
+    millimetre towards it over the last ``stuck_window`` s. ``before_step(t, dt)`` runs before each solve (e.g. to
+    move other targets), ``on_step(state, solution)`` after it (e.g. a live viewer). A progress bar shows on a
+    terminal unless ``progress=False``.
     """
     dt = positive(dt, "dt")
     duration = positive(duration, "duration")
@@ -110,6 +113,9 @@ def simulate(robot: Robot, scene: Scene, q0: np.ndarray, stack: Sequence[Any], e
     log = {k: [] for k in ("t", "q", "qdot", "ee", "target", "err", "dmin", "link", "obs", "status", "active",
                            "solve", "step", "halted")}
     obstacle_log: dict[str, list[np.ndarray]] = {n: [] for n in names}
+    tasks = [t for item in stack for t in (item if isinstance(item, list | tuple) else [item])]
+    residual_log: dict[str, list[float]] = {t.name: [] for t in tasks}
+    error_log: dict[str, list[float]] = {t.name: [] for t in tasks}
     traj_time, halted, qdot_prev = 0.0, False, None
     show = sys.stderr.isatty() if progress is None else progress
     bar = _progress(steps, f"{scenario} {method}".strip()) if show else None
@@ -122,6 +128,8 @@ def simulate(robot: Robot, scene: Scene, q0: np.ndarray, stack: Sequence[Any], e
         # the discrete feed-forward: exactly the target's motion over this step (zero while halted)
         velocity = np.zeros(3) if halted else (_sample(trajectory, traj_time + dt)[0] - position) / dt
         ee_task.set_target(position, velocity=velocity)
+        if before_step is not None:
+            before_step(traj_time, dt)
         solution = solve(state, stack, method=method, constraints=constraints, damping=damping, backend=backend,
                          dt=dt, qdot_previous=qdot_prev, **solve_options)
         step_time = time.perf_counter() - started
@@ -146,6 +154,10 @@ def simulate(robot: Robot, scene: Scene, q0: np.ndarray, stack: Sequence[Any], e
         log["halted"].append(halted)
         for n in names:
             obstacle_log[n].append(scene[n].position.copy())
+        for task in tasks:
+            residual_log[task.name].append(solution.residuals.get(task.name, 0.0))
+            last = task.last_error
+            error_log[task.name].append(float(np.linalg.norm(last)) if last is not None and last.size else 0.0)
         if on_step is not None:
             on_step(state, solution)
         q = robot.integrate(q, solution.qdot, dt)
@@ -163,7 +175,8 @@ def simulate(robot: Robot, scene: Scene, q0: np.ndarray, stack: Sequence[Any], e
                     np.array(log["qdot"]), ee_arr, np.array(log["target"]), np.array(log["err"]),
                     np.array(log["dmin"]), log["link"], log["obs"],
                     {n: np.array(v) for n, v in obstacle_log.items()}, log["status"], log["active"],
-                    np.array(log["solve"]), np.array(log["step"]), np.array(log["halted"]), goal)
+                    np.array(log["solve"]), np.array(log["step"]), np.array(log["halted"]), goal,
+                    {k: np.array(v) for k, v in residual_log.items()}, {k: np.array(v) for k, v in error_log.items()})
     result.reached_goal = final_gap <= goal_tolerance
     result.stuck = final_gap > goal_tolerance and progress_made < 1e-3
     result.info["final_goal_distance"] = final_gap
