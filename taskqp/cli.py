@@ -153,9 +153,10 @@ def write_outputs(scenario: Any, logs: dict[str, SimLog], out: Path, plots: bool
         written.append(plots.plot_method_comparison(logs, out / f"{scenario.name}_comparison.png", d_m=scenario.d_m))
         if hasattr(scenario, "priorities"):
             sets = [scenario.priorities(m) for m in scenario.methods]
-            written.append(plots.plot_priority_ellipses(robot, scenario.start_configuration(robot), list(scenario.frames),
-                                                    sets, out / f"{scenario.name}_ellipses.png", a=scenario.a,
-                                                    damping=scenario.damping))
+            q0 = scenario.start_configuration(robot)
+            written.append(plots.plot_priority_ellipses(robot, q0, list(scenario.frames), sets,
+                                                        out / f"{scenario.name}_ellipses.png", a=scenario.a,
+                                                        damping=scenario.damping))
     if html:
         written.append(record(scenario, logs, out))
     return written
