@@ -8,6 +8,7 @@ convention of ``FrameTask.set_target``: ``R_d(t+dt) ≈ exp3(ω dt) R_d(t)``).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -83,6 +84,20 @@ class TrapezoidalProfile:
     @staticmethod
     def _out(value: Array, scalar: bool) -> float | Array:
         return float(value) if scalar else value
+
+    def scalar(self, t: float) -> tuple[float, float]:
+        """(s, ṡ) at one time ``t`` (s) with float arithmetic only (same values as ``s`` and ``sdot``)."""
+        a, t1, t2 = self.a_max, self.t_accel, self.t_accel + self.t_cruise
+        if t <= 0.0:
+            return 0.0, 0.0
+        if t >= self.duration:
+            return self.distance, 0.0
+        if t < t1:
+            return 0.5 * a * t * t, a * t
+        if t <= t2:
+            return 0.5 * a * t1 * t1 + self.v_peak * (t - t1), self.v_peak
+        rest = self.duration - t
+        return self.distance - 0.5 * a * rest * rest, a * rest
 
     def s(self, t: ArrayLike) -> float | Array:
         """Arc length at time ``t`` (s), m."""
@@ -161,6 +176,9 @@ class LineTrajectory(_PointTrajectory):
 
     def sample(self, t: ArrayLike) -> tuple[Array, Array]:
         """Position (m) and velocity (m/s) at time ``t`` (s); (3,) each, or (n, 3) for an array of n times."""
+        if isinstance(t, float | int) and math.isfinite(t):  # the control-loop path: plain float arithmetic
+            s, sd = self.profile.scalar(float(t) - self.t0)
+            return self.p1 + s * self.direction, sd * self.direction
         arr, _ = _times(t)
         tau = arr - self.t0
         s = np.asarray(self.profile.s(tau))
