@@ -17,7 +17,7 @@ def _stretched_planar():
 
 
 def test_dls_is_bounded_and_pinv_reports_the_singularity():
-    robot, state, ee = _stretched_planar()
+    _, state, ee = _stretched_planar()
     dls = tq.solve(state, [ee], method="dls", damping=0.05)
     assert dls.status == "ok" and np.all(np.isfinite(dls.qdot))
     assert np.linalg.norm(dls.qdot) <= np.linalg.norm(ee.compute_velocity(state)) / (2 * 0.05) + 1e-9
@@ -40,7 +40,7 @@ def test_no_method_returns_nan_near_a_singularity(method):
 
 
 def test_unknown_method_lists_the_valid_ones():
-    robot, state, ee = _stretched_planar()
+    _, state, ee = _stretched_planar()
     with pytest.raises(tq.UnknownNameError) as err:
         tq.solve(state, [ee], method="magic")
     for name in ("pinv", "dls", "nullspace", "ex", "wqp", "hqp"):
@@ -60,14 +60,14 @@ def test_paper_controllers_refuse_the_wrong_stack():
 
 @pytest.mark.parametrize("bad", [[], [[]], ["ee"], None])
 def test_malformed_stacks(bad):
-    robot, state, ee = _stretched_planar()
+    _, state, _ = _stretched_planar()
     with pytest.raises(tq.InvalidInputError):
         tq.solve(state, bad, method="dls")
 
 
 @pytest.mark.parametrize("kwargs", [{"damping": -1.0}, {"damping": np.nan}, {"dt": 0.0}, {"dt": -0.01}])
 def test_bad_numbers(kwargs):
-    robot, state, ee = _stretched_planar()
+    _, state, ee = _stretched_planar()
     with pytest.raises(tq.InvalidInputError):
         tq.solve(state, [ee], method="wqp", **kwargs)
 
