@@ -243,11 +243,12 @@ class PrioritiesScenario:
     name: str = "planar4-priorities"
     description: str = "Fig. 14: three 2-D control-point tasks on a 4-DOF arm under four PWDLS priority sets."
     robot: str = "planar4"
-    q_seed: tuple[float, ...] = (0.3, -0.4, -0.5, -0.5)
+    q_seed: tuple[float, ...] = (0.9, -0.9, -0.6, -0.5)
     frames: tuple[str, ...] = ("joint3", "joint4", "ee")
-    shifts: tuple[tuple[float, float, float], ...] = ((0.2, 0.0, 0.0), (0.0, 0.3, 0.0), (-0.2, 0.2, 0.0))  # m, lines
+    shifts: tuple[tuple[float, float, float], ...] = ((-0.1, 0.1, 0.0), (0.0, 0.2, 0.0), (-0.2, -0.1, 0.0))  # m
     a: float = 5.0
-    damping: float = 1e-8
+    damping: float = 1e-8       # λ of the Fig. 14 mappings (the paper's value)
+    sim_damping: float = 1e-3   # λ of the closed-loop runs (1e-8 lets a stretched arm blow up)
     gain: float = 10.0
     duration: float = 2.0
     dt: float = 0.002
@@ -294,7 +295,7 @@ class PrioritiesScenario:
         followers = _Followers(tasks[:-1], lines[:-1])
         log = simulate(robot, scene, q0, [tasks], tasks[-1], lines[-1],
                        duration if duration is not None else self.duration, self.dt, "pwdls",
-                       damping=self.damping, scenario=self.name, progress=progress,
+                       damping=self.sim_damping, scenario=self.name, progress=progress,
                        on_step=on_step, before_step=followers.advance)
         log.method = method
         return log

@@ -65,7 +65,8 @@ def test_planar5_onpath_hqp_never_below_d_s(onpath_runs):
 
 
 def test_planar4_priorities_rank_the_residuals():
-    """With distinct priorities the task of priority factor p = 1 keeps the smallest residual (Fig. 14)."""
+    """With distinct priority factors p the residuals and the final errors of the three control-point tasks
+    are ordered like p (smaller p = higher priority = smaller residual), as Fig. 14 shows."""
     scenario = get_scenario("planar4-priorities")
     for method in scenario.methods:
         p = scenario.priorities(method)
@@ -73,7 +74,11 @@ def test_planar4_priorities_rank_the_residuals():
             continue
         log = scenario.run(method, progress=False)
         rms = [float(np.sqrt(np.mean(log.residuals[f"point:{f}"] ** 2))) for f in scenario.frames]
-        assert int(np.argmin(rms)) == int(np.argmin(p)), (method, p, rms)
+        final = [float(log.errors[f"point:{f}"][-1]) for f in scenario.frames]
+        order = list(np.argsort(p))
+        assert list(np.argsort(rms)) == order, (method, p, rms)
+        assert list(np.argsort(final)) == order, (method, p, final)
+        assert log.metrics()["max_joint_speed"] < 5.0
 
 
 def test_planar3_reduced_reaches_the_1d_velocity_not_the_2d_one():
