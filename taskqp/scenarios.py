@@ -74,6 +74,7 @@ class Scenario:
     smooth_d_h: float = 0.2       # m, distance where α_h reaches 1 in "smooth" (the paper's d_0 of section 5.1)
     pwdls_damping: float = 0.05   # λ of "pwdls" (38)
     qp_avoid_weight: float = 1e-2  # weight of the avoidance rows next to the tool task in "wqp"
+    qp_damping: float = 0.05      # λ of "wqp" and "hqp" (smaller values let the lowest level chatter)
     posture_weight: float = 1e-3  # weight of the posture regulariser in "wqp"
     xi: float = 0.5           # m/s, velocity-damper gain of the QP collision constraint
     methods: tuple[str, ...] = ALL_METHODS
@@ -138,9 +139,9 @@ class Scenario:
             return ee, [[avoid, ee]], [], {"damping": self.pwdls_damping}
         if method == "wqp":
             avoid.weight = self.qp_avoid_weight
-            return ee, [[ee, avoid, posture]], limits, {}
+            return ee, [[ee, avoid, posture]], limits, {"damping": self.qp_damping}
         if method == "hqp":
-            return ee, [ee, avoid, posture], limits, {}
+            return ee, [ee, avoid, posture], limits, {"damping": self.qp_damping}
         if method == "exact-2d":  # section 4.2: the full critical-point task (9-11), exact null-space solution
             full = AvoidanceTask(d_m=self.d_m, d_i=self.d_i, v_o=self.v_o, mode="3d", name="avoidance-2d")
             return ee, [ee, full], [], {"method": "nullspace"}
@@ -192,11 +193,11 @@ register(Scenario(
     description="Fig. 8-11: a 0.4 m obstacle on the tool's path: avoidance as the primary task, smooth transition.",
     robot="planar5",
     q_seed=(-1.0, 0.3, 0.3, 0.2, 0.2),
-    p1=(1.0, -0.6, 0.0),
-    p2=(1.0, 1.0, 0.0),
-    obstacles=[ObstacleSpec("obstacle", 0.4, (1.4, 0.2, 0.0))],
+    p1=(1.1, -0.6, 0.0),
+    p2=(0.9, 1.1, 0.0),
+    obstacles=[ObstacleSpec("obstacle", 0.4, (1.35, 0.25, 0.0))],
     smooth_d_h=0.1,
-    extra_time=3.0,
+    extra_time=4.0,
 ))
 
 

@@ -88,12 +88,13 @@ def simulate(robot: Robot, scene: Scene, q0: np.ndarray, stack: Sequence[Any], e
              trajectory: Trajectory, duration: float, dt: float = 0.002, method: str = "hqp",
              constraints: Sequence[Constraint] = (), damping: float | None = None, backend: str | None = None,
              scenario: str = "", goal_tolerance: float = 0.01, stuck_window: float = 0.5,
+             stuck_progress: float = 0.01,
              on_step: Callable[[State, Any], None] | None = None, progress: bool | None = None,
              before_step: Callable[[float, float], None] | None = None, **solve_options: Any) -> SimLog:
     """Run ``method`` on ``stack`` for ``duration`` s with step ``dt`` s; ``ee_task`` follows ``trajectory``.
 
-    Stuck: at the end the tool is farther than ``goal_tolerance`` (m) from the goal and moved less than a
-    millimetre towards it over the last ``stuck_window`` s. ``before_step(t, dt)`` runs before each solve (e.g. to
+    Stuck: at the end the tool is farther than ``goal_tolerance`` (m) from the goal and got less than
+    ``stuck_progress`` (m) closer to it over the last ``stuck_window`` s (a creep of 2 cm/s or less). ``before_step(t, dt)`` runs before each solve (e.g. to
     move other targets), ``on_step(state, solution)`` after it (e.g. a live viewer). A progress bar shows on a
     terminal unless ``progress=False``.
     """
@@ -178,7 +179,7 @@ def simulate(robot: Robot, scene: Scene, q0: np.ndarray, stack: Sequence[Any], e
                     np.array(log["solve"]), np.array(log["step"]), np.array(log["halted"]), goal,
                     {k: np.array(v) for k, v in residual_log.items()}, {k: np.array(v) for k, v in error_log.items()})
     result.reached_goal = final_gap <= goal_tolerance
-    result.stuck = final_gap > goal_tolerance and progress_made < 1e-3
+    result.stuck = final_gap > goal_tolerance and progress_made < stuck_progress
     result.info["final_goal_distance"] = final_gap
     return result
 

@@ -53,9 +53,11 @@ def test_planar5_onpath_primary_holds_d_m(onpath_runs):
 
 
 def test_planar5_onpath_smooth_is_not_stuck_and_comes_closer(onpath_runs):
+    """Smooth reaches the goal around the obstacle where primary does not, and comes closer (Sec. 5.1)."""
     _, runs = onpath_runs
     smooth, primary = runs["smooth"].metrics(), runs["primary"].metrics()
-    assert not smooth["stuck"]
+    assert not smooth["stuck"] and smooth["reached_goal"]
+    assert not primary["reached_goal"], "avoidance as the primary task does not get around the obstacle"
     assert smooth["min_distance"] < primary["min_distance"]
 
 

@@ -65,6 +65,8 @@ FAILED = "failed"
 #: problems; the fastest path measured: ≈ 7 µs one-shot, ≈ 8–9 µs through a warm workspace including the
 #: Python copies, for a 7-variable QP with 14 bounds and 20 rows; proxqp ≈ 70 µs, osqp/clarabel ≈ 1 ms).
 DEFAULT_BACKEND = "daqp"
+#: daqp's primal tolerance is 1e-6 by default: a joint on its limit would creep past it by ~1e-7 rad per step.
+DAQP_SETTINGS = {"primal_tol": 1e-12}
 
 _INF = math.inf
 _F64 = np.dtype(np.float64)
@@ -397,7 +399,7 @@ def _daqp_once(H: Any, g: Any, C: Any, u: Any, l: Any, lb: Any, ub: Any, check: 
         raise InvalidInputError(f"QP: NaN bound or lower bound above upper bound at constraint {bad} "
                                 f"(lower {float(bl[bad])}, upper {float(bu[bad])}; the bounds on x come "
                                 f"first, then the rows)")
-    x, fval, exitflag, info = daqp.solve(H, g, C, bu, bl, np.zeros(nb + m, dtype=np.intc))
+    x, fval, exitflag, info = daqp.solve(H, g, C, bu, bl, np.zeros(nb + m, dtype=np.intc), **DAQP_SETTINGS)
     if exitflag > 0 and math.isfinite(fval):
         return QPResult(x, OPTIMAL, info["iterations"], fval, {"backend": "daqp", "solver_status": exitflag})
     status = INFEASIBLE if exitflag == -1 else FAILED
@@ -589,7 +591,7 @@ class DaqpWorkspace(QPWorkspace):
         self._bu_eq, self._bl_eq = self._bu[nb + n_in:], self._bl[nb + n_in:]
         self._sense0 = np.zeros(m, dtype=np.intc)
         self._sense0[nb + n_in:] = 5
-        self._settings = settings
+        self._settings = {**DAQP_SETTINGS, **(settings or {})}
         self._model: Any = None
         self._Hs = (n, n)
         self._gs = (n,)

@@ -30,8 +30,16 @@ def _cache(state: State, method: str, backend: str | None) -> WorkspaceCache:
     return caches[key]
 
 
+class ContradictoryBoundsError(Exception):
+    """The intersected bounds of several constraints are empty for some joints."""
+
+    def __init__(self, joints: list[str], lb: np.ndarray, ub: np.ndarray) -> None:
+        self.joints, self.lb, self.ub = joints, lb, ub
+        super().__init__(", ".join(joints))
+
+
 def _hard(rows: list[ConstraintRows], state: State) -> LinearConstraints | None:
-    """Stack the constraints' rows and intersect their bounds."""
+    """Stack the constraints' rows and intersect their bounds (ContradictoryBoundsError when empty)."""
     if not rows:
         return None
     nv = state.robot.nv
@@ -44,6 +52,9 @@ def _hard(rows: list[ConstraintRows], state: State) -> LinearConstraints | None:
         if r.lb is not None:
             lb = r.lb if lb is None else np.maximum(lb, r.lb)
             ub = r.ub if ub is None else np.minimum(ub, r.ub)
+    if lb is not None and np.any(lb > ub):
+        bad = [state.robot.joint_names[i] for i in np.flatnonzero(lb > ub)]
+        raise ContradictoryBoundsError(bad, lb, ub)
     return LinearConstraints(G, lower, upper, lb, ub, names, list(state.robot.joint_names) if lb is not None
                              else None)
 
@@ -67,7 +78,12 @@ def solve_qp(state: State, method: str, levels: list[list[Task]], terms: list[li
              info: dict[str, Any]) -> tuple[np.ndarray, str, list[str]]:
     """Solve with ``"wqp"`` or ``"hqp"``; returns (q̇, status, binding rows) and fills ``info``."""
     nv = state.robot.nv
-    hard = _hard(rows, state)
+    try:
+        hard = _hard(rows, state)
+    except ContradictoryBoundsError as empty:  # e.g. acceleration limits that cannot reach the velocity limits
+        info.update(level="hard constraints", rows=empty.joints, problem={"lb": empty.lb, "ub": empty.ub},
+                    reason="the joint bounds of the constraints do not intersect; fallback: zero velocity")
+        return np.zeros(nv), "infeasible", []
     cache = _cache(state, method, backend)
     if method == "wqp":
         lsq, extra = [], []
