@@ -94,9 +94,9 @@ def simulate(robot: Robot, scene: Scene, q0: np.ndarray, stack: Sequence[Any], e
     """Run ``method`` on ``stack`` for ``duration`` s with step ``dt`` s; ``ee_task`` follows ``trajectory``.
 
     Stuck: at the end the tool is farther than ``goal_tolerance`` (m) from the goal and got less than
-    ``stuck_progress`` (m) closer to it over the last ``stuck_window`` s (a creep of 2 cm/s or less). ``before_step(t, dt)`` runs before each solve (e.g. to
-    move other targets), ``on_step(state, solution)`` after it (e.g. a live viewer). A progress bar shows on a
-    terminal unless ``progress=False``.
+    ``stuck_progress`` (m) closer to it over the last ``stuck_window`` s (a creep of 2 cm/s or less).
+    ``before_step(t, dt)`` runs before each solve (e.g. to move other targets), ``on_step(state, solution)``
+    after it (e.g. a live viewer). A progress bar shows on a terminal unless ``progress=False``.
     """
     dt = positive(dt, "dt")
     duration = positive(duration, "duration")
