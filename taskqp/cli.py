@@ -151,6 +151,8 @@ def write_outputs(scenario: Any, logs: dict[str, SimLog], out: Path, plots: bool
             written.append(plots.plot_arm_motion(robot, log, list(scene), out / f"{scenario.name}_{method}_arm.png",
                                              line=line, plane=scenario.plane))
         written.append(plots.plot_method_comparison(logs, out / f"{scenario.name}_comparison.png", d_m=scenario.d_m))
+        if hasattr(scenario, "extra_figures"):
+            written.extend(scenario.extra_figures(logs, out))
         if hasattr(scenario, "priorities"):
             sets = [scenario.priorities(m) for m in scenario.methods]
             q0 = scenario.start_configuration(robot)

@@ -315,3 +315,5 @@ class _Followers:
 
 
 register(PrioritiesScenario())  # type: ignore[arg-type]
+
+from . import scenarios_dmp  # noqa: E402, F401  (registers dmp-sphere and dual-lwr-ball)

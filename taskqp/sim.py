@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from ._checks import positive
 from .constraints.base import Constraint
@@ -76,12 +77,28 @@ class SimLog:
         }
 
 
-def _sample(trajectory: Trajectory, t: float) -> tuple[np.ndarray, np.ndarray]:
-    """Position (3,) and linear velocity (3,) of the trajectory at time t."""
-    pos, vel = trajectory.sample(t)
+def _sample(trajectory: Trajectory, t: float) -> tuple[np.ndarray, np.ndarray | None]:
+    """Position (3,) and rotation (3 x 3, or None for a position-only trajectory) at time t."""
+    pos, _ = trajectory.sample(t)
     if hasattr(pos, "translation"):
-        return np.array(pos.translation), np.asarray(vel, float)[:3]
-    return np.asarray(pos, float), np.asarray(vel, float)
+        return np.array(pos.translation), np.array(pos.rotation)
+    return np.asarray(pos, float), None
+
+
+def _set_target(task: FrameTask, trajectory: Trajectory, t: float, dt: float, halted: bool) -> np.ndarray:
+    """Set the task's target at t with the discrete feed-forward over [t, t + dt]; returns the position."""
+    position, rotation = _sample(trajectory, t)
+    velocity = np.zeros(6)
+    if not halted:
+        next_position, next_rotation = _sample(trajectory, t + dt)
+        velocity[:3] = (next_position - position) / dt
+        if rotation is not None and next_rotation is not None:
+            velocity[3:] = pin.log3(next_rotation @ rotation.T) / dt
+    if rotation is None:
+        task.set_target(position, velocity=velocity)
+    else:
+        task.set_target(pin.SE3(rotation, position), velocity=velocity)
+    return position
 
 
 def simulate(robot: Robot, scene: Scene, q0: np.ndarray, stack: Sequence[Any], ee_task: FrameTask,
@@ -125,10 +142,8 @@ def simulate(robot: Robot, scene: Scene, q0: np.ndarray, stack: Sequence[Any], e
         started = time.perf_counter()
         scene.set_time(t)
         state.update(q)
-        position, _ = _sample(trajectory, traj_time)
         # the discrete feed-forward: exactly the target's motion over this step (zero while halted)
-        velocity = np.zeros(3) if halted else (_sample(trajectory, traj_time + dt)[0] - position) / dt
-        ee_task.set_target(position, velocity=velocity)
+        position = _set_target(ee_task, trajectory, traj_time, dt, halted)
         if before_step is not None:
             before_step(traj_time, dt)
         solution = solve(state, stack, method=method, constraints=constraints, damping=damping, backend=backend,

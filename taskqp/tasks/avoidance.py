@@ -7,8 +7,10 @@ Row i asks ``J_do,i q̇ = ẋ_o,i`` with ``J_do = n_o^T J_o`` (14) and the avoid
 ``J_o q̇ = ẋ_o n_o`` per critical point, for comparison. ``inequality=True`` turns the rows into
 ``J_do q̇ ≥ ẋ_o`` for the points inside d_m only (avoid only when needed; QP methods only).
 
-Row weights are ``weight · α_h``: a critical point enters the weighted methods ("pwdls", "wqp", and a level of
-"hqp") smoothly as it crosses d_i and with full weight inside d_m, the weighted analogue of (26)–(31).
+Row weights are ``weight · α_h``: a critical point enters the weighted methods ("pwdls", "wqp") smoothly as it
+crosses d_i and with full weight inside d_m, the weighted analogue of (26)–(31). In a level of "hqp" the weights
+only trade rows of that level against each other: a row the level can meet is met in full however small its
+weight, so there the entry is smooth only through the damping λ (use λ ≈ 0.05, or a CollisionConstraint).
 """
 
 from __future__ import annotations
