@@ -316,4 +316,7 @@ class _Followers:
 
 register(PrioritiesScenario())  # type: ignore[arg-type]
 
-from . import scenarios_dmp  # noqa: E402, F401  (registers dmp-sphere and dual-lwr-ball)
+from . import (
+    scenarios_dmp,  # noqa: F401  (registers dmp-sphere and dual-lwr-ball)
+    scenarios_human,  # noqa: F401  (registers lwr-human and dual-lwr-plate)
+)
