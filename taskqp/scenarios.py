@@ -316,7 +316,5 @@ class _Followers:
 
 register(PrioritiesScenario())  # type: ignore[arg-type]
 
-from . import (
-    scenarios_dmp,  # noqa: F401  (registers dmp-sphere and dual-lwr-ball)
-    scenarios_human,  # noqa: F401  (registers lwr-human and dual-lwr-plate)
-)
+# the other scenario modules register themselves (dmp-sphere, dual-lwr-ball, lwr-human, dual-lwr-plate)
+from . import scenarios_dmp, scenarios_human  # noqa: E402, F401
