@@ -8,8 +8,8 @@ base as in the paper (the hand put at ``calibration_targets``, ≥ 4 point pairs
 tracker (:class:`taskqp.sensors.HumanTracker`) turns each frame, with the *estimated* calibration, into capsules
 around the arm's bones (or a point cloud) that move in the scene, with finite-difference velocities.
 ``simulate(before_step=...)`` feeds the frames as the simulated time reaches their stamps (sample and hold
-between frames; ``simulate`` updates the State before ``before_step``, so a frame reaches the controller one
-control period after its stamp). ``recording`` (a CSV/NPZ path) replays a recorded stream instead of the
+between frames; ``before_step`` runs before the State update, so a frame reaches the controller at the first
+control step at or after its stamp). ``recording`` (a CSV/NPZ path) replays a recorded stream instead of the
 synthetic one.
 
 The avoidance task uses the paper's avoiding velocity ẋ_o = α_v v_o (15) (``avoid_obstacle_velocity=False``);

@@ -68,6 +68,11 @@ class Obstacle:
         self._rotation = _rotation_matrix(value, self.name)
         self._touch(moved=True)
 
+    def __setattr__(self, name: str, value: object) -> None:
+        super().__setattr__(name, value)
+        if name in ("radius", "length", "size") and "_scenes" in self.__dict__:
+            self._touch(moved=False)  # a new shape: states rebuild their collision data
+
     def set_time(self, t: float) -> None:
         """Apply ``motion(t)`` if the obstacle has one (position, and velocity when it is returned)."""
         if self.motion is None:

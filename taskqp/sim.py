@@ -112,8 +112,9 @@ def simulate(robot: Robot, scene: Scene, q0: np.ndarray, stack: Sequence[Any], e
 
     Stuck: at the end the tool is farther than ``goal_tolerance`` (m) from the goal and got less than
     ``stuck_progress`` (m) closer to it over the last ``stuck_window`` s (a creep of 2 cm/s or less).
-    ``before_step(t, dt)`` runs before each solve (e.g. to move other targets), ``on_step(state, solution)``
-    after it (e.g. a live viewer). A progress bar shows on a terminal unless ``progress=False``.
+    ``before_step(t, dt)`` runs before each state update, with the trajectory time t (e.g. to move obstacles from
+    a sensor stream, or other tasks' targets), ``on_step(state, solution)`` after the solve (e.g. a live
+    viewer). A progress bar shows on a terminal unless ``progress=False``.
     """
     dt = positive(dt, "dt")
     duration = positive(duration, "duration")
@@ -141,11 +142,11 @@ def simulate(robot: Robot, scene: Scene, q0: np.ndarray, stack: Sequence[Any], e
         t = k * dt
         started = time.perf_counter()
         scene.set_time(t)
+        if before_step is not None:  # e.g. a sensor frame moving obstacles, or other tasks' targets
+            before_step(traj_time, dt)
         state.update(q)
         # the discrete feed-forward: exactly the target's motion over this step (zero while halted)
         position = _set_target(ee_task, trajectory, traj_time, dt, halted)
-        if before_step is not None:
-            before_step(traj_time, dt)
         solution = solve(state, stack, method=method, constraints=constraints, damping=damping, backend=backend,
                          dt=dt, qdot_previous=qdot_prev, **solve_options)
         step_time = time.perf_counter() - started

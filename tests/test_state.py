@@ -283,3 +283,19 @@ def test_duplicate_obstacle_name():
     scene = Scene([Sphere(0.1, [0, 0, 0], name="ball")])
     with pytest.raises(tq.InvalidInputError, match="already"):
         scene.add(Sphere(0.2, [1, 0, 0], name="ball"))
+
+
+def test_resizing_an_obstacle_is_seen_at_next_update():
+    robot = tq.load_robot("lwr")
+    p = State(robot, robot.q_home).frame_position("ee")
+    bar = Capsule.between(p + [0.3, -0.2, 0.0], p + [0.3, 0.2, 0.0], 0.05, name="bar")
+    ball = Sphere(0.05, p + [0.0, 0.3, 0.0], name="ball")
+    scene = Scene([bar, ball])
+    st = State(robot, robot.q_home, scene)
+    before = {c.obstacle: c.distance for c in st.critical_points() if c.link == "lwr_link_7"}
+    bar.radius = 0.15
+    ball.radius = 0.1
+    st.update(robot.q_home)
+    after = {c.obstacle: c.distance for c in st.critical_points() if c.link == "lwr_link_7"}
+    assert np.isclose(after["bar"], before["bar"] - 0.1, atol=1e-9)
+    assert np.isclose(after["ball"], before["ball"] - 0.05, atol=1e-12)

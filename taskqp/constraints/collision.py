@@ -3,6 +3,7 @@
 ``n^T J_o q̇ ≥ −ξ (d − d_s)/(d_i − d_s) + n^T v_obstacle``: the distance may shrink no faster than a rate that
 vanishes at the safety distance d_s, so d ≥ d_s is kept (Faverjon–Tournassoud). Moving obstacles enter with
 their velocity; self-collision pairs (``State(..., self_collision=True)``) with the other link's motion.
+Rows of points that no joint can move (zero n^T J_o, e.g. on a fixed base link) are relaxed as well.
 The number of rows is fixed (``max_rows``, default: every candidate pair): pairs beyond d_i are relaxed rows
 (−inf lower bound), so a solver kept alive across steps sees the same problem size and warm-starts.
 """
@@ -44,6 +45,10 @@ class CollisionConstraint(Constraint):
         G[:k] = cs.jacobian_1d
         approach = np.einsum("ki,ki->k", cs.normal, cs.obstacle_velocity) if k else np.zeros(0)
         lower[:k] = -self.xi * (cs.distance - self.d_s) / (self.d_i - self.d_s) + approach
+        # a point no joint can move (e.g. on the base link) cannot obey the damper: its row is relaxed, not
+        # allowed to make the whole problem infeasible
+        stuck = np.einsum("kn,kn->k", cs.jacobian_1d, cs.jacobian_1d) < 1e-18 if k else np.zeros(0, bool)
+        lower[:k][stuck] = -np.inf
         names = [f"collision:{a}-{b}" for a, b in zip(cs.links, cs.obstacles, strict=True)]
         names += [f"collision:inactive[{i}]" for i in range(size - k)]
         return ConstraintRows(G, lower, np.full(size, np.inf), names)
