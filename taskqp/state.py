@@ -243,6 +243,9 @@ class State:
 
     def _compute_distances(self) -> None:
         """Fill the per-pair tables (distance, points, normal, joint, names, obstacle velocity)."""
+        if not (len(self._pts) or self._needs_coal_now()):
+            self._set_empty_tables()
+            return
         oMi = self.data.oMi
         H = self._H
         for slot, joint in enumerate(self._unique_joints):
@@ -252,11 +255,7 @@ class State:
             tables.append(self._coal_pair_table())
         tables = [t for t in tables if t is not None and len(t[0])]
         if not tables:
-            self._pair_distance = np.zeros(0)
-            self._pair_point_robot = self._pair_point_obstacle = self._pair_normal = np.zeros((0, 3))
-            self._pair_obstacle_velocity = np.zeros((0, 3))
-            self._pair_joint = self._pair_other_joint = np.zeros(0, dtype=int)
-            self._pair_links, self._pair_obstacles = [], []
+            self._set_empty_tables()
             return
         if len(tables) == 1:
             table = tables[0]
@@ -267,6 +266,18 @@ class State:
         (self._pair_distance, self._pair_point_robot, self._pair_point_obstacle, self._pair_normal,
          self._pair_joint, self._pair_obstacle_velocity, self._pair_links, self._pair_obstacles,
          self._pair_other_joint) = table
+
+    def _needs_coal_now(self) -> bool:
+        """Pairs for coal: capsule/box obstacles, self-collision, or point obstacles near non-primitive links."""
+        return bool(self._coal_obstacles or self._self_pairs
+                    or (self._point_obstacles and not all(s.primitive for s in self.robot.links)))
+
+    def _set_empty_tables(self) -> None:
+        self._pair_distance = np.zeros(0)
+        self._pair_point_robot = self._pair_point_obstacle = self._pair_normal = np.zeros((0, 3))
+        self._pair_obstacle_velocity = np.zeros((0, 3))
+        self._pair_joint = self._pair_other_joint = np.zeros(0, dtype=int)
+        self._pair_links, self._pair_obstacles = [], []
 
     def _batched_point_pairs(self, H: np.ndarray) -> tuple | None:
         """Capsule (robot) – point (obstacle) distances for every pair in a few vectorised operations."""

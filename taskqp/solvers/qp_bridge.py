@@ -73,6 +73,36 @@ def _term(task: Task, t: TaskTerms) -> LSQTerm:
     return LSQTerm(t.jacobian, t.velocity, t.weights, task.name)
 
 
+def _fast_wqp(nv: int, levels: list[list[Task]], terms: list[list[TaskTerms]], hard: LinearConstraints | None,
+              damping: float, cache: WorkspaceCache) -> tuple[np.ndarray, str, list[str]] | None:
+    """The control-loop path of "wqp": normal equations and one warm-started workspace call, no re-validation.
+
+    Returns None (the caller takes the general path, which also diagnoses infeasibility) when the stack has
+    inequality tasks, when there are no hard constraints, or when the solver does not report an optimum.
+    """
+    if hard is None or hard.is_empty:
+        return None
+    N = np.zeros((nv, nv))
+    N.flat[:: nv + 1] = damping * damping
+    r = np.zeros(nv)
+    for level, level_terms in zip(levels, terms, strict=True):
+        for task, t in zip(level, level_terms, strict=True):
+            if isinstance(task, AvoidanceTask) and task.inequality:
+                return None
+            if t.jacobian.shape[0]:
+                AtW = t.jacobian.T * t.weights
+                N += AtW @ t.jacobian
+                r += AtW @ t.velocity
+    if not np.isfinite(N.sum() + r.sum()):
+        return None
+    box = hard.lb is not None
+    workspace = cache.get(0, nv, hard.m, 0, box)
+    result = workspace.solve(N, -r, hard.G, hard.upper, hard.lower, hard.lb, hard.ub, check=False)
+    if result.status != OPTIMAL:
+        return None
+    return result.x, "ok", hard.active(result.x)
+
+
 def solve_qp(state: State, method: str, levels: list[list[Task]], terms: list[list[TaskTerms]],
              rows: list[ConstraintRows], damping: float, backend: str | None,
              info: dict[str, Any]) -> tuple[np.ndarray, str, list[str]]:
@@ -86,6 +116,10 @@ def solve_qp(state: State, method: str, levels: list[list[Task]], terms: list[li
         return np.zeros(nv), "infeasible", []
     cache = _cache(state, method, backend)
     if method == "wqp":
+        fast = _fast_wqp(nv, levels, terms, hard, damping, cache)
+        if fast is not None:
+            info["path"] = "qp"
+            return fast
         lsq, extra = [], []
         for level, level_terms in zip(levels, terms, strict=True):
             for task, t in zip(level, level_terms, strict=True):
