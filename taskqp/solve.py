@@ -7,8 +7,9 @@ their ``weight``. Every method returns a ``Solution``; a method that cannot take
 
 from __future__ import annotations
 
+import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -48,12 +49,26 @@ class Solution:
 
     qdot: np.ndarray
     status: str
-    residuals: dict[str, float]
-    active: list[str]
+    _residuals: dict[str, float] | Callable[[], dict[str, float]]
+    _active: list[str] | Callable[[], list[str]]
     method: str
     halted: bool = False
     solve_time: float = 0.0
     info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def residuals(self) -> dict[str, float]:
+        """‖J q̇ − ẋ‖ per task name (computed on first access)."""
+        if callable(self._residuals):
+            self._residuals = self._residuals()
+        return self._residuals
+
+    @property
+    def active(self) -> list[str]:
+        """Names of the binding constraint rows and bounds (computed on first access)."""
+        if callable(self._active):
+            self._active = self._active()
+        return self._active
 
     @property
     def ok(self) -> bool:
@@ -127,12 +142,15 @@ def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: 
         context = StepContext(dt, qdot_previous)
         rows = [c.rows(state, context) for c in _check_constraints(constraints)]
         qdot, status, active = qp_bridge.solve_qp(state, method, levels, terms, rows, lam, backend, info)
-    if not np.all(np.isfinite(qdot)):
+    if not math.isfinite(qdot.sum()):
         qdot, status = np.zeros(state.robot.nv), "failed"
         info["reason"] = "non-finite joint velocity replaced by zero"
-    residuals = {task.name: float(np.linalg.norm(t.jacobian @ qdot - t.velocity))
-                 for level, level_terms in zip(levels, terms, strict=True)
-                 for task, t in zip(level, level_terms, strict=True)}
+
+    def residuals() -> dict[str, float]:
+        return {task.name: float(np.linalg.norm(t.jacobian @ qdot - t.velocity))
+                for level, level_terms in zip(levels, terms, strict=True)
+                for task, t in zip(level, level_terms, strict=True)}
+
     halted = any(isinstance(task, AvoidanceTask) and task.halts(state) for level in levels for task in level)
     return Solution(qdot, status, residuals, active, method, halted, time.perf_counter() - start, info)
 
@@ -165,6 +183,21 @@ def weighted_level(level_terms: list[TaskTerms]) -> tuple[np.ndarray, np.ndarray
     return J, x
 
 
+def _dls(J: np.ndarray, x: np.ndarray, lam: float) -> np.ndarray:
+    """J^T (J J^T + λ² I)^-1 x: a Cholesky-sized solve in the smaller dimension when λ ≥ 1e-3 (the normal
+    equations are then well conditioned), the SVD form of ``dls_pinv`` otherwise."""
+    if lam < 1e-3:
+        return cf.dls_pinv(J, lam) @ x
+    m, n = J.shape
+    if m >= n:
+        N = J.T @ J
+        N.flat[:: n + 1] += lam * lam
+        return np.linalg.solve(N, J.T @ x)
+    M = J @ J.T
+    M.flat[:: m + 1] += lam * lam
+    return J.T @ np.linalg.solve(M, x)
+
+
 def _no_inequalities(levels: list[list[Task]], method: str) -> None:
     for level in levels:
         for task in level:
@@ -189,7 +222,7 @@ def _closed_form(method: str, levels: list[list[Task]], terms: list[list[TaskTer
                 status = "singular"
             return cf.pinv(J, rcond=SINGULAR_RCOND if singular else cf.RCOND) @ x, status
         if method == "dls":
-            return cf.dls_pinv(J, lam) @ x, status
+            return _dls(J, x, lam), status
         return cf.extended_solve([J], [x], lam), status
     if method == "pwdls":  # priority factors p = 1/weight per row (39); rows of weight 0 do not count
         flat = [t for level in terms for t in level]

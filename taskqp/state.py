@@ -8,6 +8,7 @@ Critical points (eq. 9–14) are built from these arrays only for the pairs with
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import coal
@@ -125,6 +126,7 @@ class State:
                 if k > 0:
                     jm = self.model.joints[k]
                     self._support[j, jm.idx_v:jm.idx_v + jm.nv] = True
+        self._q_shape = (robot.nq,)
         self._structure_version = -1
         self._motion_version = -1
         self._cache: dict[float, CriticalSet] = {}
@@ -134,7 +136,9 @@ class State:
     # -- the one update per step ---------------------------------------------------------------------------
     def update(self, q: np.ndarray) -> State:
         """Recompute kinematics, Jacobians, frame placements and distances at ``q`` (rad)."""
-        q = self.robot.check_q(q)
+        if not (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == self._q_shape
+                and math.isfinite(q.sum())):
+            q = self.robot.check_q(q)
         self.q = q
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)

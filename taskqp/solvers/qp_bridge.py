@@ -6,11 +6,13 @@ State warm-starts every step without the user holding solver objects.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..constraints.base import ConstraintRows
+from ..exceptions import InvalidInputError
 from ..tasks.avoidance import AvoidanceTask, AvoidanceTerms
 from .backends import DEFAULT_BACKEND, OPTIMAL, WorkspaceCache, get_backend
 from .hqp import HARD_LEVEL, Level, solve_hierarchy
@@ -39,24 +41,39 @@ class ContradictoryBoundsError(Exception):
 
 
 def _hard(rows: list[ConstraintRows], state: State) -> LinearConstraints | None:
-    """Stack the constraints' rows and intersect their bounds (ContradictoryBoundsError when empty)."""
+    """Stack the constraints' rows and intersect their bounds (ContradictoryBoundsError when empty).
+
+    The constraints built their rows from validated parameters, so the result is assembled without
+    re-validation (this runs every control step).
+    """
     if not rows:
         return None
-    nv = state.robot.nv
-    G = np.vstack([r.G for r in rows]) if rows else np.zeros((0, nv))
-    lower = np.concatenate([r.lower for r in rows])
-    upper = np.concatenate([r.upper for r in rows])
-    names = [n for r in rows for n in r.names]
+    with_rows = [r for r in rows if r.G.shape[0]]
+    if len(with_rows) == 1:
+        G, lower, upper, names = with_rows[0].G, with_rows[0].lower, with_rows[0].upper, with_rows[0].names
+    elif with_rows:
+        G = np.vstack([r.G for r in with_rows])
+        lower = np.concatenate([r.lower for r in with_rows])
+        upper = np.concatenate([r.upper for r in with_rows])
+        names = [n for r in with_rows for n in r.names]
+    else:
+        nv = state.robot.nv
+        G, lower, upper, names = np.zeros((0, nv)), np.zeros(0), np.zeros(0), []
     lb = ub = None
     for r in rows:
         if r.lb is not None:
             lb = r.lb if lb is None else np.maximum(lb, r.lb)
             ub = r.ub if ub is None else np.minimum(ub, r.ub)
-    if lb is not None and np.any(lb > ub):
-        bad = [state.robot.joint_names[i] for i in np.flatnonzero(lb > ub)]
+    if lb is not None and not (lb <= ub).all():
+        bad = [state.robot.joint_names[i] for i in np.flatnonzero(~(lb <= ub))]
         raise ContradictoryBoundsError(bad, lb, ub)
-    return LinearConstraints(G, lower, upper, lb, ub, names, list(state.robot.joint_names) if lb is not None
-                             else None)
+    if not math.isfinite(G.sum()) or np.isnan(lower).any() or np.isnan(upper).any():
+        raise InvalidInputError(f"constraint rows hold NaN or inf: {names}")
+    out = object.__new__(LinearConstraints)
+    out.G, out.lower, out.upper, out.lb, out.ub = G, lower, upper, lb, ub
+    out.names = names
+    out.bound_names = state.robot.joint_names if lb is not None else None
+    return out
 
 
 def _inequality_rows(task: AvoidanceTask, t: AvoidanceTerms, nv: int) -> LinearConstraints:
@@ -100,7 +117,8 @@ def _fast_wqp(nv: int, levels: list[list[Task]], terms: list[list[TaskTerms]], h
     result = workspace.solve(N, -r, hard.G, hard.upper, hard.lower, hard.lb, hard.ub, check=False)
     if result.status != OPTIMAL:
         return None
-    return result.x, "ok", hard.active(result.x)
+    x = result.x
+    return x, "ok", lambda: hard.active(x)
 
 
 def solve_qp(state: State, method: str, levels: list[list[Task]], terms: list[list[TaskTerms]],
@@ -137,8 +155,9 @@ def solve_qp(state: State, method: str, levels: list[list[Task]], terms: list[li
         if result.status != OPTIMAL:
             info.update(level=0, rows=result.info.get("rows", []), problem=result.info.get("problem"),
                         least_violating=result.info.get("least_violating"))
-        active = constraints.active(result.x) if constraints is not None and result.ok else []
-        return result.x, status, active
+        x = result.x
+        active = (lambda: constraints.active(x)) if constraints is not None and result.ok else []
+        return x, status, active
     hqp_levels = []
     for level, level_terms in zip(levels, terms, strict=True):
         lsq, ineq = [], []

@@ -41,11 +41,12 @@ class Task:
         #: Cap on ‖K e‖ (task units/s): a far target does not command an absurd velocity. None: no cap.
         self.max_feedback = None if max_feedback is None else positive(max_feedback, f"{name}.max_feedback")
         self.weight = positive(weight, f"{name}.weight")
-        self._gain = gain
         if np.ndim(gain) == 0:
-            positive(float(gain), f"{name}.gain", allow_zero=True)
+            gain = positive(float(gain), f"{name}.gain", allow_zero=True)
         else:
             gain_vector(gain, np.size(gain), f"{name}.gain")
+        self._gain = gain
+        self._row_cache: tuple[int, float, np.ndarray, list[str]] | None = None
         self.last_error: np.ndarray | None = None
 
     # -- to implement ---------------------------------------------------------------------------------------
@@ -67,9 +68,12 @@ class Task:
     # -- shared ---------------------------------------------------------------------------------------------
     def gain_for(self, m: int) -> np.ndarray | float:
         """The gain K as a scalar or a vector of the task's m rows."""
-        if np.ndim(self._gain) == 0:
-            return float(self._gain)
-        return gain_vector(self._gain, m, f"{self.name}.gain (one per task row)")
+        gain = self._gain
+        if type(gain) is float:
+            return gain
+        if np.ndim(gain) == 0:
+            return float(gain)
+        return gain_vector(gain, m, f"{self.name}.gain (one per task row)")
 
     @property
     def gain(self) -> float | np.ndarray:
@@ -78,7 +82,7 @@ class Task:
     @gain.setter
     def gain(self, value: float | np.ndarray) -> None:
         if np.ndim(value) == 0:
-            positive(float(value), f"{self.name}.gain", allow_zero=True)
+            value = positive(float(value), f"{self.name}.gain", allow_zero=True)
         self._gain = value
 
     def _velocity(self, state: State, error: np.ndarray) -> np.ndarray:
@@ -100,8 +104,17 @@ class Task:
         self.last_error = error
         velocity = self._velocity(state, error)
         m = J.shape[0]
-        return TaskTerms(J, np.asarray(velocity, dtype=float).reshape(m), error, np.full(m, self.weight),
-                         self.row_names(m))
+        weights, names = self._rows_meta(m)
+        return TaskTerms(J, np.asarray(velocity, dtype=float).reshape(m), error, weights, names)
+
+    def _rows_meta(self, m: int) -> tuple[np.ndarray, list[str]]:
+        """Row weights (read-only) and row names for m rows, cached while m and the weight stay the same."""
+        cache = self._row_cache
+        if cache is None or cache[0] != m or cache[1] != self.weight:
+            weights = np.full(m, self.weight)
+            weights.flags.writeable = False
+            cache = self._row_cache = (m, self.weight, weights, self.row_names(m))
+        return cache[2], cache[3]
 
     def status(self, state: State) -> str:
         """One readable line: name, error norm with unit, weight."""

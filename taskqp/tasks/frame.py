@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -12,6 +13,8 @@ from .base import AXES, Task, parse_axes
 
 if TYPE_CHECKING:
     from ..state import State
+
+_WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 class FrameTask(Task):
@@ -32,6 +35,8 @@ class FrameTask(Task):
                          max_feedback)
         self.frame = frame
         self._rows = np.array([AXES.index(a) for a in self._allowed])[parse_axes(axes, self._allowed, self.name)]
+        self._all_rows = len(self._rows) == 6 and bool(np.all(self._rows == np.arange(6)))
+        self._frame_cache: tuple[int, int] | None = None  # (id(robot), frame id)
         self.target_position: np.ndarray | None = None
         self.target_rotation: np.ndarray | None = None
         self.target_velocity = np.zeros(6)  # [v (m/s); ω (rad/s)], world axes
@@ -48,6 +53,9 @@ class FrameTask(Task):
         if isinstance(target, pin.SE3):
             self.target_position = np.array(target.translation)
             self.target_rotation = np.array(target.rotation)
+        elif (type(target) is np.ndarray and target.shape == (3,) and target.dtype == np.float64
+              and math.isfinite(target.sum())):  # the control-loop path
+            self.target_position = target.copy()
         else:
             arr = np.asarray(target, dtype=float)
             if arr.shape == (3, 3):
@@ -64,9 +72,12 @@ class FrameTask(Task):
         self.set_target(state.frame_pose(self.frame))
 
     def _velocity_vector(self, velocity: np.ndarray | None) -> np.ndarray:
-        out = np.zeros(6)
         if velocity is None:
-            return out
+            return np.zeros(6)
+        if (type(velocity) is np.ndarray and velocity.shape == (6,) and velocity.dtype == np.float64
+                and math.isfinite(velocity.sum())):  # the control-loop path
+            return velocity.copy()
+        out = np.zeros(6)
         v = np.asarray(velocity, dtype=float)
         if v.shape == (len(self._rows),):
             out[self._rows] = as_vector(v, len(self._rows), f"{self.name} velocity")
@@ -77,8 +88,14 @@ class FrameTask(Task):
                                   f"{self._allowed}, or [v; ω])")
         return out
 
+    def _frame_id(self, state: State) -> int:
+        cache = self._frame_cache
+        if cache is None or cache[0] != id(state.robot):
+            cache = self._frame_cache = (id(state.robot), state.robot.frame_id(self.frame))
+        return cache[1]
+
     def _ensure_target(self, state: State) -> pin.SE3:
-        pose = state.frame_pose(self.frame)
+        pose = state.data.oMf[self._frame_id(state)]
         if self.target_position is None:
             self.target_position = np.array(pose.translation)
         if self.target_rotation is None:
@@ -91,14 +108,15 @@ class FrameTask(Task):
         error = np.empty(6)
         error[:3] = self.target_position - pose.translation
         error[3:] = pin.log3(self.target_rotation @ pose.rotation.T)
-        return error[self._rows]
+        return error if self._all_rows else error[self._rows]
 
     def compute_jacobian(self, state: State) -> np.ndarray:
         """Rows of the world-aligned frame Jacobian (6 x nv)."""
-        return state.frame_jacobian(self.frame)[self._rows]
+        J = pin.getFrameJacobian(state.model, state.data, self._frame_id(state), _WORLD_ALIGNED)
+        return J if self._all_rows else J[self._rows]
 
     def feedforward(self, state: State) -> np.ndarray:
-        return self.target_velocity[self._rows]
+        return self.target_velocity if self._all_rows else self.target_velocity[self._rows]
 
     def row_names(self, m: int) -> list[str]:
         return [f"{self.name}.{AXES[r]}" for r in self._rows]

@@ -25,14 +25,19 @@ class PostureTask(Task):
         self.target = as_vector(target, None, f"{name} target")
         self.target_velocity: np.ndarray | None = None
         self._identity: np.ndarray | None = None
+        self._checked: tuple[object, np.ndarray] | None = None
 
     def set_target(self, target: np.ndarray, velocity: np.ndarray | None = None) -> None:
         """New joint target (rad) and optional joint-velocity feed-forward (rad/s)."""
         self.target = as_vector(target, self.target.shape[0], f"{self.name} target")
+        self._checked = None
         self.target_velocity = None if velocity is None else as_vector(velocity, None, f"{self.name} velocity")
 
     def compute_error(self, state: State) -> np.ndarray:
-        state.robot.check_q(self.target, f"{self.name} target")
+        checked = self._checked
+        if checked is None or checked[0] is not state.robot or checked[1] is not self.target:
+            state.robot.check_q(self.target, f"{self.name} target")
+            self._checked = (state.robot, self.target)
         return pin.difference(state.model, state.q, self.target)
 
     def compute_jacobian(self, state: State) -> np.ndarray:
