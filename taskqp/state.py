@@ -119,6 +119,7 @@ class State:
         self._prim_inv_len2 = np.where(length2 > 1e-18, 1.0 / np.maximum(length2, 1e-300), 0.0)
         self._unique_joints = sorted(set(self._prim_joints.tolist()))
         self._joint_slot = np.array([self._unique_joints.index(j) for j in self._prim_joints], dtype=int)
+        self._slots_identity = bool(np.array_equal(self._joint_slot, np.arange(len(self._unique_joints))))
         self._H = np.empty((len(self._unique_joints), 4, 4))
         self._support = np.zeros((self.model.njoints, robot.nv), dtype=bool)
         for j in range(1, self.model.njoints):
@@ -179,11 +180,10 @@ class State:
         if cached is not None:
             return cached
         rows = np.flatnonzero(self._pair_distance < influence)
+        p_robot, p_obstacle, normal, joint, velocity, other = self._take(rows)
         result = CriticalSet([self._pair_links[r] for r in rows], [self._pair_obstacles[r] for r in rows],
-                             self._pair_distance[rows], self._pair_point_robot[rows],
-                             self._pair_point_obstacle[rows], self._pair_normal[rows],
-                             self._pair_obstacle_velocity[rows], self._J_world.copy(),
-                             self._support[self._pair_joint[rows]], self._support[self._pair_other_joint[rows]])
+                             self._pair_distance[rows], p_robot, p_obstacle, normal, velocity, self._J_world.copy(),
+                             self._support[joint], self._support[other])
         self._cache[influence] = result
         return result
 
@@ -246,7 +246,10 @@ class State:
         self._pair_obstacle_names = [self._pts_owner[c] for c in self._pair_cols]
 
     def _compute_distances(self) -> None:
-        """Fill the per-pair tables (distance, points, normal, joint, names, obstacle velocity)."""
+        """Distances of every candidate pair; the points, normals and joints of a pair are built on demand
+        (``_take``) for the pairs a caller selects."""
+        self._nb = 0
+        self._coal_part: tuple | None = None
         if not (len(self._pts) or self._needs_coal_now()):
             self._set_empty_tables()
             return
@@ -254,22 +257,43 @@ class State:
         H = self._H
         for slot, joint in enumerate(self._unique_joints):
             H[slot] = oMi[joint].homogeneous
-        tables = [self._batched_point_pairs(H)]
+        distance, links, obstacles = self._batched_point_pairs(H)
+        self._nb = len(distance)
         if self._needs_coal or self._self_pairs:
-            tables.append(self._coal_pair_table())
-        tables = [t for t in tables if t is not None and len(t[0])]
-        if not tables:
-            self._set_empty_tables()
-            return
-        if len(tables) == 1:
-            table = tables[0]
-        else:
-            cols = list(zip(*tables, strict=True))
-            table = ([np.concatenate(c) for c in cols[:6]] + [[n for t in c for n in t] for c in cols[6:8]]
-                     + [np.concatenate(cols[8])])
-        (self._pair_distance, self._pair_point_robot, self._pair_point_obstacle, self._pair_normal,
-         self._pair_joint, self._pair_obstacle_velocity, self._pair_links, self._pair_obstacles,
-         self._pair_other_joint) = table
+            part = self._coal_pair_table()
+            if len(part[0]):
+                self._coal_part = part
+                distance = np.concatenate([distance, part[0]])
+                links, obstacles = links + part[6], obstacles + part[7]
+        self._pair_distance, self._pair_links, self._pair_obstacles = distance, links, obstacles
+
+    def _take(self, rows: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(robot point, obstacle point, normal, joint, obstacle velocity, other joint) of the pairs ``rows``."""
+        nb, part = self._nb, self._coal_part
+        if part is None:
+            if nb == 0:
+                empty = np.zeros((0, 3))
+                return empty, empty, empty, np.zeros(0, int), empty, np.zeros(0, int)
+            return self._take_batched(rows)
+        if nb == 0:
+            return tuple(c[rows] for c in (part[1], part[2], part[3], part[4], part[5], part[8]))
+        inside = rows < nb
+        coal_rows = rows[~inside] - nb
+        first = self._take_batched(rows[inside])
+        second = tuple(c[coal_rows] for c in (part[1], part[2], part[3], part[4], part[5], part[8]))
+        return tuple(np.concatenate([a, b]) for a, b in zip(first, second, strict=True))
+
+    def _take_batched(self, rows: np.ndarray) -> tuple[np.ndarray, ...]:
+        delta, norm, dist = self._b_delta[rows], self._b_norm[rows], self._b_dist[rows]
+        link_rows, cols = self._b_rows[rows], self._b_cols[rows]
+        degenerate = norm < 1e-12
+        normal = delta / np.where(degenerate, 1.0, norm)[:, None]
+        if degenerate.any():  # obstacle point on the link axis: a deterministic direction perpendicular to it
+            normal[degenerate] = _perpendicular(self._b_AB[link_rows[degenerate]])
+        point_obstacle = self._pts[cols] + normal * self._pts_radius[cols][:, None]
+        point_robot = point_obstacle + normal * dist[:, None]
+        return (point_robot, point_obstacle, normal, self._prim_joints[link_rows], self._pts_vel[cols],
+                np.zeros(len(rows), dtype=int))
 
     def _needs_coal_now(self) -> bool:
         """Pairs for coal: capsule/box obstacles, self-collision, or point obstacles near non-primitive links."""
@@ -277,19 +301,18 @@ class State:
                     or (self._point_obstacles and not all(s.primitive for s in self.robot.links)))
 
     def _set_empty_tables(self) -> None:
+        self._nb, self._coal_part = 0, None
         self._pair_distance = np.zeros(0)
-        self._pair_point_robot = self._pair_point_obstacle = self._pair_normal = np.zeros((0, 3))
-        self._pair_obstacle_velocity = np.zeros((0, 3))
-        self._pair_joint = self._pair_other_joint = np.zeros(0, dtype=int)
         self._pair_links, self._pair_obstacles = [], []
 
-    def _batched_point_pairs(self, H: np.ndarray) -> tuple | None:
+    def _batched_point_pairs(self, H: np.ndarray) -> tuple[np.ndarray, list[str], list[str]]:
         """Capsule (robot) – point (obstacle) distances for every pair in a few vectorised operations."""
         n_links = len(self._prim_joints)
         n_pts = len(self._pts)
         if n_links == 0 or n_pts == 0:
-            return None
-        ends = np.matmul(H[self._joint_slot], self._prim_local)    # (L, 4, 2) capsule axis ends, world
+            return np.zeros(0), [], []
+        slots = H if self._slots_identity else H[self._joint_slot]
+        ends = np.matmul(slots, self._prim_local)                  # (L, 4, 2) capsule axis ends, world
         A = ends[:, :3, 0]
         AB = ends[:, :3, 1] - A
         AP = self._pts[None, :, :] - A[:, None, :]                  # (L, P, 3)
@@ -299,27 +322,20 @@ class State:
         delta = t[..., None] * AB[:, None, :] - AP                  # obstacle point -> closest axis point
         norm = np.sqrt(np.einsum("lpk,lpk->lp", delta, delta))
         dist = norm - self._radius_sum
-        if self._has_clouds:  # keep, per (link, cloud), the closest point only
-            best = np.stack([s + np.argmin(dist[:, s:s + c], axis=1)
-                             for s, c in zip(self._group_start, self._group_count, strict=True)], axis=1)
-            rows = np.repeat(np.arange(n_links), best.shape[1])
-            cols = best.reshape(-1)
-            flat = rows * n_pts + cols
-        else:
-            rows, cols, flat = self._pair_rows, self._pair_cols, slice(None)
-        d = dist.reshape(-1)[flat]
-        delta = delta.reshape(-1, 3)[flat]
-        nrm = norm.reshape(-1)[flat]
-        degenerate = nrm < 1e-12
-        normal = delta / np.where(degenerate, 1.0, nrm)[:, None]
-        if degenerate.any():  # obstacle point on the link axis: a deterministic direction perpendicular to it
-            normal[degenerate] = _perpendicular(AB[rows[degenerate]])
-        point_obstacle = self._pts[cols] + normal * self._pts_radius[cols][:, None]
-        point_robot = point_obstacle + normal * d[:, None]
-        return (d, point_robot, point_obstacle, normal, self._prim_joints[rows], self._pts_vel[cols],
-                [self._prim_names[r] for r in rows] if self._has_clouds else self._pair_link_names,
-                [self._pts_owner[c] for c in cols] if self._has_clouds else self._pair_obstacle_names,
-                np.zeros(len(d), dtype=int))
+        self._b_AB = AB
+        if not self._has_clouds:
+            self._b_delta, self._b_norm = delta.reshape(-1, 3), norm.reshape(-1)
+            self._b_dist, self._b_rows, self._b_cols = dist.reshape(-1), self._pair_rows, self._pair_cols
+            return self._b_dist, self._pair_link_names, self._pair_obstacle_names
+        # per (link, cloud) keep the closest point only
+        best = np.stack([s + np.argmin(dist[:, s:s + c], axis=1)
+                         for s, c in zip(self._group_start, self._group_count, strict=True)], axis=1)
+        rows = np.repeat(np.arange(n_links), best.shape[1])
+        cols = best.reshape(-1)
+        flat = rows * n_pts + cols
+        self._b_delta, self._b_norm = delta.reshape(-1, 3)[flat], norm.reshape(-1)[flat]
+        self._b_dist, self._b_rows, self._b_cols = dist.reshape(-1)[flat], rows, cols
+        return (self._b_dist, [self._prim_names[r] for r in rows], [self._pts_owner[c] for c in cols])
 
     def _coal_pair_table(self) -> tuple:
         """Pairs involving a non-point obstacle, a non-primitive robot shape, or two robot shapes (coal)."""
@@ -369,9 +385,15 @@ class State:
         return (d, p_robot, p_other, normal, link.joint, np.asarray(velocity, float), link.name, other, other_joint)
 
 
+_LEVI_CIVITA = np.zeros((3, 3, 3))
+_LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
+_LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
+_CROSS = _LEVI_CIVITA.reshape(3, 9).T.copy()  # (a ⊗ b).ravel() @ _CROSS = a × b
+
+
 def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product a x b of two (K, 3) arrays (cheaper than np.cross for small K)."""
-    return a[:, [1, 2, 0]] * b[:, [2, 0, 1]] - a[:, [2, 0, 1]] * b[:, [1, 2, 0]]
+    """Row-wise cross product a x b of two (K, 3) arrays (two numpy calls; np.cross costs more for small K)."""
+    return (a[:, :, None] * b[:, None, :]).reshape(-1, 9) @ _CROSS
 
 
 def _point_jacobians(J_world: np.ndarray, points: np.ndarray, mask: np.ndarray) -> np.ndarray:
