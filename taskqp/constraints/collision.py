@@ -34,7 +34,8 @@ class CollisionConstraint(Constraint):
             raise InvalidInputError(f"CollisionConstraint: d_i ({d_i} m) must exceed d_s ({d_s} m)")
         self.xi = positive(xi, "CollisionConstraint.xi")
         self.max_rows = max_rows
-
+        self._names: dict[tuple[str, str], str] = {}
+        self._inactive: list[str] = []
     def rows(self, state: State, context: StepContext) -> ConstraintRows:
         cs = state.critical_set(self.d_i)
         k = len(cs)
@@ -49,6 +50,17 @@ class CollisionConstraint(Constraint):
         # allowed to make the whole problem infeasible
         stuck = np.einsum("kn,kn->k", cs.jacobian_1d, cs.jacobian_1d) < 1e-18 if k else np.zeros(0, bool)
         lower[:k][stuck] = -np.inf
-        names = [f"collision:{a}-{b}" for a, b in zip(cs.links, cs.obstacles, strict=True)]
-        names += [f"collision:inactive[{i}]" for i in range(size - k)]
-        return ConstraintRows(G, lower, np.full(size, np.inf), names)
+        return ConstraintRows(G, lower, np.full(size, np.inf), self._row_names(cs.links, cs.obstacles, size - k))
+
+    def _row_names(self, links: list[str], obstacles: list[str], inactive: int) -> list[str]:
+        """``collision:<link>-<obstacle>`` per active row, then ``collision:inactive[i]`` (cached strings)."""
+        cache = self._names
+        names = []
+        for pair in zip(links, obstacles, strict=True):
+            name = cache.get(pair)
+            if name is None:
+                name = cache[pair] = f"collision:{pair[0]}-{pair[1]}"
+            names.append(name)
+        while len(self._inactive) < inactive:
+            self._inactive.append(f"collision:inactive[{len(self._inactive)}]")
+        return names + self._inactive[:inactive]
