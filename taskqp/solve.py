@@ -257,6 +257,8 @@ def _paper(method: str, levels: list[list[Task]], terms: list[list[TaskTerms]], 
                                     f"(mode='3d') can be solved with 'nullspace' or 'hqp'")
     J, x = weighted_level(terms[1 - avoid_at])
     R, xo = avoid.jacobian, avoid.velocity
+    if R.shape[0] == 0:  # no critical point within d_i: every controller reduces to J# ẋ
+        return _dls(J, x, lam) if lam else cf.pinv(J) @ x
     if method == "ex":
         return ex_solve(J, x, list(R), xo, avoid.alpha_h, avoid.obstacle_weights, lam)
     if method == "ap":

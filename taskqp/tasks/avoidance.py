@@ -90,6 +90,11 @@ class AvoidanceTask(Task):
 
     def evaluate(self, state: State) -> AvoidanceTerms:
         cs = self.critical(state)
+        if not len(cs):  # nothing within d_i: no rows (the common case away from obstacles)
+            empty = np.zeros(0)
+            self.last_error = empty
+            return AvoidanceTerms(np.zeros((0, state.robot.nv)), empty, empty, empty, [], cs, empty, empty,
+                                  1 if self.mode == "1d" else 3)
         speeds = self.desired_speeds(cs)
         error = np.maximum(self.d_m - cs.distance, 0.0)
         names = [f"{self.name}:{link}-{obs}" for link, obs in zip(cs.links, cs.obstacles, strict=True)]
