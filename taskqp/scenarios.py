@@ -7,7 +7,7 @@ configuration are ours, chosen from Fig. 2 and Fig. 8 so that the obstacle obstr
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -20,7 +20,7 @@ from .scene import Scene, Sphere
 from .sim import SimLog, simulate
 from .solvers.closed_form import dls_pinv
 from .state import State
-from .tasks import AvoidanceTask, PositionTask, PostureTask
+from .tasks import AvoidanceTask, PositionTask, PostureTask, Task
 from .trajectories.line import LineTrajectory
 
 #: Every method of the comparison, in table order.
@@ -103,17 +103,9 @@ class Scenario:
 
     def start_configuration(self, robot: Robot) -> np.ndarray:
         """The configuration (rad) with the tool at P1, found by damped Newton steps from ``q_seed``."""
-        q = np.array(self.q_seed, dtype=float)
         task = PositionTask("ee", gain=1.0, axes=self.axes)
         task.set_target(self.p1)
-        state = State(robot, q)
-        for _ in range(200):
-            err = task.compute_error(state)
-            if np.linalg.norm(err) < 1e-12:
-                break
-            q = robot.integrate(q, dls_pinv(task.compute_jacobian(state), 1e-4) @ err, 1.0)
-            state.update(q)
-        return q
+        return inverse_kinematics(robot, self.q_seed, [task])
 
     def stack(self, method: str, robot: Robot) -> tuple[PositionTask, list[Any], list[Any], dict[str, Any]]:
         """(tool task, stack, constraints, solve options) of ``method`` in this scenario.
@@ -163,6 +155,21 @@ class Scenario:
 
 
 SCENARIOS: dict[str, Any] = {}
+
+
+def inverse_kinematics(robot: Robot, q_seed: Sequence[float], tasks: list[Task], iterations: int = 300,
+                       tolerance: float = 1e-12) -> np.ndarray:
+    """A configuration (rad) meeting every task's target, by damped Newton steps (λ = 1e-4) from ``q_seed``."""
+    q = np.array(q_seed, dtype=float)
+    state = State(robot, q)
+    for _ in range(iterations):
+        error = np.concatenate([t.compute_error(state) for t in tasks])
+        if np.linalg.norm(error) < tolerance:
+            break
+        J = np.vstack([t.compute_jacobian(state) for t in tasks])
+        q = robot.integrate(q, dls_pinv(J, 1e-4) @ error, 1.0)
+        state.update(q)
+    return q
 
 
 def register(scenario: Any) -> Any:

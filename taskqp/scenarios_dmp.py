@@ -28,10 +28,9 @@ import pinocchio as pin
 from .constraints import CollisionConstraint, JointLimits, VelocityLimits
 from .exceptions import UnknownNameError
 from .robot import Robot, load_robot
-from .scenarios import ObstacleSpec, register
+from .scenarios import ObstacleSpec, inverse_kinematics, register
 from .scene import Scene
 from .sim import SimLog, simulate
-from .solvers.closed_form import dls_pinv
 from .state import State
 from .tasks import AvoidanceTask, OrientationTask, PositionTask, PostureTask, RelativeFrameTask
 from .trajectories.dmp import DMP, ObstacleCoupling
@@ -173,17 +172,9 @@ class DMPSphereScenario:
 
     def start_configuration(self, robot: Robot) -> np.ndarray:
         """The configuration (rad) with the tool at ``p1``, by damped Newton steps from ``q_seed``."""
-        q = np.array(self.q_seed, dtype=float)
         task = PositionTask("ee", gain=1.0)
         task.set_target(self.p1)
-        state = State(robot, q)
-        for _ in range(200):
-            err = task.compute_error(state)
-            if np.linalg.norm(err) < 1e-12:
-                break
-            q = robot.integrate(q, dls_pinv(task.compute_jacobian(state), 1e-4) @ err, 1.0)
-            state.update(q)
-        return q
+        return inverse_kinematics(robot, self.q_seed, [task])
 
     def run(self, method: str, progress: bool | None = None, on_step: Callable | None = None,
             duration: float | None = None) -> SimLog:
@@ -352,20 +343,11 @@ class DualArmBallScenario:
         """Both tools at their start poses, by damped Newton steps from ``q_seed`` (rad)."""
         from .tasks import FrameTask
 
-        q = np.array(self.q_seed, dtype=float)
         left, right = self.start_poses()
         tasks = [FrameTask("left_ee", gain=1.0), FrameTask("right_ee", gain=1.0)]
         tasks[0].set_target(left)
         tasks[1].set_target(right)
-        state = State(robot, q)
-        for _ in range(300):
-            err = np.concatenate([t.compute_error(state) for t in tasks])
-            if np.linalg.norm(err) < 1e-12:
-                break
-            J = np.vstack([t.compute_jacobian(state) for t in tasks])
-            q = robot.integrate(q, dls_pinv(J, 1e-4) @ err, 1.0)
-            state.update(q)
-        return q
+        return inverse_kinematics(robot, self.q_seed, tasks)
 
     def run(self, method: str, progress: bool | None = None, on_step: Callable | None = None,
             duration: float | None = None) -> SimLog:

@@ -126,7 +126,7 @@ class Capsule(Obstacle):
         a = as_vector(a, 3, "Capsule.between a")
         b = as_vector(b, 3, "Capsule.between b")
         return cls(radius, float(np.linalg.norm(b - a)), position=(a + b) / 2,
-                   rotation=_rotation_z_to(b - a), **kwargs)  # type: ignore[arg-type]
+                   rotation=rotation_z_to(b - a), **kwargs)  # type: ignore[arg-type]
 
     def endpoints(self) -> tuple[np.ndarray, np.ndarray]:
         """World positions of the two ends of the axis, m."""
@@ -294,7 +294,7 @@ def _rotation_matrix(value: object, name: str) -> np.ndarray:
     return R
 
 
-def _rotation_z_to(axis: np.ndarray) -> np.ndarray:
+def rotation_z_to(axis: np.ndarray) -> np.ndarray:
     """A rotation whose z column is the unit vector along ``axis`` (identity for a zero axis)."""
     norm = np.linalg.norm(axis)
     if norm < 1e-12:

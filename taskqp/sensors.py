@@ -55,7 +55,7 @@ from numpy.typing import ArrayLike
 from ._checks import as_vector, positive
 from .calibration import as_rotation_translation
 from .exceptions import InvalidInputError, ShapeError
-from .scene import Capsule, Obstacle, PointCloud, Scene
+from .scene import Capsule, Obstacle, PointCloud, Scene, rotation_z_to
 
 __all__ = [
     "ARM_EDGES",
@@ -417,7 +417,7 @@ class HumanTracker:
             a, b = points[i], points[j]
             axis = b - a
             if np.linalg.norm(axis) > 1e-9:
-                capsule.rotation = _rotation_z_to(axis)
+                capsule.rotation = rotation_z_to(axis)
             capsule.position = 0.5 * (a + b)
             capsule.velocity = 0.5 * (velocities[i] + velocities[j])
 
@@ -509,12 +509,6 @@ def _perpendicular_unit(axis: np.ndarray, hint: np.ndarray) -> np.ndarray:
         if np.linalg.norm(p) > 1e-6:
             return p / np.linalg.norm(p)
     return np.array([0.0, 1.0, 0.0])  # pragma: no cover
-
-
-def _rotation_z_to(axis: np.ndarray) -> np.ndarray:
-    z = _unit(axis, np.array([0.0, 0.0, 1.0]))
-    x = _perpendicular_unit(z, np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0]))
-    return np.column_stack([x, np.cross(z, x), z])
 
 
 def arm_skeleton(shoulder: np.ndarray, wrist: np.ndarray, lengths: Sequence[float], elbow_pole: np.ndarray

@@ -49,7 +49,7 @@ import zmq
 
 from ..exceptions import InvalidInputError, TaskqpError
 from ..robot import Robot
-from ..scene import Box, Capsule, Obstacle, PointCloud, Scene, Sphere
+from ..scene import Box, Capsule, Obstacle, PointCloud, Scene, Sphere, rotation_z_to
 from ..state import State
 
 ROOT = "/taskqp"
@@ -518,18 +518,6 @@ def capsule_mesh(radius: float, length: float, segments: int = 32, rings: int = 
     return vertices, np.vstack(faces).astype(np.uint32)
 
 
-def _z_to(axis: np.ndarray) -> np.ndarray:
-    """A rotation whose z column is along ``axis`` (identity for a zero axis)."""
-    norm = float(np.linalg.norm(axis))
-    if norm < 1e-12:
-        return np.eye(3)
-    z = axis / norm
-    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x = np.cross(helper, z)
-    x /= np.linalg.norm(x)
-    return np.column_stack([x, np.cross(z, x), z])
-
-
 def _homogeneous(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
     M = np.eye(4)
     M[:3, :3] = rotation
@@ -696,7 +684,7 @@ def build_scene_tree(vis: meshcat.Visualizer, robot: Robot, scene: Scene | None 
                 child.set_object(mg.Mesh(mg.Sphere(radius), _material(color)))
             else:
                 child.set_object(_capsule_object(radius, length, color))
-            child.set_transform(_homogeneous(_z_to(axis), 0.5 * (shape.a_local + shape.b_local)))
+            child.set_transform(_homogeneous(rotation_z_to(axis), 0.5 * (shape.a_local + shape.b_local)))
             continue
         primitive = geom_obj.geometry
         if isinstance(primitive, coal.Box):
