@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -59,3 +59,40 @@ def gain_vector(value: float | Sequence[float], size: int, what: str) -> np.ndar
     if np.any(arr < 0):
         raise InvalidInputError(f"{what}: gains must be >= 0, received {arr}")
     return arr
+
+
+class LazyList(Sequence):
+    """A list built on first use by ``make()``: row names that are read only when something is reported."""
+
+    __slots__ = ("_items", "_make")
+
+    def __init__(self, make: Callable[[], Iterable[str]]) -> None:
+        self._make: Callable[[], Iterable[str]] | None = make
+        self._items: list[str] | None = None
+
+    def _list(self) -> list[str]:
+        if self._items is None:
+            self._items = list(self._make())  # type: ignore[misc]
+            self._make = None
+        return self._items
+
+    def __getitem__(self, index):  # type: ignore[no-untyped-def]
+        return self._list()[index]
+
+    def __len__(self) -> int:
+        return len(self._list())
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._list())
+
+    def __eq__(self, other: object) -> bool:
+        return self._list() == (list(other) if isinstance(other, Sequence) else other)
+
+    def __add__(self, other: Sequence[str]) -> list[str]:
+        return self._list() + list(other)
+
+    def __radd__(self, other: Sequence[str]) -> list[str]:
+        return list(other) + self._list()
+
+    def __repr__(self) -> str:
+        return repr(self._list())

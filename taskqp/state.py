@@ -9,12 +9,14 @@ Critical points (eq. 9–14) are built from these arrays only for the pairs with
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import coal
 import numpy as np
 import pinocchio as pin
 
+from ._checks import LazyList
 from .exceptions import InvalidInputError
 from .robot import Robot
 from .scene import Box, Capsule, Obstacle, PointCloud, Scene, Sphere
@@ -52,7 +54,7 @@ class CriticalSet:
     self-collision pair ``jacobian_1d`` is the rate of the distance, n^T (J_robot − J_other).
     """
 
-    def __init__(self, links: list[str], obstacles: list[str], distance: np.ndarray, point_robot: np.ndarray,
+    def __init__(self, links: Sequence[str], obstacles: Sequence[str], distance: np.ndarray, point_robot: np.ndarray,
                  point_obstacle: np.ndarray, normal: np.ndarray, obstacle_velocity: np.ndarray,
                  J_world: np.ndarray, mask: np.ndarray, other_mask: np.ndarray | None = None) -> None:
         self.links = links
@@ -79,7 +81,7 @@ class CriticalSet:
         return self._jacobian
 
     def __len__(self) -> int:
-        return len(self.links)
+        return len(self.distance)
 
     def points(self) -> list[CriticalPoint]:
         """The rows as CriticalPoint objects."""
@@ -87,7 +89,7 @@ class CriticalSet:
         return [CriticalPoint(self.links[k], self.obstacles[k], float(self.distance[k]), self.point_robot[k],
                               self.point_obstacle[k], self.normal[k], J[k], self.jacobian_1d[k:k + 1],
                               self.obstacle_velocity[k])
-                for k in range(len(self.links))]
+                for k in range(len(self.distance))]
 
 
 class State:
@@ -181,7 +183,8 @@ class State:
             return cached
         rows = np.flatnonzero(self._pair_distance < influence)
         p_robot, p_obstacle, normal, joint, velocity, other = self._take(rows)
-        result = CriticalSet([self._pair_links[r] for r in rows], [self._pair_obstacles[r] for r in rows],
+        links, obstacles = self._pair_links, self._pair_obstacles
+        result = CriticalSet(LazyList(lambda: [links[r] for r in rows]), LazyList(lambda: [obstacles[r] for r in rows]),
                              self._pair_distance[rows], p_robot, p_obstacle, normal, velocity, self._J_world.copy(),
                              self._support[joint], self._support[other])
         self._cache[influence] = result

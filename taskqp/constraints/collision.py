@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._checks import positive
+from .._checks import LazyList, positive
 from ..exceptions import InvalidInputError
 from .base import Constraint, ConstraintRows, StepContext
 
@@ -50,7 +50,8 @@ class CollisionConstraint(Constraint):
         # allowed to make the whole problem infeasible
         stuck = np.einsum("kn,kn->k", cs.jacobian_1d, cs.jacobian_1d) < 1e-18 if k else np.zeros(0, bool)
         lower[:k][stuck] = -np.inf
-        return ConstraintRows(G, lower, np.full(size, np.inf), self._row_names(cs.links, cs.obstacles, size - k))
+        names = LazyList(lambda: self._row_names(cs.links, cs.obstacles, size - k))
+        return ConstraintRows(G, lower, np.full(size, np.inf), names)
 
     def _row_names(self, links: list[str], obstacles: list[str], inactive: int) -> list[str]:
         """``collision:<link>-<obstacle>`` per active row, then ``collision:inactive[i]`` (cached strings)."""

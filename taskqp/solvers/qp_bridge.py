@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._checks import LazyList
 from ..constraints.base import ConstraintRows
 from ..exceptions import InvalidInputError
 from ..tasks.avoidance import AvoidanceTask, AvoidanceTerms
@@ -55,7 +56,7 @@ def _hard(rows: list[ConstraintRows], state: State) -> LinearConstraints | None:
         G = np.vstack([r.G for r in with_rows])
         lower = np.concatenate([r.lower for r in with_rows])
         upper = np.concatenate([r.upper for r in with_rows])
-        names = [n for r in with_rows for n in r.names]
+        names = LazyList(lambda: [n for r in with_rows for n in r.names])
     else:
         nv = state.robot.nv
         G, lower, upper, names = np.zeros((0, nv)), np.zeros(0), np.zeros(0), []

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._checks import positive
+from .._checks import LazyList, positive
 from ..exceptions import InvalidInputError
 from ..methods import alpha_h, alpha_v, obstacle_weights
 from .base import Task, TaskTerms
@@ -97,13 +97,14 @@ class AvoidanceTask(Task):
                                   1 if self.mode == "1d" else 3)
         speeds = self.desired_speeds(cs)
         error = np.maximum(self.d_m - cs.distance, 0.0)
-        names = [f"{self.name}:{link}-{obs}" for link, obs in zip(cs.links, cs.obstacles, strict=True)]
+        names = LazyList(lambda: [f"{self.name}:{link}-{obs}" for link, obs in zip(cs.links, cs.obstacles,
+                                                                                     strict=True)])
         if self.mode == "1d":
             J, xdot, per = cs.jacobian_1d, speeds, 1
         else:
             J = cs.jacobian.reshape(3 * len(cs), state.robot.nv)
             xdot = (speeds[:, None] * cs.normal).reshape(-1)
-            names = [f"{n}.{a}" for n in names for a in "xyz"]
+            names = LazyList(lambda base=names: [f"{n}.{a}" for n in base for a in "xyz"])
             per = 3
         self.last_error = error
         gains = alpha_h(cs.distance, self.d_h, self.d_i)
