@@ -44,7 +44,16 @@ class Constraint:
         return f"{type(self).__name__}({fields})"
 
 
+_NO_VALUES = np.zeros(0)
+_NO_VALUES.flags.writeable = False
+_NO_ROWS: dict[int, np.ndarray] = {}
+
+
 def bounds_only(lb: np.ndarray, ub: np.ndarray) -> ConstraintRows:
-    """A ConstraintRows with bounds and no rows."""
+    """A ConstraintRows with bounds and no rows (the empty arrays are shared and read-only)."""
     n = lb.shape[0]
-    return ConstraintRows(np.zeros((0, n)), np.zeros(0), np.zeros(0), [], lb, ub)
+    rows = _NO_ROWS.get(n)
+    if rows is None:
+        rows = _NO_ROWS[n] = np.zeros((0, n))
+        rows.flags.writeable = False
+    return ConstraintRows(rows, _NO_VALUES, _NO_VALUES, [], lb, ub)

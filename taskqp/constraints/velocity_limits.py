@@ -24,10 +24,18 @@ class VelocityLimits(Constraint):
         if self.v_max is not None and np.any(self.v_max <= 0):
             raise InvalidInputError(f"VelocityLimits.v_max must be > 0 rad/s, received {self.v_max}")
         self.scale = positive(scale, "VelocityLimits.scale")
+        self._cache: tuple[object, ConstraintRows] | None = None
 
     def rows(self, state: State, context: StepContext) -> ConstraintRows:
+        cached = self._cache
+        if cached is not None and cached[0] is state.robot:
+            return cached[1]
         v = state.robot.v_max if self.v_max is None else self.v_max
         if v.shape[0] != state.robot.nv:
             raise InvalidInputError(f"VelocityLimits.v_max: expected {state.robot.nv} values, received {v.shape[0]}")
         limit = self.scale * v
-        return bounds_only(-limit, limit)
+        lower = -limit
+        limit.flags.writeable = lower.flags.writeable = False
+        rows = bounds_only(lower, limit)  # constant: built once per robot
+        self._cache = (state.robot, rows)
+        return rows

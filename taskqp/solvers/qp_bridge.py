@@ -15,6 +15,7 @@ from .._checks import LazyList
 from ..constraints.base import ConstraintRows
 from ..exceptions import InvalidInputError
 from ..tasks.avoidance import AvoidanceTask, AvoidanceTerms
+from ..tasks.posture import PostureTask
 from .backends import DEFAULT_BACKEND, OPTIMAL, WorkspaceCache, get_backend
 from .hqp import HARD_LEVEL, Level, solve_hierarchy
 from .qp import LinearConstraints, LSQTerm, solve_weighted
@@ -68,8 +69,8 @@ def _hard(rows: list[ConstraintRows], state: State) -> LinearConstraints | None:
     if lb is not None and not (lb <= ub).all():
         bad = [state.robot.joint_names[i] for i in np.flatnonzero(~(lb <= ub))]
         raise ContradictoryBoundsError(bad, lb, ub)
-    if not math.isfinite(G.sum()) or np.isnan(lower).any() or np.isnan(upper).any():
-        raise InvalidInputError(f"constraint rows hold NaN or inf: {names}")
+    if G.shape[0] and (not math.isfinite(G.sum()) or np.isnan(lower).any() or np.isnan(upper).any()):
+        raise InvalidInputError(f"constraint rows hold NaN or inf: {list(names)}")
     out = object.__new__(LinearConstraints)
     out.G, out.lower, out.upper, out.lb, out.ub = G, lower, upper, lb, ub
     out.names = names
@@ -101,16 +102,20 @@ def _fast_wqp(nv: int, levels: list[list[Task]], terms: list[list[TaskTerms]], h
     if hard is None or hard.is_empty:
         return None
     N = np.zeros((nv, nv))
-    N.flat[:: nv + 1] = damping * damping
+    diagonal = np.full(nv, damping * damping)
     r = np.zeros(nv)
     for level, level_terms in zip(levels, terms, strict=True):
         for task, t in zip(level, level_terms, strict=True):
             if isinstance(task, AvoidanceTask) and task.inequality:
                 return None
-            if t.jacobian.shape[0]:
+            if isinstance(task, PostureTask):  # J = I: w on the diagonal, w ẋ on the right-hand side
+                diagonal += t.weights
+                r += t.weights * t.velocity
+            elif t.jacobian.shape[0]:
                 AtW = t.jacobian.T * t.weights
                 N += AtW @ t.jacobian
                 r += AtW @ t.velocity
+    N.flat[:: nv + 1] += diagonal
     if not np.isfinite(N.sum() + r.sum()):
         return None
     box = hard.lb is not None
