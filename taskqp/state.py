@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import coal
 import numpy as np
@@ -24,24 +23,55 @@ from .scene import Box, Capsule, Obstacle, PointCloud, Scene, Sphere
 _WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
-@dataclass
 class CriticalPoint:
-    """The closest pair of points between one robot link and one obstacle (eq. 9–14).
+    """The closest pair of points between one robot link and one obstacle (eq. 9–14): row ``k`` of a
+    CriticalSet, read through (so a list of critical points costs no copies).
 
     ``distance`` is signed (m, negative inside), ``normal`` the unit vector from the obstacle to the robot
     point, ``jacobian`` (3 x nv) the Jacobian J_o of the robot point fixed to its link, ``jacobian_1d``
     (1 x nv) its projection n^T J_o (eq. 14), ``obstacle_velocity`` the obstacle point's velocity (m/s).
     """
 
-    link: str
-    obstacle: str
-    distance: float
-    point_robot: np.ndarray
-    point_obstacle: np.ndarray
-    normal: np.ndarray
-    jacobian: np.ndarray
-    jacobian_1d: np.ndarray
-    obstacle_velocity: np.ndarray
+    __slots__ = ("_k", "_set")
+
+    def __init__(self, critical_set: CriticalSet, k: int) -> None:
+        self._set, self._k = critical_set, k
+
+    @property
+    def link(self) -> str:
+        return self._set.links[self._k]
+
+    @property
+    def obstacle(self) -> str:
+        return self._set.obstacles[self._k]
+
+    @property
+    def distance(self) -> float:
+        return float(self._set.distance[self._k])
+
+    @property
+    def point_robot(self) -> np.ndarray:
+        return self._set.point_robot[self._k]
+
+    @property
+    def point_obstacle(self) -> np.ndarray:
+        return self._set.point_obstacle[self._k]
+
+    @property
+    def normal(self) -> np.ndarray:
+        return self._set.normal[self._k]
+
+    @property
+    def jacobian(self) -> np.ndarray:
+        return self._set.jacobian[self._k]
+
+    @property
+    def jacobian_1d(self) -> np.ndarray:
+        return self._set.jacobian_1d[self._k:self._k + 1]
+
+    @property
+    def obstacle_velocity(self) -> np.ndarray:
+        return self._set.obstacle_velocity[self._k]
 
     def __repr__(self) -> str:
         return f"CriticalPoint({self.link} – {self.obstacle}: {self.distance:.4f} m)"
@@ -84,12 +114,8 @@ class CriticalSet:
         return len(self.distance)
 
     def points(self) -> list[CriticalPoint]:
-        """The rows as CriticalPoint objects."""
-        J = self.jacobian
-        return [CriticalPoint(self.links[k], self.obstacles[k], float(self.distance[k]), self.point_robot[k],
-                              self.point_obstacle[k], self.normal[k], J[k], self.jacobian_1d[k:k + 1],
-                              self.obstacle_velocity[k])
-                for k in range(len(self.distance))]
+        """The rows as CriticalPoint objects (views of this set)."""
+        return [CriticalPoint(self, k) for k in range(len(self.distance))]
 
 
 class State:
