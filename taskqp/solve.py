@@ -115,7 +115,10 @@ def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: 
 
     ``damping`` λ adds λ²‖q̇‖² (default 0 for the exact forms, ``DEFAULT_DAMPING`` for "dls", "pwdls",
     "wqp", "hqp"); ``constraints`` (QP methods only) use ``dt`` (s) and ``qdot_previous`` (rad/s);
-    ``compensating=True`` makes "primary" the compensating form instead of the printed (25).
+    ``compensating=True`` makes "primary" the compensating form instead of the printed (25). An infeasible
+    set of hard constraints gives status "infeasible" with ``info["level"]`` and ``info["rows"]`` and the zero
+    (or bound-clipped zero) velocity. The QP levels of "hqp" keep λ² ≥ 1e-10·‖A‖²_F to stay strictly convex,
+    so with inequalities a damping of 0 is minimum-norm only to about 1e-6 relative.
     """
     start = time.perf_counter()
     if method not in METHODS:
