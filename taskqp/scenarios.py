@@ -45,8 +45,25 @@ class ObstacleSpec:
                       motion=lambda t: (p0 + v * max(t - t0, 0.0), v if t >= t0 else np.zeros(3)))
 
 
+class ScenarioBase:
+    """What every scenario shares: its parameters as a dict, and a fresh robot and scene."""
+
+    def params(self) -> dict[str, Any]:
+        """Every parameter (SI units), as printed with the results and written into the JSON."""
+        out = asdict(self)  # type: ignore[call-overload]
+        out.pop("description")
+        out.pop("notes")
+        if hasattr(self, "duration"):
+            out["duration"] = self.duration
+        return out
+
+    def setup(self) -> tuple[Robot, Scene]:
+        """A fresh robot and scene (obstacles at their start)."""
+        return load_robot(self.robot), Scene([o.make() for o in getattr(self, "obstacles", [])])
+
+
 @dataclass
-class Scenario:
+class Scenario(ScenarioBase):
     """One named experiment: robot, obstacles, straight-line tool path, avoidance parameters, methods."""
 
     name: str
@@ -86,20 +103,8 @@ class Scenario:
     def duration(self) -> float:
         return self.t_start + self.trajectory().duration + self.extra_time
 
-    def params(self) -> dict[str, Any]:
-        """Every parameter (SI units), as printed with the results and written into the JSON."""
-        out = asdict(self)
-        out.pop("description")
-        out.pop("notes")
-        out["duration"] = self.duration
-        return out
-
     def trajectory(self) -> LineTrajectory:
         return LineTrajectory(self.p1, self.p2, v_max=self.v_max, a_max=self.a_max, t0=self.t_start)
-
-    def setup(self) -> tuple[Robot, Scene]:
-        """A fresh robot and scene (obstacles at their start)."""
-        return load_robot(self.robot), Scene([o.make() for o in self.obstacles])
 
     def start_configuration(self, robot: Robot) -> np.ndarray:
         """The configuration (rad) with the tool at P1, found by damped Newton steps from ``q_seed``."""
@@ -242,7 +247,7 @@ register(Scenario(
 
 
 @dataclass
-class PrioritiesScenario:
+class PrioritiesScenario(ScenarioBase):
     """Fig. 14: planar 4-DOF arm, three 2-D control-point tasks (ends of links 2, 3, 4), PWDLS with the four
     priority sets p = [1,1,1], [1,a,a²], [a,1,a²], [a,a²,1] (a = 5, λ = 1e-8): each point follows its own line
     (``shifts``, in conflicting directions), the six rows exceed the four joints, and the residuals rank by
@@ -276,15 +281,6 @@ class PrioritiesScenario:
         if method not in sets:
             raise UnknownNameError("method", method, list(sets))
         return sets[method]
-
-    def params(self) -> dict[str, Any]:
-        out = asdict(self)
-        out.pop("description")
-        out.pop("notes")
-        return out
-
-    def setup(self) -> tuple[Robot, Scene]:
-        return load_robot(self.robot), Scene()
 
     def start_configuration(self, robot: Robot) -> np.ndarray:
         return np.array(self.q_seed, dtype=float)

@@ -18,7 +18,7 @@ Registration: importing this module registers both scenarios in ``taskqp.scenari
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -27,8 +27,8 @@ import pinocchio as pin
 
 from .constraints import CollisionConstraint, JointLimits, VelocityLimits
 from .exceptions import UnknownNameError
-from .robot import Robot, load_robot
-from .scenarios import ObstacleSpec, inverse_kinematics, register
+from .robot import Robot
+from .scenarios import ObstacleSpec, ScenarioBase, inverse_kinematics, register
 from .scene import Scene
 from .sim import SimLog, simulate
 from .state import State
@@ -96,7 +96,7 @@ def _sphere_mesh(center: np.ndarray, radius: float, n: int = 16) -> tuple[np.nda
 # dmp-sphere (Fig. 17)
 # ------------------------------------------------------------------------------------------------------------
 @dataclass
-class DMPSphereScenario:
+class DMPSphereScenario(ScenarioBase):
     """Fig. 17: the LWR's tool reaches along a learned straight line past a sphere placed on it.
 
     The DMP is learned from a minimum-jerk demonstration ``p1 -> p2`` of ``tau`` s and started at ``t_start``
@@ -149,17 +149,6 @@ class DMPSphereScenario:
         """Simulated time, s: ``t_start + 1.2 tau + extra_time``."""
         return self.t_start + 1.2 * self.tau + self.extra_time
 
-    def params(self) -> dict[str, Any]:
-        """Every parameter (SI units)."""
-        out = asdict(self)
-        out.pop("description")
-        out.pop("notes")
-        out["duration"] = self.duration
-        return out
-
-    def setup(self) -> tuple[Robot, Scene]:
-        """A fresh robot and scene (obstacles at their start)."""
-        return load_robot(self.robot), Scene([o.make() for o in self.obstacles])
 
     def dmp(self) -> DMP:
         """The DMP learned from the straight minimum-jerk demonstration, with this scenario's coupling."""
@@ -262,7 +251,7 @@ class DMPSphereScenario:
 # dual-lwr-ball (Fig. 18-19)
 # ------------------------------------------------------------------------------------------------------------
 @dataclass
-class DualArmBallScenario:
+class DualArmBallScenario(ScenarioBase):
     """Fig. 18-19: two LWRs carry an imaginary plate; a ball on the left tool's line is avoided by the DMP.
 
     The left tool's position follows a DMP learned from a straight minimum-jerk demonstration ``p1 -> p2``
@@ -319,15 +308,6 @@ class DualArmBallScenario:
         """Simulated time, s: ``t_start + 1.2 tau + extra_time``."""
         return self.t_start + 1.2 * self.tau + self.extra_time
 
-    def params(self) -> dict[str, Any]:
-        out = asdict(self)
-        out.pop("description")
-        out.pop("notes")
-        out["duration"] = self.duration
-        return out
-
-    def setup(self) -> tuple[Robot, Scene]:
-        return load_robot(self.robot), Scene([o.make() for o in self.obstacles])
 
     def dmp(self) -> DMP:
         """The left tool's DMP, learned from the straight minimum-jerk demonstration."""
