@@ -233,7 +233,7 @@ def _skew_rotation(axis, angle):
 @settings(max_examples=300, deadline=None)
 @given(y=vec, v=vec, o=vec)
 def test_coupling_orthogonal_and_in_plane(y, v, o):
-    c = ObstacleCoupling(d=5.0)                           # sig ~ 1 everywhere in the sampled box
+    c = ObstacleCoupling(d=5.0, fade=0.0)                 # sig ~ 1 everywhere; the bare (49), no fade
     u = o - y
     if np.linalg.norm(u) < 1e-3 or np.linalg.norm(v) < 1e-3:
         return
@@ -482,3 +482,16 @@ def test_two_sample_demonstration():
     dmp = DMP().fit([0.0, 1.0], [[0.0, 0.0, 0.0], [0.2, 0.1, 0.0]])
     roll = dmp.rollout(duration=3.0)
     assert np.linalg.norm(roll.y[-1] - [0.2, 0.1, 0.0]) < 1e-2
+
+
+def test_coupling_fades_out_continuously_at_right_angles():
+    """With only_approaching the term goes to 0 as phi -> pi/2 (no jump from ~3 % of its peak to 0)."""
+    coupling = ObstacleCoupling(d=5.0)
+    o = np.array([1.0, 0.0, 0.0])
+    mags = []
+    for phi in np.linspace(np.pi / 2 - 0.3, np.pi / 2 + 0.05, 200):
+        v = np.array([np.cos(phi), np.sin(phi), 0.0])
+        mags.append(np.linalg.norm(coupling.term(np.zeros(3), v, o)))
+    mags = np.array(mags)
+    assert np.max(np.abs(np.diff(mags))) < 0.05 * mags.max()
+    assert mags[-1] == 0.0 and mags[0] > 0.0

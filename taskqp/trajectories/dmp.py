@@ -73,7 +73,8 @@ class ObstacleCoupling:
       (radius 0) this is the paper's ``||o - y||``. Every obstacle is treated as a sphere of ``.radius``
       centred at ``.position``; a point cloud (anything with ``.points``) as one such sphere per point.
     - ``only_approaching=True`` (default, Fig. 19's caption): the term acts only while ``v`` points towards
-      the obstacle, ``phi < pi/2``; False keeps the printed (49) for every angle.
+      the obstacle, ``phi < pi/2``, faded out by a smoothstep over the last ``fade`` rad before pi/2 (so C_t
+      stays continuous where (49) is still ~3 % of its peak); False keeps the printed (49) for every angle.
     - degenerate cases give no NaN: ``v = 0`` gives ``C_t = 0``; ``o - y`` parallel to ``v`` (obstacle exactly
       on the line of motion) uses the deterministic axis ``unit((o - y) x e_z)``, or ``unit((o - y) x e_x)``
       when ``o - y`` is parallel to ``e_z``; ``y = o`` gives ``C_t = 0``.
@@ -94,6 +95,9 @@ class ObstacleCoupling:
         motion (``sig(d) = 0.5``). Default 0.05 m (``sig`` = 0.99 at the surface, 0.007 at 0.1 m).
     only_approaching:
         Active only while moving towards the obstacle (``phi < pi/2``), default True.
+    fade:
+        Width (rad) of the smooth fade-out before ``phi = pi/2`` with ``only_approaching``; default 0.1 rad,
+        0 gives the hard cut.
     relative_velocity:
         Use the velocity relative to a moving obstacle, ``ydot - v_o``, default False.
     printed_axis:
@@ -117,12 +121,14 @@ class ObstacleCoupling:
 
     def __init__(self, gamma: float = 1000.0, beta: float = 2.5, eta: float = 100.0,
                  d: float = 0.05, only_approaching: bool = True, relative_velocity: bool = False,
-                 printed_axis: bool = False, add_to: Literal["z", "y"] = "z") -> None:
+                 printed_axis: bool = False, add_to: Literal["z", "y"] = "z", fade: float = 0.1) -> None:
         self.gamma = positive(gamma, "ObstacleCoupling.gamma", allow_zero=True)
         self.beta = positive(beta, "ObstacleCoupling.beta", allow_zero=True)
         self.eta = positive(eta, "ObstacleCoupling.eta")
         self.d = positive(d, "ObstacleCoupling.d", allow_zero=True)
         self.only_approaching = bool(only_approaching)
+        self.fade = positive(fade, "ObstacleCoupling.fade", allow_zero=True)
+        self._fade_cos = math.sin(min(self.fade, 0.5 * _PI))  # cos(phi) where the fade starts
         self.relative_velocity = bool(relative_velocity)
         self.printed_axis = bool(printed_axis)
         if add_to not in ("z", "y"):
@@ -186,11 +192,15 @@ class ObstacleCoupling:
         cos_phi = ux * wx + uy * wy + uz * wz
         if self.only_approaching and cos_phi <= 0.0:
             return 0.0, 0.0, 0.0
+        fade = 1.0
+        if self.only_approaching and cos_phi < self._fade_cos:  # smoothstep from 0 at pi/2 to 1
+            x = cos_phi / self._fade_cos
+            fade = x * x * (3.0 - 2.0 * x)
         # u x w: |u x w| = sin(phi)
         nx, ny, nz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
         sin_phi = math.sqrt(nx * nx + ny * ny + nz * nz)
         phi = math.atan2(sin_phi, cos_phi)                        # (50), accurate near 0 and pi
-        mag = self.gamma * s * (_PI - phi) * math.exp(-self.beta * phi)
+        mag = self.gamma * s * (_PI - phi) * math.exp(-self.beta * phi) * fade
         if mag == 0.0:
             return 0.0, 0.0, 0.0
         theta = 0.5 * _PI - phi
@@ -273,7 +283,8 @@ class ObstacleCoupling:
         phi = np.arctan2(sin_phi, cos_phi)
         mag = self.gamma * s * (_PI - phi) * np.exp(-self.beta * phi)
         if self.only_approaching:
-            mag = np.where(cos_phi > 0.0, mag, 0.0)
+            x = np.clip(cos_phi / self._fade_cos, 0.0, 1.0) if self._fade_cos > 0 else (cos_phi > 0.0) * 1.0
+            mag = np.where(cos_phi > 0.0, mag * x * x * (3.0 - 2.0 * x), 0.0)
         theta = 0.5 * _PI - phi
         if self.printed_axis:
             n = np.cross(u, y)
