@@ -95,8 +95,21 @@ def _sphere_mesh(center: np.ndarray, radius: float, n: int = 16) -> tuple[np.nda
 # ------------------------------------------------------------------------------------------------------------
 # dmp-sphere (Fig. 17)
 # ------------------------------------------------------------------------------------------------------------
+class _LearnedReach(ScenarioBase):
+    """What the DMP scenarios share: a reach P1 -> P2 of duration tau learned as a DMP, run for 1.2 tau."""
+
+    @property
+    def duration(self) -> float:
+        """Simulated time, s: ``t_start + 1.2 tau + extra_time``."""
+        return self.t_start + 1.2 * self.tau + self.extra_time
+
+    def dmp(self) -> DMP:
+        """The (tool's) DMP learned from the straight minimum-jerk demonstration, with the scenario's coupling."""
+        return learn_reach(self.p1, self.p2, self.tau, self.n_basis, _coupling_of(self.coupling))
+
+
 @dataclass
-class DMPSphereScenario(ScenarioBase):
+class DMPSphereScenario(_LearnedReach):
     """Fig. 17: the LWR's tool reaches along a learned straight line past a sphere placed on it.
 
     The DMP is learned from a minimum-jerk demonstration ``p1 -> p2`` of ``tau`` s and started at ``t_start``
@@ -143,16 +156,6 @@ class DMPSphereScenario(ScenarioBase):
     plane: str = "yz"             # plane of the arm-motion figure (the detour is in y-z)
     showcase: str = "dmp"
     notes: list[str] = field(default_factory=list)
-
-    @property
-    def duration(self) -> float:
-        """Simulated time, s: ``t_start + 1.2 tau + extra_time``."""
-        return self.t_start + 1.2 * self.tau + self.extra_time
-
-
-    def dmp(self) -> DMP:
-        """The DMP learned from the straight minimum-jerk demonstration, with this scenario's coupling."""
-        return learn_reach(self.p1, self.p2, self.tau, self.n_basis, _coupling_of(self.coupling))
 
     def source(self, scene: Scene | None, coupled: bool = True) -> DMPTarget:
         """The DMP task source: coupled to ``scene``'s obstacles (their current positions, every step) or plain."""
@@ -251,7 +254,7 @@ class DMPSphereScenario(ScenarioBase):
 # dual-lwr-ball (Fig. 18-19)
 # ------------------------------------------------------------------------------------------------------------
 @dataclass
-class DualArmBallScenario(ScenarioBase):
+class DualArmBallScenario(_LearnedReach):
     """Fig. 18-19: two LWRs carry an imaginary plate; a ball on the left tool's line is avoided by the DMP.
 
     The left tool's position follows a DMP learned from a straight minimum-jerk demonstration ``p1 -> p2``
@@ -302,16 +305,6 @@ class DualArmBallScenario(ScenarioBase):
     plane: str = "yz"             # the motion and the detour are in y-z
     showcase: str = "hqp"
     notes: list[str] = field(default_factory=list)
-
-    @property
-    def duration(self) -> float:
-        """Simulated time, s: ``t_start + 1.2 tau + extra_time``."""
-        return self.t_start + 1.2 * self.tau + self.extra_time
-
-
-    def dmp(self) -> DMP:
-        """The left tool's DMP, learned from the straight minimum-jerk demonstration."""
-        return learn_reach(self.p1, self.p2, self.tau, self.n_basis, _coupling_of(self.coupling))
 
     def start_poses(self) -> tuple[pin.SE3, pin.SE3]:
         """World poses of the left and right tools at the start (tool z axis down)."""

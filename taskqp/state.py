@@ -247,8 +247,10 @@ class State:
         self._group_count = np.array(counts, dtype=int)
         self._has_clouds = any(c > 1 for c in counts)
         self._coal_obstacle_geoms = {o.name: _coal_shape(o) for o in self._coal_obstacles}
-        self._needs_coal = bool(self._coal_obstacles) or not all(s.primitive for s in self.robot.links)
         self._self_pairs = self.robot.self_collision_pairs() if self.self_collision else []
+        # coal handles capsule/box obstacles, self-collision, and point obstacles near non-primitive links
+        self._needs_coal = bool(self._coal_obstacles or self._self_pairs
+                                or (self._point_obstacles and not all(s.primitive for s in self.robot.links)))
 
     def _read_obstacle_motion(self) -> None:
         self._motion_version = self.scene.motion_version
@@ -279,7 +281,7 @@ class State:
         (``_take``) for the pairs a caller selects."""
         self._nb = 0
         self._coal_part: tuple | None = None
-        if not (len(self._pts) or self._needs_coal_now()):
+        if not (len(self._pts) or self._needs_coal):
             self._set_empty_tables()
             return
         oMi = self.data.oMi
@@ -288,7 +290,7 @@ class State:
             H[slot] = oMi[joint].homogeneous
         distance, links, obstacles = self._batched_point_pairs(H)
         self._nb = len(distance)
-        if self._needs_coal or self._self_pairs:
+        if self._needs_coal:
             part = self._coal_pair_table()
             if len(part[0]):
                 self._coal_part = part
@@ -323,11 +325,6 @@ class State:
         point_robot = point_obstacle + normal * dist[:, None]
         return (point_robot, point_obstacle, normal, self._prim_joints[link_rows], self._pts_vel[cols],
                 np.zeros(len(rows), dtype=int))
-
-    def _needs_coal_now(self) -> bool:
-        """Pairs for coal: capsule/box obstacles, self-collision, or point obstacles near non-primitive links."""
-        return bool(self._coal_obstacles or self._self_pairs
-                    or (self._point_obstacles and not all(s.primitive for s in self.robot.links)))
 
     def _set_empty_tables(self) -> None:
         self._nb, self._coal_part = 0, None
