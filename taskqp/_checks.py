@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -62,15 +63,17 @@ def gain_vector(value: float | Sequence[float], size: int, what: str) -> np.ndar
 
 
 class LazyList(Sequence):
-    """A list built on first use by ``make()``: row names that are read only when something is reported."""
+    """A list built on first use by ``make()`` (row names read only when something is reported, critical
+    points made only when iterated). ``length``, when known, answers ``len()`` without building the list."""
 
-    __slots__ = ("_items", "_make")
+    __slots__ = ("_items", "_length", "_make")
 
-    def __init__(self, make: Callable[[], Iterable[str]]) -> None:
-        self._make: Callable[[], Iterable[str]] | None = make
-        self._items: list[str] | None = None
+    def __init__(self, make: Callable[[], Iterable[Any]], length: int | None = None) -> None:
+        self._make: Callable[[], Iterable[Any]] | None = make
+        self._items: list[Any] | None = None
+        self._length = length
 
-    def _list(self) -> list[str]:
+    def _list(self) -> list[Any]:
         if self._items is None:
             self._items = list(self._make())  # type: ignore[misc]
             self._make = None
@@ -80,18 +83,18 @@ class LazyList(Sequence):
         return self._list()[index]
 
     def __len__(self) -> int:
-        return len(self._list())
+        return self._length if self._length is not None else len(self._list())
 
-    def __iter__(self) -> Iterator[str]:
+    def __iter__(self) -> Iterator[Any]:
         return iter(self._list())
 
     def __eq__(self, other: object) -> bool:
         return self._list() == (list(other) if isinstance(other, Sequence) else other)
 
-    def __add__(self, other: Sequence[str]) -> list[str]:
+    def __add__(self, other: Sequence[Any]) -> list[Any]:
         return self._list() + list(other)
 
-    def __radd__(self, other: Sequence[str]) -> list[str]:
+    def __radd__(self, other: Sequence[Any]) -> list[Any]:
         return list(other) + self._list()
 
     def __repr__(self) -> str:

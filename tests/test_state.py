@@ -299,3 +299,64 @@ def test_resizing_an_obstacle_is_seen_at_next_update():
     after = {c.obstacle: c.distance for c in st.critical_points() if c.link == "lwr_link_7"}
     assert np.isclose(after["bar"], before["bar"] - 0.1, atol=1e-9)
     assert np.isclose(after["ball"], before["ball"] - 0.05, atol=1e-12)
+
+
+def test_placement_view_follows_pinocchio_and_matches_the_copy_path():
+    """The zero-copy view of data.oMi reads the new placements after every update, and a State forced onto
+    the copying fallback gives the same distances, points and Jacobians."""
+    from taskqp.state import _copy_placement_rows
+
+    robot = load_robot("dual_lwr")
+    rng = np.random.default_rng(11)
+    scene = _scene_near(robot, rng, count=6)
+    fast = State(robot, robot.q_home, scene)
+    slow = State(robot, robot.q_home, scene)
+    assert fast._placements is not None
+    slow._placements = None
+    for _ in range(5):
+        q = robot.random_configuration(rng, margin=0.1)
+        fast.update(q)
+        slow.update(q)
+        np.testing.assert_array_equal(fast._placements, _copy_placement_rows(fast.data))
+        a, b = fast.critical_set(np.inf), slow.critical_set(np.inf)
+        np.testing.assert_allclose(a.distance, b.distance, atol=1e-14)
+        np.testing.assert_allclose(a.point_robot, b.point_robot, atol=1e-14)
+        np.testing.assert_allclose(a.jacobian_1d, b.jacobian_1d, atol=1e-14)
+
+
+def test_critical_sets_are_not_changed_by_the_next_update():
+    robot = load_robot("lwr")
+    scene = _scene_near(robot, np.random.default_rng(12), count=5)
+    st = State(robot, robot.q_home, scene)
+    cs = st.critical_set(np.inf)
+    kept = (cs.distance.copy(), cs.jacobian_1d.copy(), list(cs.links))
+    st.update(robot.q_home + 0.3)
+    assert not np.allclose(st.critical_set(np.inf).distance, kept[0])
+    np.testing.assert_array_equal(cs.distance, kept[0])
+    np.testing.assert_array_equal(cs.jacobian_1d, kept[1])
+    assert list(cs.links) == kept[2]
+
+
+def test_obstacle_on_a_link_axis_gets_a_unit_normal_perpendicular_to_it():
+    """A sphere centred on the capsule axis: the distance is −(r_link + r_ball) and the normal is a
+    deterministic unit vector perpendicular to the axis (no NaN)."""
+    robot = load_robot("planar3")
+    st = State(robot, robot.q_home)
+    shape = robot.links[1]
+    a = st.data.oMi[shape.joint].act(shape.a_local)
+    b = st.data.oMi[shape.joint].act(shape.b_local)
+    st = State(robot, robot.q_home, Scene([Sphere(0.02, (a + b) / 2, name="on_axis")]))
+    cp = next(c for c in st.critical_points() if c.link == shape.name)
+    assert np.isclose(cp.distance, -(shape.radius + 0.02))
+    assert np.isclose(np.linalg.norm(cp.normal), 1.0)
+    assert abs(cp.normal @ (b - a)) < 1e-12
+
+
+def test_critical_points_behave_as_a_list():
+    robot = load_robot("planar5")
+    st = State(robot, robot.q_home, Scene([Sphere(0.2, [0.55, 1.05, 0.0], name="o")]))
+    points = st.critical_points()
+    assert len(points) == robot.nq == len(list(points))
+    assert [c.link for c in points[:2]] == [c.link for c in list(points)[:2]]
+    assert points[-1].link == list(points)[-1].link
+    assert st.critical_points(-1.0) == []
