@@ -27,11 +27,12 @@ CAPSULE_COLUMNS = 8
 
 
 @numba.njit(cache=True)
-def _to_world(placement: np.ndarray, local: np.ndarray, start: int, out: np.ndarray) -> None:
-    """out = R p + t for the local point local[start:start + 3] and a 12-number placement row."""
+def _to_world(placement: np.ndarray, local: np.ndarray, start: int) -> tuple[float, float, float]:
+    """R p + t for the local point local[start:start + 3] and a 12-number placement row."""
     x, y, z = local[start], local[start + 1], local[start + 2]
-    for i in range(3):
-        out[i] = placement[i] * x + placement[3 + i] * y + placement[6 + i] * z + placement[9 + i]
+    return (placement[0] * x + placement[3] * y + placement[6] * z + placement[9],
+            placement[1] * x + placement[4] * y + placement[7] * z + placement[10],
+            placement[2] * x + placement[5] * y + placement[8] * z + placement[11])
 
 
 @numba.njit(cache=True)
@@ -43,44 +44,34 @@ def pair_table(placements: np.ndarray, capsules: np.ndarray, capsule_joint: np.n
     ``points`` (P, 7): position (3, m), radius (m), velocity (3, m/s); ``groups`` (G, 2): first point, count.
     """
     n_groups = groups.shape[0]
-    a = np.empty(3)
-    b = np.empty(3)
-    axis = np.empty(3)
     for link in range(capsules.shape[0]):
         placement = placements[capsule_joint[link]]
-        _to_world(placement, capsules[link], 0, a)
-        _to_world(placement, capsules[link], 3, b)
-        for i in range(3):
-            axis[i] = b[i] - a[i]
+        ax, ay, az = _to_world(placement, capsules[link], 0)
+        bx, by, bz = _to_world(placement, capsules[link], 3)
+        ux, uy, uz = bx - ax, by - ay, bz - az  # the capsule axis a -> b
         radius, inv_len2 = capsules[link, 6], capsules[link, 7]
         for g in range(n_groups):
-            best, best_d, best_t = -1, math.inf, 0.0
+            best, best_d, best_norm = -1, math.inf, 0.0
+            dx = dy = dz = 0.0
             for p in range(groups[g, 0], groups[g, 0] + groups[g, 1]):
-                t = ((points[p, 0] - a[0]) * axis[0] + (points[p, 1] - a[1]) * axis[1]
-                     + (points[p, 2] - a[2]) * axis[2]) * inv_len2
+                t = ((points[p, 0] - ax) * ux + (points[p, 1] - ay) * uy + (points[p, 2] - az) * uz) * inv_len2
                 t = min(max(t, 0.0), 1.0)
-                d2 = 0.0
-                for i in range(3):
-                    delta = a[i] + t * axis[i] - points[p, i]
-                    d2 += delta * delta
-                d = math.sqrt(d2) - radius - points[p, 3]
+                ex = ax + t * ux - points[p, 0]  # obstacle point -> closest axis point
+                ey = ay + t * uy - points[p, 1]
+                ez = az + t * uz - points[p, 2]
+                norm = math.sqrt(ex * ex + ey * ey + ez * ez)
+                d = norm - radius - points[p, 3]
                 if d < best_d:
-                    best, best_d, best_t = p, d, t
+                    best, best_d, best_norm, dx, dy, dz = p, d, norm, ex, ey, ez
             row = table[link * n_groups + g]
             if best < 0:  # an empty point cloud
                 row[:] = 0.0
                 row[0] = math.inf
                 continue
-            norm = 0.0
-            for i in range(3):
-                row[4 + i] = a[i] + best_t * axis[i] - points[best, i]  # obstacle centre -> axis point
-                norm += row[4 + i] * row[4 + i]
-            norm = math.sqrt(norm)
-            if norm > 1e-12:
-                for i in range(3):
-                    row[1 + i] = row[4 + i] / norm
+            if best_norm > 1e-12:
+                row[1], row[2], row[3] = dx / best_norm, dy / best_norm, dz / best_norm
             else:  # the obstacle point lies on the axis: a deterministic direction perpendicular to it
-                _perpendicular(axis, row)
+                _perpendicular(ux, uy, uz, row)
             r_obstacle = points[best, 3]
             row[0] = best_d
             for i in range(3):
@@ -90,14 +81,14 @@ def pair_table(placements: np.ndarray, capsules: np.ndarray, capsule_joint: np.n
 
 
 @numba.njit(cache=True)
-def _perpendicular(axis: np.ndarray, row: np.ndarray) -> None:
-    """row[1:4] = a unit vector perpendicular to ``axis`` (z when the axis is zero: a spherical shape)."""
-    length = math.sqrt(axis[0] ** 2 + axis[1] ** 2 + axis[2] ** 2)
+def _perpendicular(ux: float, uy: float, uz: float, row: np.ndarray) -> None:
+    """row[1:4] = a unit vector perpendicular to the axis u (z when u is zero: a spherical shape)."""
+    length = math.sqrt(ux * ux + uy * uy + uz * uz)
     if length < 1e-12:
         row[1], row[2], row[3] = 0.0, 0.0, 1.0
         return
-    hx, hy = (1.0, 0.0) if abs(axis[0]) < 0.9 * length else (0.0, 1.0)
-    cx, cy, cz = -axis[2] * hy, axis[2] * hx, axis[0] * hy - axis[1] * hx  # axis x (hx, hy, 0)
+    hx, hy = (1.0, 0.0) if abs(ux) < 0.9 * length else (0.0, 1.0)
+    cx, cy, cz = -uz * hy, uz * hx, ux * hy - uy * hx  # u x (hx, hy, 0)
     n = math.sqrt(cx * cx + cy * cy + cz * cz)
     row[1], row[2], row[3] = cx / n, cy / n, cz / n
 
@@ -139,16 +130,15 @@ def critical_rows(table: np.ndarray, joints: np.ndarray, support: np.ndarray, J:
         j1 = JACOBIAN_START + 3 * nv
         for c in range(nv):
             vx, vy, vz, wx, wy, wz = J[0, c], J[1, c], J[2, c], J[3, c], J[4, c], J[5, c]
-            s = support[own, c]
-            jx = s * (vx + wy * pz - wz * py)  # v + ω x p
-            jy = s * (vy + wz * px - wx * pz)
-            jz = s * (vz + wx * py - wy * px)
+            jx = jy = jz = rate = 0.0
+            if support[own, c] != 0.0:
+                jx = vx + wy * pz - wz * py  # v + ω x p
+                jy = vy + wz * px - wx * pz
+                jz = vz + wx * py - wy * px
+                rate = nx * jx + ny * jy + nz * jz
+            if support[other, c] != 0.0:
+                rate -= nx * (vx + wy * qz - wz * qy) + ny * (vy + wz * qx - wx * qz) + nz * (vz + wx * qy - wy * qx)
             out[j3 + c], out[j3 + nv + c], out[j3 + 2 * nv + c] = jx, jy, jz
-            rate = nx * jx + ny * jy + nz * jz
-            s = support[other, c]
-            if s != 0.0:
-                rate -= s * (nx * (vx + wy * qz - wz * qy) + ny * (vy + wz * qx - wx * qz)
-                             + nz * (vz + wx * qy - wy * qx))
             out[j1 + c] = rate
         k += 1
     return block
