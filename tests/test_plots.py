@@ -111,7 +111,18 @@ def test_arm_motion(planar5, tmp_path, moving):
     assert ax.get_aspect() == 1.0
     assert "arm motion" in ax.get_title()
     assert len(ax.patches) == (2 if moving else 1)  # initial (and final) obstacle circle
-    assert ax.get_legend() is not None
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "desired path P1 → P2" in labels and "tool trace" in labels
+
+
+def test_arm_motion_legend_names_only_what_is_drawn(planar5):
+    log = fake_log(planar5)
+    log.ee_target = None
+    labels = [t.get_text() for t in arm_motion_figure(planar5, log, None).axes[0].get_legend().get_texts()]
+    assert not any("path" in label for label in labels)
+    log.ee_target = log.ee_position.copy()
+    labels = [t.get_text() for t in arm_motion_figure(planar5, log, None).axes[0].get_legend().get_texts()]
+    assert "target path" in labels
 
 
 def test_arm_motion_lwr_projection_and_shapes(tmp_path):

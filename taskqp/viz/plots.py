@@ -286,8 +286,9 @@ def arm_motion_figure(robot: Robot, log: Any, scene_obstacles: Scene | Iterable[
                       line: Any = None, snapshots: int = 12, plane: str = "xy", title: str | None = None) -> Figure:
     """The arm at ``snapshots`` evenly spaced instants, light (start) to dark (end), projected on ``plane``.
 
-    Obstacles are drawn at their first and (when they moved) last logged positions, the desired line ``line``
-    (a LineTrajectory or (P1, P2); the logged target path when None) dashed, the tool trace solid. Axes in m.
+    Obstacles are drawn at their first and (when they moved) last logged positions with their track dotted
+    between, the desired line ``line`` (a LineTrajectory or (P1, P2); the logged target path when None) dashed,
+    the tool trace solid; the legend names only what is drawn. Axes in m.
     """
     what = "arm_motion_figure"
     if not isinstance(robot, Robot):
@@ -322,20 +323,24 @@ def arm_motion_figure(robot: Robot, log: Any, scene_obstacles: Scene | Iterable[
                     color="C3")
 
     points = _line_points(line)
+    path_label = None
     if points is not None:
+        path_label = "desired path P1 → P2"
         p1, p2 = points
         ax.plot([p1[i], p2[i]], [p1[j], p2[j]], "k--", lw=1.3, zorder=5)
         for p, name in ((p1, "P1"), (p2, "P2")):
             ax.plot([p[i]], [p[j]], "ko", ms=4, zorder=5)
             ax.annotate(name, (p[i], p[j]), textcoords="offset points", xytext=(5, 5), fontsize="small")
-    elif hasattr(log, "ee_target"):
+    elif getattr(log, "ee_target", None) is not None:
         target = _table(log, "ee_target", T, 3, what)
         ax.plot(target[:, i], target[:, j], "k--", lw=1.3, zorder=5)
+        path_label = "target path"
     ax.plot(ee[:, i], ee[:, j], color="C1", lw=1.5, zorder=6)
 
-    handles = [Line2D([], [], color=cmap(0.8), lw=4, label="arm (light → dark over time)"),
-               Line2D([], [], color="k", ls="--", lw=1.3, label="desired path P1 → P2"),
-               Line2D([], [], color="C1", lw=1.5, label="tool trace")]
+    handles = [Line2D([], [], color=cmap(0.8), lw=4, label="arm (light → dark over time)")]
+    if path_label is not None:
+        handles.append(Line2D([], [], color="k", ls="--", lw=1.3, label=path_label))
+    handles.append(Line2D([], [], color="C1", lw=1.5, label="tool trace"))
     if _obstacles(scene_obstacles):
         handles.append(Line2D([], [], color="C3", marker="o", ls="none", mfc=(0.85, 0.2, 0.2, 0.25), ms=10,
                               label="obstacle (dashed: final position)"))
