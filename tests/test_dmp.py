@@ -241,6 +241,8 @@ def test_coupling_orthogonal_and_in_plane(y, v, o):
     assert np.all(np.isfinite(ct))
     n = np.cross(u, v)
     cos_phi = u @ v / (np.linalg.norm(u) * np.linalg.norm(v))
+    if abs(cos_phi) < 1e-9:  # phi = pi/2, where the bare switch jumps: rounding decides the side
+        return
     if cos_phi <= 0:
         assert not np.any(ct)                             # moving away: off (default switch)
         return
