@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from taskqp.exceptions import InvalidInputError, ShapeError, TaskqpError
@@ -232,6 +232,8 @@ def _skew_rotation(axis, angle):
 
 @settings(max_examples=300, deadline=None)
 @given(y=vec, v=vec, o=vec)
+@example(y=np.array([1.0, 0.21875, 0.0]), v=np.array([1.0, 1.0, 0.21875]), o=np.array([0.0, 1.0, 1.0]))  # phi = pi/2
+@example(y=np.array([0.0, 0.4, 0.0]), v=np.array([0.4, 0.4, 0.0]), o=np.array([0.4, 0.0, 0.0]))
 def test_coupling_orthogonal_and_in_plane(y, v, o):
     c = ObstacleCoupling(d=5.0, fade=0.0)                 # sig ~ 1 everywhere; the bare (49), no fade
     u = o - y
