@@ -358,15 +358,20 @@ def markdown(rows: list[dict[str, Any]], ratio: dict[str, float | None], info: d
             f_us = floor.get(r["_floor"])
             lines.append(f"| {text} | {r['median_us']:.1f} | {r['_floor']} | {_fmt(f_us, 1)} | "
                          f"{_fmt(_ratio(r['median_us'], f_us))} |")
-    lines += ["", "Goals (median ratios, faster backend of each peer):", ""]
-    goals = [("pink_over_taskqp_a", "faster of pink/mink ≥ 2× taskqp wqp on (a)", None),
-             ("mink_over_taskqp_b20", "mink ≥ 4× taskqp wqp on (b) with 20 spheres", 4.0),
-             ("taskqp_over_floor_a", "taskqp wqp within 5× of the native floor on (a)", 5.0)]
-    faster_peer = ratio.get("faster_peer_over_taskqp_a")
-    for key, text, target in goals:
-        value = faster_peer if key == "pink_over_taskqp_a" else ratio[key]
-        goal = 2.0 if target is None else target
-        met = None if value is None else (value <= goal if key == "taskqp_over_floor_a" else value >= goal)
+    lines += ["", "Goals (median ratios, faster backend of each peer; floors of the same run):", ""]
+    planar = _median(rows, case="f", library="taskqp", method="State.update + critical_points (planar5)")
+    goals = [  # (text, value, threshold, True when the value must be at least the threshold)
+        ("faster of pink/mink ≥ 2× taskqp wqp on (a)", ratio.get("faster_peer_over_taskqp_a"), 2.0, True),
+        ("mink ≥ 4× taskqp wqp on (b) with 20 spheres", ratio.get("mink_over_taskqp_b20"), 4.0, True),
+        ("State.update + critical_points, lwr, 10 spheres, ≤ 4× its floor",
+         ratio.get("state_critical_points_lwr10_over_floor"), 4.0, False),
+        ("State.update + critical_points, planar5, 1 sphere, < 10 µs (µs)", planar, 10.0, False),
+        ("taskqp wqp within 5× of the native floor on (a)", ratio.get("taskqp_over_floor_a"), 5.0, False),
+        ("\"hqp\" with 3 levels within 5× of its floor", ratio.get("hqp3_over_floor"), 5.0, False),
+        ("\"wqp\" + CollisionConstraint, 10 spheres, within 5× of its floor", ratio.get("taskqp_over_floor_b10"),
+         5.0, False)]
+    for text, value, goal, at_least in goals:
+        met = None if value is None else (value >= goal if at_least else value <= goal)
         status = "n/a" if met is None else ("met" if met else "NOT met")
         lines.append(f"- {text}: {_fmt(value)} → {status}")
     lines.append(f"- pink/taskqp (a) {_fmt(ratio['pink_over_taskqp_a'])}, mink/taskqp (a) "
