@@ -163,14 +163,18 @@ def ex_solve(J: ArrayLike, xdot: ArrayLike, J_do_list: Sequence[ArrayLike],
     k = R.shape[0]
     a = _gains(alpha_h, k, "alpha_h", 1.0)
     w = _gains(weights, k, "weights", 1.0 / max(k, 1), upper=None)
-    damping = positive(damping, "damping", allow_zero=True)
+    return ex_core(J, xdot, R, xo, a * w, positive(damping, "damping", allow_zero=True))
+
+
+def ex_core(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, damping: float) -> Array:
+    """EX (17)-(20) on validated arrays: R (k × n) the rows J_do,i, ``scale`` = w_i α_h,i (see ``ex_solve``)."""
     Jinv, N = _end_effector(J, damping)
     q0 = Jinv @ xdot
-    if k == 0:
+    if R.shape[0] == 0:
         return q0
     RN = R @ N  # rows J_do,i N (N symmetric); (J_do,i N)# = (J_do,i N)^T * gain_i
     gain = _row_gains(RN, damping, np.einsum("ij,ij->i", R, R))
-    return q0 + RN.T @ (w * a * gain * (xo - R @ q0))
+    return q0 + RN.T @ (scale * gain * (xo - R @ q0))
 
 
 def ap_solve(J: ArrayLike, xdot: ArrayLike, J_do_list: Sequence[ArrayLike],
@@ -183,13 +187,17 @@ def ap_solve(J: ArrayLike, xdot: ArrayLike, J_do_list: Sequence[ArrayLike],
     J, xdot = _task(J, xdot)
     R, xo = _obstacles(J_do_list, xdo_list, J.shape[1])
     a = _gains(alpha_h, R.shape[0], "alpha_h", 1.0)
-    damping = positive(damping, "damping", allow_zero=True)
+    return ap_core(J, xdot, R, xo, a, positive(damping, "damping", allow_zero=True))
+
+
+def ap_core(J: Array, xdot: Array, R: Array, xo: Array, alpha_h: Array, damping: float) -> Array:
+    """AP (21)-(23) on validated arrays (see ``ap_solve``)."""
     Jinv, N = _end_effector(J, damping)
     q0 = Jinv @ xdot
     if R.shape[0] == 0:
         return q0
     gain = _row_gains(R, damping)
-    return q0 + N @ (R.T @ (a * gain * xo))
+    return q0 + N @ (R.T @ (alpha_h * gain * xo))
 
 
 def primary_solve(J_a: ArrayLike, xdot_a: ArrayLike, J_b: ArrayLike, xdot_b: ArrayLike,
@@ -222,9 +230,15 @@ def smooth_solve(J_a: ArrayLike, xdot_a: ArrayLike, alpha_h: ArrayLike, J_b: Arr
     k = J_a.shape[0]
     xdot_a = as_vector(xdot_a, k, "xdot_a")
     a = _gains(alpha_h, k, "alpha_h", 1.0)
-    damping = positive(damping, "damping", allow_zero=True)
+    return smooth_core(J_a, xdot_a, a, J_b, xdot_b, positive(damping, "damping", allow_zero=True), scale_avoidance)
+
+
+def smooth_core(J_a: Array, xdot_a: Array, alpha_h: Array, J_b: Array, xdot_b: Array, damping: float,
+                scale_avoidance: bool = True) -> Array:
+    """The smooth transition (26)-(31) on validated arrays (see ``smooth_solve``)."""
+    a = alpha_h
     qb = _ginv(J_b, damping)[0] @ xdot_b
-    if k == 0:
+    if J_a.shape[0] == 0:
         return qb
     U, s, Vt, r = _ranked_svd(J_a)  # one SVD for J_a# (damped) and J_a+ (exact projector)
     Ja_inv = _inverse(U, s, Vt, damping, r)
