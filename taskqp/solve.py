@@ -20,6 +20,7 @@ from .constraints.base import Constraint, StepContext
 from .exceptions import InvalidInputError, UnknownNameError, UnsupportedStackError
 from .methods import ap_solve, ex_solve, primary_solve, smooth_solve
 from .solvers import closed_form as cf
+from .solvers import plan as fast_plan
 from .solvers import qp_bridge
 from .state import State
 from .tasks.avoidance import AvoidanceTask, AvoidanceTerms
@@ -121,6 +122,12 @@ def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: 
     so with inequalities a damping of 0 is minimum-norm only to about 1e-6 relative.
     """
     start = time.perf_counter()
+    if method in QP and isinstance(state, State):  # the control-loop path: the State's cached plan
+        fast = fast_plan.solve_cached(state, stack, method, constraints, damping, backend, dt, qdot_previous,
+                                      qp_bridge.workspace_cache, DEFAULT_DAMPING)
+        if fast is not None:
+            qdot, residuals, active, halted, info = fast
+            return Solution(qdot, "ok", residuals, active, method, halted, time.perf_counter() - start, info)
     if method not in METHODS:
         raise UnknownNameError("method", method, list(METHODS))
     if not isinstance(state, State):

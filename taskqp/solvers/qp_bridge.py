@@ -25,7 +25,8 @@ if TYPE_CHECKING:
     from ..tasks.base import Task, TaskTerms
 
 
-def _cache(state: State, method: str, backend: str | None) -> WorkspaceCache:
+def workspace_cache(state: State, method: str, backend: str | None) -> WorkspaceCache:
+    """The State's solver workspaces for ``method`` and ``backend`` (shared by the general and the cached path)."""
     caches: dict[tuple[str, str], WorkspaceCache] = state.__dict__.setdefault("_qp_caches", {})
     name = backend or DEFAULT_BACKEND
     key = (method, name)
@@ -138,7 +139,7 @@ def solve_qp(state: State, method: str, levels: list[list[Task]], terms: list[li
         info.update(level="hard constraints", rows=empty.joints, problem={"lb": empty.lb, "ub": empty.ub},
                     reason="the joint bounds of the constraints do not intersect; fallback: zero velocity")
         return np.zeros(nv), "infeasible", []
-    cache = _cache(state, method, backend)
+    cache = workspace_cache(state, method, backend)
     if method == "wqp":
         fast = _fast_wqp(nv, levels, terms, hard, damping, cache)
         if fast is not None:

@@ -1,0 +1,474 @@
+"""Compiled per-step kernels of the cached solve plans (``taskqp.solvers.plan``): task rows, constraint rows,
+the "wqp" normal equations and the "hqp" levels, each one numba call instead of dozens of numpy calls.
+
+Every kernel computes exactly what the general path computes (same formulas, same order of the decisions);
+only the summation order differs, so results agree to rounding (~1e-15 relative). Units follow the callers:
+task rows in task units/s, q̇ in rad/s, distances in m.
+
+The QP kernels first try the unconstrained minimiser (Cholesky): a strictly convex QP whose unconstrained
+minimiser satisfies every row and bound has that point as its solution, so no solver call is needed. Only when
+it violates a row or bound (or the data are not finite) do they hand the QP back to the caller.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+_WIDEN = 1e-12  # as taskqp.solvers.hqp._WIDEN
+_SKIP_SVD = 1e-8  # as taskqp.solvers.hqp._SKIP_SVD
+_MIN_QP_REG = 1e-10  # as taskqp.solvers.hqp.MIN_QP_REGULARIZATION
+
+#: Result codes of the QP kernels.
+SOLVED = 0  # x holds the solution
+NEED_QP = 1  # the caller must solve the QP left in the buffers
+FALLBACK = -1  # not finite / not positive definite / contradictory bounds: take the general path
+
+# indices into the integer state array ``meta`` of :func:`hqp_run`
+M_R, M_XZERO, M_ZID, M_HARDOK, M_BOXPEND, M_RANK, M_NS, M_BOXZ = range(8)
+#: path codes of the hqp levels (taskqp.solvers.hqp names them "closed_form", "qp", "fixed")
+P_CLOSED, P_QP, P_FIXED = 0, 1, 2
+
+
+# -- task rows -------------------------------------------------------------------------------------------------
+@numba.njit(cache=True)
+def _velocity(err: np.ndarray, ff: np.ndarray, gain: np.ndarray, max_fb: float, vel: np.ndarray, e0: int) -> None:
+    """vel[e0:e0+m] = ẋ_d + K e with ‖K e‖ capped at ``max_fb`` (inf: no cap), as ``Task._velocity``."""
+    m = gain.shape[0]
+    s = 0.0
+    for i in range(m):
+        fb = gain[i] * err[e0 + i]
+        s += fb * fb
+    norm = math.sqrt(s)
+    if norm > max_fb:
+        scale = max_fb / norm
+        for i in range(m):
+            vel[e0 + i] = ff[i] + gain[i] * err[e0 + i] * scale
+    else:
+        for i in range(m):
+            vel[e0 + i] = ff[i] + gain[i] * err[e0 + i]
+
+
+@numba.njit(cache=True)
+def frame_rows(J6: np.ndarray, rows: np.ndarray, position: np.ndarray, target: np.ndarray, rotation_log: np.ndarray,
+               ff6: np.ndarray, gain: np.ndarray, max_fb: float, weight: float, Jr: np.ndarray, w: np.ndarray,
+               err: np.ndarray, vel: np.ndarray, r0: int) -> None:
+    """A FrameTask's rows from r0: e = [p_d − p; log3(R_d Rᵀ)] (selected rows), J = rows of the 6 x nv frame
+    Jacobian, ẋ = ẋ_d + K e (capped), weights = task weight."""
+    m = rows.shape[0]
+    nv = J6.shape[1]
+    ff = np.empty(m)
+    for i in range(m):
+        a = rows[i]
+        err[r0 + i] = target[a] - position[a] if a < 3 else rotation_log[a - 3]
+        ff[i] = ff6[a]
+        w[r0 + i] = weight
+        for j in range(nv):
+            Jr[r0 + i, j] = J6[a, j]
+    _velocity(err, ff, gain, max_fb, vel, r0)
+
+
+@numba.njit(cache=True)
+def vector_rows(e: np.ndarray, ff: np.ndarray, gain: np.ndarray, max_fb: float, weight: float, w: np.ndarray,
+                err: np.ndarray, vel: np.ndarray, r0: int) -> None:
+    """Rows of a task whose Jacobian is constant (posture, joints): e copied, ẋ = ẋ_d + K e, weights."""
+    for i in range(e.shape[0]):
+        err[r0 + i] = e[i]
+        w[r0 + i] = weight
+    _velocity(err, ff, gain, max_fb, vel, r0)
+
+
+# -- constraint rows -------------------------------------------------------------------------------------------
+@numba.njit(cache=True)
+def collision_rows(J1: np.ndarray, distance: np.ndarray, normal: np.ndarray, obstacle_velocity: np.ndarray,
+                   xi: float, d_s: float, d_i: float, G: np.ndarray, lower: np.ndarray) -> None:
+    """CollisionConstraint rows: ``n^T J_o q̇ ≥ −ξ (d − d_s)/(d_i − d_s) + n^T v_obstacle`` for the K critical
+    points, the rows beyond K (and of points no joint moves) relaxed to −inf."""
+    k = distance.shape[0]
+    size, nv = G.shape
+    for i in range(k):
+        approach = normal[i, 0] * obstacle_velocity[i, 0] + normal[i, 1] * obstacle_velocity[i, 1] \
+            + normal[i, 2] * obstacle_velocity[i, 2]
+        s = 0.0
+        for j in range(nv):
+            g = J1[i, j]
+            G[i, j] = g
+            s += g * g
+        lower[i] = -math.inf if s < 1e-18 else -xi * (distance[i] - d_s) / (d_i - d_s) + approach
+    for i in range(k, size):
+        lower[i] = -math.inf
+        for j in range(nv):
+            G[i, j] = 0.0
+
+
+@numba.njit(cache=True)
+def hard_bounds(lb0: np.ndarray, ub0: np.ndarray, joint_limits: bool, scale: float, q: np.ndarray,
+                q_min: np.ndarray, q_max: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> bool:
+    """Intersect the bounds ``lb0 ≤ q̇ ≤ ub0`` with the JointLimits bounds ``min(s (q_min − q), 0) ≤ q̇ ≤
+    max(s (q_max − q), 0)`` (when ``joint_limits``); False when the result is empty or NaN."""
+    ok = True
+    for i in range(lb.shape[0]):
+        lo, hi = lb0[i], ub0[i]
+        if joint_limits:
+            lo = max(lo, min(scale * (q_min[i] - q[i]), 0.0))
+            hi = min(hi, max(scale * (q_max[i] - q[i]), 0.0))
+        lb[i], ub[i] = lo, hi
+        if not lo <= hi:
+            ok = False
+    return ok
+
+
+@numba.njit(cache=True)
+def rows_finite(G: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> bool:
+    """No NaN or inf in G and no NaN in the row bounds (the general path raises otherwise)."""
+    s = 0.0
+    for i in range(G.shape[0]):
+        for j in range(G.shape[1]):
+            s += G[i, j]
+        if lower[i] != lower[i] or upper[i] != upper[i]:
+            return False
+    return math.isfinite(s)
+
+
+# -- linear algebra --------------------------------------------------------------------------------------------
+@numba.njit(cache=True)
+def _cholesky_solve(H: np.ndarray, b: np.ndarray, x: np.ndarray) -> bool:
+    """x = H⁻¹ b for symmetric positive definite H (n x n, leading block of the buffers); False otherwise."""
+    n = b.shape[0]
+    L = np.empty((n, n))
+    for j in range(n):
+        s = H[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            t = H[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / d
+    for i in range(n):
+        t = b[i]
+        for k in range(i):
+            t -= L[i, k] * x[k]
+        x[i] = t / L[i, i]
+    for i in range(n - 1, -1, -1):
+        t = x[i]
+        for k in range(i + 1, n):
+            t -= L[k, i] * x[k]
+        x[i] = t / L[i, i]
+    return True
+
+
+@numba.njit(cache=True)
+def _feasible(x: np.ndarray, lb: np.ndarray, ub: np.ndarray, has_box: bool, C: np.ndarray, lo: np.ndarray,
+              hi: np.ndarray) -> bool:
+    """lb ≤ x ≤ ub (when ``has_box``) and lo ≤ C x ≤ hi, exactly (no tolerance); False on NaN."""
+    n = x.shape[0]
+    if has_box:
+        for i in range(n):
+            if not (lb[i] <= x[i] <= ub[i]):
+                return False
+    for i in range(C.shape[0]):
+        v = 0.0
+        for j in range(n):
+            v += C[i, j] * x[j]
+        if not (lo[i] <= v <= hi[i]):
+            return False
+    return True
+
+
+# -- "wqp" -----------------------------------------------------------------------------------------------------
+@numba.njit(cache=True)
+def wqp_solve(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, unit: np.ndarray, lam2: float, lb: np.ndarray,
+              ub: np.ndarray, has_box: bool, G: np.ndarray, lower: np.ndarray, upper: np.ndarray, H: np.ndarray,
+              f: np.ndarray, x: np.ndarray) -> int:
+    """``H = Σ w JᵀJ + λ² I``, ``f = −Σ w Jᵀẋ`` (rows with ``unit[r] ≥ 0`` are unit rows e_unit), then the
+    unconstrained minimiser x = −H⁻¹ f: SOLVED when it satisfies the bounds and rows, NEED_QP when not
+    (H, f left for the solver), FALLBACK when H is not positive definite or the data are not finite."""
+    nv = H.shape[0]
+    for a in range(nv):
+        f[a] = 0.0
+        for b in range(nv):
+            H[a, b] = 0.0
+    for r in range(Jr.shape[0]):
+        wr = w[r]
+        c = unit[r]
+        if c >= 0:
+            H[c, c] += wr
+            f[c] -= wr * vel[r]
+            continue
+        for a in range(nv):
+            ja = Jr[r, a] * wr
+            if ja != 0.0:
+                f[a] -= ja * vel[r]
+                for b in range(nv):
+                    H[a, b] += ja * Jr[r, b]
+    s = 0.0
+    for a in range(nv):
+        H[a, a] += lam2
+        s += f[a]
+        for b in range(nv):
+            s += H[a, b]
+    if not math.isfinite(s):
+        return FALLBACK
+    minus_f = -f
+    if not _cholesky_solve(H, minus_f, x):
+        return FALLBACK
+    if _feasible(x, lb, ub, has_box, G, lower, upper):
+        return SOLVED
+    return NEED_QP
+
+
+@numba.njit(cache=True)
+def residual_norms(Jr: np.ndarray, vel: np.ndarray, starts: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
+    """out[k] = ‖J x − ẋ‖ over the rows starts[k]:starts[k+1] (unweighted)."""
+    for k in range(out.shape[0]):
+        s = 0.0
+        for r in range(starts[k], starts[k + 1]):
+            v = -vel[r]
+            for j in range(x.shape[0]):
+                v += Jr[r, j] * x[j]
+            s += v * v
+        out[k] = math.sqrt(s)
+
+
+# -- "hqp" -----------------------------------------------------------------------------------------------------
+@numba.njit(cache=True)
+def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, lam2: float, rank_tol: float,
+            lb: np.ndarray, ub: np.ndarray, has_hard: bool, has_box: bool, G: np.ndarray, lower: np.ndarray,
+            upper: np.ndarray, x: np.ndarray, Z: np.ndarray, Vt: np.ndarray, meta: np.ndarray, paths: np.ndarray,
+            ranks: np.ndarray, qH: np.ndarray, qg: np.ndarray, qC: np.ndarray, qlo: np.ndarray, qhi: np.ndarray,
+            qlb: np.ndarray, qub: np.ndarray, k0: int, zs: np.ndarray) -> int:
+    """The lexicographic hierarchy of ``taskqp.solvers.hqp.solve_hierarchy`` for levels of equality rows
+    (rows starts[k]:starts[k+1], weighted by √w) under hard bounds and rows, from level ``k0``.
+
+    ``k0 == 0`` starts afresh; ``k0 > 0`` resumes after the caller solved the QP of level k0 − 1 (``zs`` its
+    solution). Returns the number of levels when done (x holds q̇), ``k`` when the QP of level k must be solved
+    by the caller (its data in ``qH`` (r x r flat), ``qg``, ``qC`` (nS x r flat), ``qlo``, ``qhi``, ``qlb``,
+    ``qub``; sizes in ``meta``), or FALLBACK (non-finite data, failed Cholesky).
+    """
+    n = x.shape[0]
+    K = starts.shape[0] - 1
+    mh = G.shape[0]
+    if k0 == 0:
+        for i in range(n):
+            x[i] = 0.0
+        meta[M_R] = n
+        meta[M_XZERO] = 1
+        meta[M_ZID] = 1
+        meta[M_HARDOK] = 0 if has_hard else 1
+        meta[M_BOXPEND] = 1 if has_box else 0
+    else:  # finish level k0 - 1 with the solver's zs
+        _hqp_accept(x, Z, Vt, meta, zs, k0 - 1 == K - 1)
+    for k in range(k0, K):
+        last = k == K - 1
+        r = meta[M_R]
+        if r == 0:
+            paths[k] = P_FIXED
+            ranks[k] = 0
+            continue
+        zid = meta[M_ZID] == 1
+        x_zero = meta[M_XZERO] == 1
+        r0, r1 = starts[k], starts[k + 1]
+        mk = r1 - r0
+        WA = np.empty((mk, n))
+        Wb = np.empty(mk)
+        fro2 = 0.0
+        bb = 0.0
+        for i in range(mk):
+            sw = math.sqrt(w[r0 + i])
+            for j in range(n):
+                WA[i, j] = Jr[r0 + i, j] * sw
+                fro2 += WA[i, j] * WA[i, j]
+            Wb[i] = vel[r0 + i] * sw
+            bb += Wb[i] * Wb[i]
+        Zr = np.ascontiguousarray(Z[:, :r])
+        B = WA.copy() if zid else WA @ Zr
+        rhs = Wb.copy()
+        if not x_zero:
+            rhs -= WA @ x
+        rank = 0
+        truncated = True
+        sr = np.zeros(0)
+        cr = np.zeros(0)
+        Vr = np.zeros((0, r))
+        if mk:
+            if not math.isfinite(fro2 + bb):
+                return FALLBACK
+            if last and lam2 >= _SKIP_SVD * fro2:
+                truncated = False
+                rank = -1
+            else:
+                U, s, V = np.linalg.svd(B)
+                tol = rank_tol * math.sqrt(fro2)
+                for i in range(s.shape[0]):
+                    if s[i] > tol:
+                        rank += 1
+                if rank:
+                    sr = s[:rank].copy()
+                    Vr = V[:rank].copy()
+                    cr = sr * (np.ascontiguousarray(U[:, :rank].T) @ rhs)
+                for i in range(r):
+                    for j in range(r):
+                        Vt[i, j] = V[i, j]
+        meta[M_RANK] = rank
+        if not has_hard:
+            # ---- closed form (no hard constraints and no inequalities anywhere) ---------------------------
+            if not truncated:
+                N = B.T @ B
+                for i in range(r):
+                    N[i, i] += lam2
+                z = np.empty(r)
+                if not _cholesky_solve(N, B.T @ rhs, z):
+                    return FALLBACK
+                _hqp_shift(x, Z, z, zid)
+                meta[M_XZERO] = 0
+            elif rank:
+                z = Vr.T @ (cr / (sr * sr + lam2))
+                _hqp_shift(x, Z, z, zid)
+                meta[M_XZERO] = 0
+                if not last:
+                    _hqp_lock(Z, Vt, meta, rank)
+                    r = meta[M_R]
+                    if r:
+                        Zn = np.ascontiguousarray(Z[:, :r])
+                        x -= Zn @ (np.ascontiguousarray(Zn.T) @ x)
+            paths[k] = P_CLOSED
+            ranks[k] = rank
+            continue
+        # ---- QP level in z -----------------------------------------------------------------------------------
+        qlam2 = max(lam2, _MIN_QP_REG * max(1.0, fro2))
+        Hz = np.zeros((r, r))
+        gz = np.zeros(r)
+        if not truncated:
+            Hz = B.T @ B
+            for i in range(r):
+                Hz[i, i] += qlam2
+            Hz *= 2.0
+            gz = -2.0 * (B.T @ rhs)
+        elif rank:
+            Hz = (Vr.T * (2.0 * sr * sr)) @ Vr
+            for i in range(r):
+                Hz[i, i] += 2.0 * qlam2
+            gz = -2.0 * (Vr.T @ cr)
+        else:
+            for i in range(r):
+                Hz[i, i] = 2.0 * qlam2
+        if not x_zero:
+            gz += (2.0 * qlam2) * (x.copy() if zid else np.ascontiguousarray(Zr.T) @ x)
+        if meta[M_BOXPEND] == 1 and not zid:  # the bounds become rows once x is parametrised
+            meta[M_BOXPEND] = 0
+        box_rows = has_box and meta[M_BOXPEND] == 0
+        nS = mh + (n if box_rows else 0)
+        hard_ok = meta[M_HARDOK] == 1
+        C = np.empty((nS, r))
+        lo = np.empty(nS)
+        hi = np.empty(nS)
+        for i in range(nS):  # the stacked rows [G; I] in x-space, mapped through Z and shifted by x
+            v = 0.0
+            for j in range(r):
+                c = 0.0
+                if zid:
+                    c = G[i, j] if i < mh else (1.0 if i - mh == j else 0.0)
+                elif i < mh:
+                    for a in range(n):
+                        c += G[i, a] * Z[a, j]
+                else:
+                    c = Z[i - mh, j]
+                C[i, j] = c
+            if not x_zero:
+                if i < mh:
+                    for a in range(n):
+                        v += G[i, a] * x[a]
+                else:
+                    v = x[i - mh]
+            li = lower[i] if i < mh else lb[i - mh]
+            ui = upper[i] if i < mh else ub[i - mh]
+            lo[i] = li - v if not x_zero else li
+            hi[i] = ui - v if not x_zero else ui
+            if hard_ok:
+                lo[i] = min(lo[i], -_WIDEN)
+                hi[i] = max(hi[i], _WIDEN)
+        boxz = has_box and meta[M_BOXPEND] == 1  # Z is the identity: the bounds stay simple bounds on z
+        lbz = np.empty(r)
+        ubz = np.empty(r)
+        if boxz:
+            for i in range(r):
+                lbz[i] = lb[i] if x_zero else lb[i] - x[i]
+                ubz[i] = ub[i] if x_zero else ub[i] - x[i]
+                if hard_ok:
+                    lbz[i] = min(lbz[i], -_WIDEN)
+                    ubz[i] = max(ubz[i], _WIDEN)
+        z = np.empty(r)
+        if not _cholesky_solve(Hz, -gz, z):
+            return FALLBACK
+        if _feasible(z, lbz, ubz, boxz, C, lo, hi):
+            meta[M_HARDOK] = 1
+            _hqp_accept(x, Z, Vt, meta, z, last)
+            paths[k] = P_QP
+            ranks[k] = rank
+            continue
+        # hand the QP to the caller
+        for i in range(r):
+            qg[i] = gz[i]
+            qlb[i] = lbz[i]
+            qub[i] = ubz[i]
+            for j in range(r):
+                qH[i * r + j] = Hz[i, j]
+        for i in range(nS):
+            qlo[i] = lo[i]
+            qhi[i] = hi[i]
+            for j in range(r):
+                qC[i * r + j] = C[i, j]
+        meta[M_NS] = nS
+        meta[M_BOXZ] = 1 if boxz else 0
+        paths[k] = P_QP
+        ranks[k] = rank
+        return k
+    return K
+
+
+@numba.njit(cache=True)
+def _hqp_shift(x: np.ndarray, Z: np.ndarray, z: np.ndarray, zid: bool) -> None:
+    """x += Z z (Z the identity when ``zid``)."""
+    r = z.shape[0]
+    if zid:
+        for i in range(r):
+            x[i] += z[i]
+        return
+    for i in range(x.shape[0]):
+        s = 0.0
+        for j in range(r):
+            s += Z[i, j] * z[j]
+        x[i] += s
+
+
+@numba.njit(cache=True)
+def _hqp_lock(Z: np.ndarray, Vt: np.ndarray, meta: np.ndarray, rank: int) -> None:
+    """Z ← Z V_n with V_n = Vt[rank:]ᵀ: lock the level's row space (Z the identity when meta says so)."""
+    r = meta[M_R]
+    Vn = Vt[rank:r, :r].T.copy()
+    Znew = Vn if meta[M_ZID] == 1 else np.ascontiguousarray(Z[:, :r]) @ Vn
+    n = Z.shape[0]
+    for i in range(n):
+        for j in range(r - rank):
+            Z[i, j] = Znew[i, j]
+    meta[M_R] = r - rank
+    meta[M_ZID] = 0
+
+
+@numba.njit(cache=True)
+def _hqp_accept(x: np.ndarray, Z: np.ndarray, Vt: np.ndarray, meta: np.ndarray, zs: np.ndarray, last: bool) -> None:
+    """After a level's QP: x += Z z, and lock the level's directions unless it is the last."""
+    r = meta[M_R]
+    _hqp_shift(x, Z, zs[:r], meta[M_ZID] == 1)
+    meta[M_XZERO] = 0
+    meta[M_HARDOK] = 1
+    rank = meta[M_RANK]
+    if not last and rank > 0:
+        _hqp_lock(Z, Vt, meta, rank)
