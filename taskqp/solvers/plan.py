@@ -166,6 +166,7 @@ class _Plan:
         self.level_res = np.zeros(K)
         self.layout: tuple[int, ...] = ()
         self._last_vel = np.zeros(0)
+        self.qp_buffers: tuple[np.ndarray, ...] | None = None
         if not self.has_generic:
             self._set_layout([e[4] for e in self.entries])
 
@@ -450,9 +451,11 @@ class _Plan:
         if not has_box:
             lb, ub = self.inf_lb, self.inf_ub
         n_rows = G.shape[0] + nv
-        qH, qg = np.empty(nv * nv), np.empty(nv)
-        qC, qlo, qhi = np.empty(n_rows * nv), np.empty(n_rows), np.empty(n_rows)
-        qlb, qub = np.empty(nv), np.empty(nv)
+        q = self.qp_buffers
+        if q is None or q[3].shape[0] != n_rows:  # the QP data of a level handed to the solver
+            q = self.qp_buffers = (np.empty(nv * nv), np.empty(nv), np.empty(n_rows * nv), np.empty(n_rows),
+                                   np.empty(n_rows), np.empty(nv), np.empty(nv))
+        qH, qg, qC, qlo, qhi, qlb, qub = q
         K = len(self.levels)
         meta = self.meta
         args = (self.Jr, self._last_vel, self.w, self.starts, lam2, _RANK_TOL, lb, ub, has_hard, has_box, G, lower,
@@ -461,8 +464,10 @@ class _Plan:
         while 0 <= code < K:
             r, nS, boxz = int(meta[asm.M_R]), int(meta[asm.M_NS]), bool(meta[asm.M_BOXZ])
             ws = self.workspaces.get(code, r, nS, 0, boxz)
-            res = ws.solve(qH[:r * r].reshape(r, r), qg[:r], qC[:nS * r].reshape(nS, r), qhi[:nS], qlo[:nS],
-                           qlb[:r] if boxz else None, qub[:r] if boxz else None, check=False)
+            # copies: daqp keeps pointers to the arrays it was set up with, and the buffers are reused
+            res = ws.solve(qH[:r * r].reshape(r, r).copy(), qg[:r].copy(), qC[:nS * r].reshape(nS, r).copy(),
+                           qhi[:nS].copy(), qlo[:nS].copy(), qlb[:r].copy() if boxz else None,
+                           qub[:r].copy() if boxz else None, check=False)
             if res.status != OPTIMAL:
                 return None
             code = asm.hqp_run(*args, code + 1, res.x)
