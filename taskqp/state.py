@@ -139,7 +139,9 @@ class State:
                 if k > 0:
                     jm = self.model.joints[k]
                     self._support[j, jm.idx_v:jm.idx_v + jm.nv] = 1.0
-        self._placements = _placement_rows(self.data, self.model.njoints)
+        # zero-copy views of data.oMi and data.oMf (they stay valid: self.data lives as long as the State)
+        self._placements = _placement_rows(self.data.oMi, self.model.njoints)
+        self._frames = _placement_rows(self.data.oMf, self.model.nframes)
         self._q_shape = (robot.nq,)
         self._structure_version = -1
         self._motion_version = -1
@@ -163,7 +165,7 @@ class State:
             self._read_obstacle_motion()
         placements = self._placements
         if placements is None:  # pinocchio's SE3 layout could not be viewed: copy the placements
-            placements = _copy_placement_rows(data)
+            placements = _copy_placement_rows(data.oMi)
         if self._has_points:
             kernels.pair_table(placements, self._capsules, self._capsule_joint, self._points, self._groups,
                                self._point_table)
@@ -184,6 +186,11 @@ class State:
     def frame_jacobian(self, frame: str) -> np.ndarray:
         """6 x nv Jacobian of ``frame``, world-aligned axes at the frame origin (linear rows first)."""
         return pin.getFrameJacobian(self.model, self.data, self.robot.frame_id(frame), _WORLD_ALIGNED)
+
+    def frame_placements(self) -> np.ndarray:
+        """World placements of every frame (nframes x 12, read-only): per row the rotation column-major (9),
+        then the translation (m). Indexed by pinocchio frame id (``robot.frame_id(name)``)."""
+        return self._frames if self._frames is not None else _copy_placement_rows(self.data.oMf)
 
     def point_jacobian(self, link: str, point: np.ndarray) -> np.ndarray:
         """3 x nv Jacobian of the world ``point`` (m) rigidly attached to ``link`` (a frame name)."""
@@ -330,24 +337,23 @@ class State:
         return row, (link.joint, other_joint), link.name, other
 
 
-def _placement_rows(data: pin.Data, njoints: int) -> np.ndarray | None:
-    """A zero-copy (njoints, 12) view of ``data.oMi``: each row the rotation (column-major) then the
-    translation, as pinocchio stores an SE3. None when the memory is not laid out that way (checked)."""
-    oMi = data.oMi
-    first = oMi[0].rotation
-    address = first.__array_interface__["data"][0]
-    for j in range(njoints):
-        rotation, translation = oMi[j].rotation, oMi[j].translation
+def _placement_rows(placements: object, count: int) -> np.ndarray | None:
+    """A zero-copy (count, 12) view of pinocchio's placement vector ``data.oMi`` or ``data.oMf``: each row the
+    rotation (column-major) then the translation, as pinocchio stores an SE3. None when the memory is not laid
+    out that way (checked placement by placement)."""
+    address = placements[0].rotation.__array_interface__["data"][0]
+    for j in range(count):
+        rotation, translation = placements[j].rotation, placements[j].translation
         if (rotation.__array_interface__["data"][0] != address + 96 * j or rotation.strides != (8, 24)
                 or translation.__array_interface__["data"][0] != address + 96 * j + 72):
             return None
-    view = np.ctypeslib.as_array((ctypes.c_double * (12 * njoints)).from_address(address)).reshape(njoints, 12)
+    view = np.ctypeslib.as_array((ctypes.c_double * (12 * count)).from_address(address)).reshape(count, 12)
     view.flags.writeable = False
     return view
 
 
-def _copy_placement_rows(data: pin.Data) -> np.ndarray:
-    return np.array([np.concatenate([m.rotation.ravel(order="F"), m.translation]) for m in data.oMi])
+def _copy_placement_rows(placements: object) -> np.ndarray:
+    return np.array([np.concatenate([m.rotation.ravel(order="F"), m.translation]) for m in placements])
 
 
 def _coal_shape(obstacle: Obstacle) -> object:

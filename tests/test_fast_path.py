@@ -286,3 +286,21 @@ def test_inequality_avoidance_takes_the_general_path() -> None:
     avoid.inequality = False  # an equality avoidance task is evaluated by the plan
     compare(state, stack, "hqp", constraints=[tq.JointLimits(), tq.VelocityLimits()])
     assert plan.solve(state, 1e-3, 0.01, None) is not None
+
+
+def test_rotation_log_kernel_equals_pinocchio_log3():
+    """The plan's log3(R_d Rᵀ) (quaternion form) equals pinocchio's log3 for random rotations, near the
+    identity and near a half turn."""
+    from taskqp.solvers import _assembly as asm
+
+    rng = np.random.default_rng(21)
+    out = np.empty(3)
+    for angle, tol in [(None, 1e-12), (1e-9, 1e-15), (1e-4, 1e-14), (np.pi - 1e-3, 1e-9), (np.pi - 1e-7, 1e-6)]:
+        for _ in range(50):
+            R = pin.exp3(rng.normal(size=3))
+            axis = rng.normal(size=3)
+            step = pin.exp3(axis / np.linalg.norm(axis) * angle) if angle is not None else pin.exp3(rng.normal(size=3))
+            Rd = step @ R
+            placement = np.concatenate([R.ravel(order="F"), np.zeros(3)])
+            asm.rotation_log(Rd, placement, out, 0)
+            np.testing.assert_allclose(out, pin.log3(Rd @ R.T), atol=tol, rtol=0)

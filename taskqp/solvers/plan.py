@@ -130,7 +130,7 @@ class _Plan:
                 if type(task) in _FRAME_TYPES:
                     kind, rows = _FRAME, np.asarray(task._rows, dtype=np.int64)
                     m = rows.shape[0]
-                    extra = (rows, bool((rows < 3).any()), bool((rows >= 3).any()), bool(task._all_rows))
+                    extra = (rows, bool((rows >= 3).any()), bool(task._all_rows))
                 elif type(task) is PostureTask:
                     kind, m = _POSTURE, nv
                 elif type(task) is JointTask:
@@ -306,6 +306,7 @@ class _Plan:
         vel = self._last_vel = np.empty(M)
         Jr, w = self.Jr, self.w
         model, data = state.model, state.data
+        frames = state.frame_placements()
         out: list[tuple[str, Callable[[], np.ndarray], np.ndarray]] = []
         for e in self.entries:
             kind, task, _, r0, m, extra = e
@@ -313,14 +314,13 @@ class _Plan:
             mf = task.max_feedback
             mf = math.inf if mf is None else float(mf)
             if kind == _FRAME:
-                rows, needs_pos, needs_rot, all_rows = extra
+                rows, needs_rot, all_rows = extra
                 fid = task._frame_id(state)
-                pose = task._ensure_target(state)
+                if task.target_position is None or task.target_rotation is None:
+                    task._ensure_target(state)
                 J6 = pin.getFrameJacobian(model, data, fid, _LWA)
-                position = pose.translation if needs_pos else _ZERO3
-                rlog = pin.log3(task.target_rotation @ pose.rotation.T) if needs_rot else _ZERO3
-                asm.frame_rows(J6, rows, position, task.target_position, rlog, task.target_velocity,
-                               self._gain(task, m), mf, float(task.weight), Jr, w, err, vel, r0)
+                asm.frame_rows(J6, rows, frames[fid], task.target_position, task.target_rotation, needs_rot,
+                               task.target_velocity, self._gain(task, m), mf, float(task.weight), Jr, w, err, vel, r0)
                 task.last_error = err[r0:r1]
                 getter = (lambda J6=J6: J6) if all_rows else (lambda J6=J6, rows=rows: J6[rows])
                 out.append((task.name, getter, vel[r0:r1]))
