@@ -7,6 +7,8 @@ Two numba kernels replace a few dozen small numpy calls per control step (each c
   one point cloud, whose closest point is kept.
 - ``critical_rows`` selects the pairs closer than an influence distance and computes their point Jacobians
   J_o (eq. 9) and their projections n^T J_o (eq. 14) from the world-frame joint Jacobians.
+- ``damper_rows`` writes the velocity-damper rows of a CollisionConstraint straight from the pair table
+  (n^T J_o only, no 3-D Jacobians).
 
 Table columns (``TABLE_COLUMNS``): distance, normal (3), robot point (3), obstacle point (3), obstacle point
 velocity (3). Joint placements are read as rows of 12 numbers: the rotation column-major, then the translation
@@ -93,6 +95,23 @@ def _perpendicular(ux: float, uy: float, uz: float, row: np.ndarray) -> None:
     row[1], row[2], row[3] = cx / n, cy / n, cz / n
 
 
+@numba.njit(cache=True, inline="always")
+def _rate_row(row: np.ndarray, own: int, other: int, support: np.ndarray, J: np.ndarray, out: np.ndarray) -> None:
+    """out = n^T J_o = n^T J_v + (p × n)^T J_ω over the joints that move the robot point, minus the same for the
+    other point of a self-collision pair (eq. 14; row: a pair-table row)."""
+    nx, ny, nz = row[1], row[2], row[3]
+    ax, ay, az = row[5] * nz - row[6] * ny, row[6] * nx - row[4] * nz, row[4] * ny - row[5] * nx  # p x n
+    bx, by, bz = row[8] * nz - row[9] * ny, row[9] * nx - row[7] * nz, row[7] * ny - row[8] * nx  # q x n
+    for c in range(J.shape[1]):
+        rate = 0.0
+        linear = nx * J[0, c] + ny * J[1, c] + nz * J[2, c]
+        if support[own, c] != 0.0:
+            rate = linear + ax * J[3, c] + ay * J[4, c] + az * J[5, c]
+        if support[other, c] != 0.0:
+            rate -= linear + bx * J[3, c] + by * J[4, c] + bz * J[5, c]
+        out[c] = rate
+
+
 #: Columns of a ``critical_rows`` block before the Jacobians: the table row, then the pair's row index.
 ROW_INDEX = TABLE_COLUMNS
 JACOBIAN_START = TABLE_COLUMNS + 1
@@ -122,26 +141,47 @@ def critical_rows(table: np.ndarray, joints: np.ndarray, support: np.ndarray, J:
         out = block[k]
         out[:TABLE_COLUMNS] = table[r]
         out[ROW_INDEX] = r
-        nx, ny, nz = table[r, 1], table[r, 2], table[r, 3]
         px, py, pz = table[r, 4], table[r, 5], table[r, 6]
-        qx, qy, qz = table[r, 7], table[r, 8], table[r, 9]
         own, other = joints[r, 0], joints[r, 1]
         j3 = JACOBIAN_START
         j1 = JACOBIAN_START + 3 * nv
         for c in range(nv):
             vx, vy, vz, wx, wy, wz = J[0, c], J[1, c], J[2, c], J[3, c], J[4, c], J[5, c]
-            jx = jy = jz = rate = 0.0
+            jx = jy = jz = 0.0
             if support[own, c] != 0.0:
                 jx = vx + wy * pz - wz * py  # v + ω x p
                 jy = vy + wz * px - wx * pz
                 jz = vz + wx * py - wy * px
-                rate = nx * jx + ny * jy + nz * jz
-            if support[other, c] != 0.0:
-                rate -= nx * (vx + wy * qz - wz * qy) + ny * (vy + wz * qx - wx * qz) + nz * (vz + wx * qy - wy * qx)
             out[j3 + c], out[j3 + nv + c], out[j3 + 2 * nv + c] = jx, jy, jz
-            out[j1 + c] = rate
+        _rate_row(table[r], own, other, support, J, out[j1:j1 + nv])
         k += 1
     return block
+
+
+@numba.njit(cache=True)
+def damper_rows(table: np.ndarray, joints: np.ndarray, support: np.ndarray, J: np.ndarray, d_s: float, d_i: float,
+                xi: float, G: np.ndarray, lower: np.ndarray, rows: np.ndarray) -> int:
+    """Velocity-damper rows ``n^T J_o q̇ ≥ −ξ (d − d_s)/(d_i − d_s) + n^T v_obstacle`` (m/s) for the pairs with
+    d < d_i, written into the first K rows of ``G`` / ``lower`` (their table rows into ``rows``); the other rows
+    are relaxed (0, −inf), as are the rows of points no joint moves. Returns K."""
+    nv = J.shape[1]
+    k = 0
+    for r in range(table.shape[0]):
+        if not table[r, 0] < d_i:
+            continue
+        s = 0.0
+        _rate_row(table[r], joints[r, 0], joints[r, 1], support, J, G[k])
+        for c in range(nv):
+            s += G[k, c] * G[k, c]
+        approach = table[r, 1] * table[r, 10] + table[r, 2] * table[r, 11] + table[r, 3] * table[r, 12]
+        lower[k] = -math.inf if s < 1e-18 else -xi * (table[r, 0] - d_s) / (d_i - d_s) + approach
+        rows[k] = r
+        k += 1
+    for i in range(k, G.shape[0]):
+        lower[i] = -math.inf
+        for c in range(nv):
+            G[i, c] = 0.0
+    return k
 
 
 @numba.njit(cache=True)

@@ -10,6 +10,7 @@ The number of rows is fixed (``max_rows``, default: every candidate pair): pairs
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -36,22 +37,27 @@ class CollisionConstraint(Constraint):
         self.max_rows = max_rows
         self._names: dict[tuple[str, str], str] = {}
         self._inactive: list[str] = []
+        self._upper: dict[int, np.ndarray] = {}  # the all-inf upper bounds, read-only, per row count
+
     def rows(self, state: State, context: StepContext) -> ConstraintRows:
-        cs = state.critical_set(self.d_i)
-        k = len(cs)
-        size = max(k, self.max_rows if self.max_rows is not None else state.pair_count())
-        nv = state.robot.nv
-        G = np.zeros((size, nv))
-        lower = np.full(size, -np.inf)
-        G[:k] = cs.jacobian_1d
-        approach = np.einsum("ki,ki->k", cs.normal, cs.obstacle_velocity) if k else np.zeros(0)
-        lower[:k] = -self.xi * (cs.distance - self.d_s) / (self.d_i - self.d_s) + approach
-        # a point no joint can move (e.g. on the base link) cannot obey the damper: its row is relaxed, not
-        # allowed to make the whole problem infeasible
-        stuck = np.einsum("kn,kn->k", cs.jacobian_1d, cs.jacobian_1d) < 1e-18 if k else np.zeros(0, bool)
-        lower[:k][stuck] = -np.inf
-        names = LazyList(lambda: self._row_names(cs.links, cs.obstacles, size - k))
-        return ConstraintRows(G, lower, np.full(size, np.inf), names)
+        G, lower, upper, names = self.damper(state)
+        return ConstraintRows(G, lower, upper, names)
+
+    def damper(self, state: State) -> tuple[np.ndarray, np.ndarray, np.ndarray, Sequence[str]]:
+        """(G, lower, upper, names) of this step: one damper row per pair within d_i, then relaxed rows up to
+        ``max_rows`` (default every candidate pair). Rows of points no joint moves are relaxed."""
+        pairs = state.pair_count()
+        size = max(pairs, self.max_rows or 0)
+        G, lower, links, obstacles = state._damper_rows(self.d_s, self.d_i, self.xi, size)
+        k = len(links)
+        if self.max_rows is not None and max(k, self.max_rows) < size:  # fewer rows than candidate pairs asked
+            size = max(k, self.max_rows)
+            G, lower = G[:size], lower[:size]
+        upper = self._upper.get(size)
+        if upper is None:
+            upper = self._upper[size] = np.full(size, np.inf)
+            upper.flags.writeable = False
+        return G, lower, upper, LazyList(lambda: self._row_names(links, obstacles, size - k))
 
     def _row_names(self, links: list[str], obstacles: list[str], inactive: int) -> list[str]:
         """``collision:<link>-<obstacle>`` per active row, then ``collision:inactive[i]`` (cached strings)."""

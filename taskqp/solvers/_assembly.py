@@ -116,28 +116,6 @@ def vector_rows(e: np.ndarray, ff: np.ndarray, gain: np.ndarray, max_fb: float, 
 
 # -- constraint rows -------------------------------------------------------------------------------------------
 @numba.njit(cache=True)
-def collision_rows(J1: np.ndarray, distance: np.ndarray, normal: np.ndarray, obstacle_velocity: np.ndarray,
-                   xi: float, d_s: float, d_i: float, G: np.ndarray, lower: np.ndarray) -> None:
-    """CollisionConstraint rows: ``n^T J_o q̇ ≥ −ξ (d − d_s)/(d_i − d_s) + n^T v_obstacle`` for the K critical
-    points, the rows beyond K (and of points no joint moves) relaxed to −inf."""
-    k = distance.shape[0]
-    size, nv = G.shape
-    for i in range(k):
-        approach = normal[i, 0] * obstacle_velocity[i, 0] + normal[i, 1] * obstacle_velocity[i, 1] \
-            + normal[i, 2] * obstacle_velocity[i, 2]
-        s = 0.0
-        for j in range(nv):
-            g = J1[i, j]
-            G[i, j] = g
-            s += g * g
-        lower[i] = -math.inf if s < 1e-18 else -xi * (distance[i] - d_s) / (d_i - d_s) + approach
-    for i in range(k, size):
-        lower[i] = -math.inf
-        for j in range(nv):
-            G[i, j] = 0.0
-
-
-@numba.njit(cache=True)
 def hard_bounds(lb0: np.ndarray, ub0: np.ndarray, joint_limits: bool, scale: float, q: np.ndarray,
                 q_min: np.ndarray, q_max: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> bool:
     """Intersect the bounds ``lb0 ≤ q̇ ≤ ub0`` with the JointLimits bounds ``min(s (q_min − q), 0) ≤ q̇ ≤

@@ -362,7 +362,7 @@ class _Plan:
                 joint_limits = c  # type: ignore[assignment]
                 n_bounds += 1
             elif kind == _COLL:
-                parts.append(self._collision(state, c))  # type: ignore[arg-type]
+                parts.append(c.damper(state))  # type: ignore[attr-defined]
             else:
                 if context is None:
                     context = StepContext(dt, qdot_previous)
@@ -405,27 +405,6 @@ class _Plan:
                              or not asm.rows_finite(G, lower, upper)):
             return None
         return G, lower, upper, names, lb, ub, bool(has_box or G.shape[0])
-
-    def _collision(self, state: State, c: CollisionConstraint) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                                        Sequence[str]]:
-        """The CollisionConstraint's rows (as ``CollisionConstraint.rows``), filled by one kernel."""
-        cs = state.critical_set(c.d_i)
-        k = len(cs)
-        size = max(k, c.max_rows if c.max_rows is not None else state.pair_count())
-        G = np.empty((size, self.nv))
-        lower = np.empty(size)
-        if k:
-            asm.collision_rows(cs.jacobian_1d, cs.distance, cs.normal, cs.obstacle_velocity, float(c.xi),
-                               float(c.d_s), float(c.d_i), G, lower)
-        else:
-            G.fill(0.0)
-            lower.fill(-math.inf)
-        upper = self.upper_inf.get(size)
-        if upper is None:
-            upper = self.upper_inf[size] = np.full(size, math.inf)
-            upper.flags.writeable = False
-        names = LazyList(lambda: c._row_names(cs.links, cs.obstacles, size - k))
-        return G, lower, upper, names
 
     # -- the solvers ------------------------------------------------------------------------------------------
     def _wqp(self, lam2: float, hard: tuple) -> tuple[np.ndarray, dict[str, Any]] | None:
