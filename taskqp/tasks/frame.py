@@ -74,9 +74,13 @@ class FrameTask(Task):
     def _velocity_vector(self, velocity: np.ndarray | None) -> np.ndarray:
         if velocity is None:
             return np.zeros(6)
-        if (type(velocity) is np.ndarray and velocity.shape == (6,) and velocity.dtype == np.float64
-                and math.isfinite(velocity.sum())):  # the control-loop path
-            return velocity.copy()
+        if type(velocity) is np.ndarray and velocity.dtype == np.float64 and math.isfinite(velocity.sum()):
+            if velocity.shape == (6,):  # the control-loop paths
+                return velocity.copy()
+            if velocity.shape == self._rows.shape:
+                out = np.zeros(6)
+                out[self._rows] = velocity
+                return out
         out = np.zeros(6)
         v = np.asarray(velocity, dtype=float)
         if v.shape == (len(self._rows),):
