@@ -18,7 +18,7 @@ import numpy as np
 from ._checks import positive
 from .constraints.base import Constraint, StepContext
 from .exceptions import InvalidInputError, UnknownNameError, UnsupportedStackError
-from .methods import ap_solve, ex_solve, primary_solve, smooth_solve
+from .methods import ap_core, ex_core, primary_solve, smooth_core
 from .solvers import closed_form as cf
 from .solvers import plan as fast_plan
 from .solvers import qp_bridge
@@ -269,12 +269,12 @@ def _paper(method: str, levels: list[list[Task]], terms: list[list[TaskTerms]], 
     R, xo = avoid.jacobian, avoid.velocity
     if R.shape[0] == 0:  # no critical point within d_i: every controller reduces to J# ẋ
         return _dls(J, x, lam) if lam else cf.pinv(J) @ x
-    if method == "ex":
-        return ex_solve(J, x, list(R), xo, avoid.alpha_h, avoid.obstacle_weights, lam)
+    if method == "ex":  # the arrays are validated task terms: the cores, without re-validation
+        return ex_core(J, x, R, xo, avoid.alpha_h * avoid.obstacle_weights, lam)
     if method == "ap":
-        return ap_solve(J, x, list(R), xo, lam, avoid.alpha_h)
+        return ap_core(J, x, R, xo, avoid.alpha_h, lam)
     task: AvoidanceTask = levels[0][0]  # type: ignore[assignment]
     if method == "primary":  # the strict form acts on the points inside the critical distance d_m
         inside = avoid.critical.distance <= task.d_m
         return primary_solve(R[inside], xo[inside], J, x, lam, compensating)
-    return smooth_solve(R, xo, avoid.alpha_h, J, x, lam)
+    return smooth_core(R, xo, avoid.alpha_h, J, x, lam)

@@ -163,6 +163,30 @@ def test_avoidance_task_rows_follow_eq_14_to_20():
     assert full.jacobian.shape == (3 * len(cs), robot.nv)
 
 
+def test_avoidance_kernel_equals_the_paper_gain_functions():
+    """The compiled per-point quantities equal alpha_v (16), alpha_h (18, with d_h) and obstacle_weights (20)
+    computed by the validated public functions, penetration and points beyond d_i included."""
+    from taskqp.methods import ALPHA_V_MIN_DISTANCE, obstacle_weights
+    from taskqp.tasks import _avoidance_kernel as kernel
+
+    rng = np.random.default_rng(8)
+    for k in (1, 3, 12):
+        d = rng.uniform(-0.05, 0.6, k)
+        normal = rng.normal(size=(k, 3))
+        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+        velocity = rng.normal(0.0, 0.3, (k, 3))
+        out = kernel.avoidance_terms(d, normal, velocity, 0.2, 0.1, 0.4, 0.3, True, 2.0, ALPHA_V_MIN_DISTANCE)
+        approach = np.maximum(np.einsum("ki,ki->k", normal, velocity), 0.0)
+        np.testing.assert_allclose(out[:, kernel.SPEED], alpha_v(d, 0.2) * 0.3 + approach, rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(out[:, kernel.ERROR], np.maximum(0.2 - d, 0.0), atol=0)
+        np.testing.assert_allclose(out[:, kernel.ALPHA_H], alpha_h(d, 0.1, 0.4), rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(out[:, kernel.OBSTACLE_WEIGHT], obstacle_weights(d, 0.4), rtol=1e-14)
+        np.testing.assert_allclose(out[:, kernel.ROW_WEIGHT], 2.0 * alpha_h(d, 0.1, 0.4), rtol=1e-14, atol=1e-15)
+    beyond = np.array([0.5, 0.7])  # no slack anywhere: equal weights
+    out = kernel.avoidance_terms(beyond, np.eye(3)[:2], np.zeros((2, 3)), 0.2, 0.2, 0.4, 0.3, True, 1.0, 1e-3)
+    np.testing.assert_array_equal(out[:, kernel.OBSTACLE_WEIGHT], obstacle_weights(beyond, 0.4))
+
+
 def test_moving_obstacle_raises_the_avoiding_speed():
     robot = tq.load_robot("planar5")
     ball = tq.Sphere(0.2, [0.9, 0.6, 0.0], name="ball")

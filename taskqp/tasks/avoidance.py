@@ -22,7 +22,8 @@ import numpy as np
 
 from .._checks import LazyList, positive
 from ..exceptions import InvalidInputError
-from ..methods import alpha_h, alpha_v, obstacle_weights
+from ..methods import ALPHA_V_MIN_DISTANCE
+from ._avoidance_kernel import ALPHA_H, ERROR, OBSTACLE_WEIGHT, ROW_WEIGHT, SPEED, avoidance_terms
 from .base import Task, TaskTerms
 
 if TYPE_CHECKING:
@@ -76,10 +77,12 @@ class AvoidanceTask(Task):
 
     def desired_speeds(self, cs: CriticalSet) -> np.ndarray:
         """ẋ_o,i = α_v v_o (15–16) plus the obstacle's speed towards the robot along n_o (m/s)."""
-        speeds = alpha_v(cs.distance, self.d_m) * self.v_o
-        if self.obstacle_velocity and len(cs):
-            speeds = speeds + np.maximum(np.einsum("ki,ki->k", cs.normal, cs.obstacle_velocity), 0.0)
-        return speeds
+        return self._terms(cs)[:, SPEED]
+
+    def _terms(self, cs: CriticalSet) -> np.ndarray:
+        """Per critical point: speed, error, α_h, weight of (20), row weight (``_avoidance_kernel``)."""
+        return avoidance_terms(cs.distance, cs.normal, cs.obstacle_velocity, self.d_m, self.d_h, self.d_i, self.v_o,
+                               bool(self.obstacle_velocity), float(self.weight), ALPHA_V_MIN_DISTANCE)
 
     def compute_error(self, state: State) -> np.ndarray:
         """Penetration of the critical distance, max(d_m − d, 0) per critical point (m)."""
@@ -95,22 +98,20 @@ class AvoidanceTask(Task):
             self.last_error = empty
             return AvoidanceTerms(np.zeros((0, state.robot.nv)), empty, empty, empty, [], cs, empty, empty,
                                   1 if self.mode == "1d" else 3)
-        speeds = self.desired_speeds(cs)
-        error = np.maximum(self.d_m - cs.distance, 0.0)
+        terms = self._terms(cs)
+        speeds, error, gains = terms[:, SPEED], terms[:, ERROR], terms[:, ALPHA_H]
         names = LazyList(lambda: [f"{self.name}:{link}-{obs}" for link, obs in zip(cs.links, cs.obstacles,
                                                                                      strict=True)])
         if self.mode == "1d":
-            J, xdot, per = cs.jacobian_1d, speeds, 1
+            J, xdot, per, weights = cs.jacobian_1d, speeds, 1, terms[:, ROW_WEIGHT]
         else:
             J = cs.jacobian.reshape(3 * len(cs), state.robot.nv)
             xdot = (speeds[:, None] * cs.normal).reshape(-1)
             names = LazyList(lambda base=names: [f"{n}.{a}" for n in base for a in "xyz"])
             per = 3
+            weights = np.repeat(terms[:, ROW_WEIGHT], 3)
         self.last_error = error
-        gains = alpha_h(cs.distance, self.d_h, self.d_i)
-        weights = np.repeat(self.weight * gains, per)
-        return AvoidanceTerms(J, xdot, error, weights, names, cs, gains, obstacle_weights(cs.distance, self.d_i),
-                              per)
+        return AvoidanceTerms(J, xdot, error, weights, names, cs, gains, terms[:, OBSTACLE_WEIGHT], per)
 
     def halts(self, state: State) -> bool:
         """True while some link is closer than the stop distance d_b (the main task should stop)."""
