@@ -12,8 +12,10 @@ For one obstacle, ``ex_solve`` equals ``nullspace_solve([J, J_do], ..., compensa
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -167,14 +169,68 @@ def ex_solve(J: ArrayLike, xdot: ArrayLike, J_do_list: Sequence[ArrayLike],
 
 
 def ex_core(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, damping: float) -> Array:
-    """EX (17)-(20) on validated arrays: R (k × n) the rows J_do,i, ``scale`` = w_i α_h,i (see ``ex_solve``)."""
-    Jinv, N = _end_effector(J, damping)
-    q0 = Jinv @ xdot
-    if R.shape[0] == 0:
-        return q0
-    RN = R @ N  # rows J_do,i N (N symmetric); (J_do,i N)# = (J_do,i N)^T * gain_i
-    gain = _row_gains(RN, damping, np.einsum("ij,ij->i", R, R))
-    return q0 + RN.T @ (scale * gain * (xo - R @ q0))
+    """EX (17)-(20) on validated arrays: R (k × n) the rows J_do,i, ``scale`` = w_i α_h,i (see ``ex_solve``);
+    one compiled call."""
+    f64 = np.float64
+    return _ex_compiled(np.ascontiguousarray(J, f64), np.ascontiguousarray(xdot, f64), np.ascontiguousarray(R, f64),
+                        np.ascontiguousarray(xo, f64), np.ascontiguousarray(scale, f64), float(damping), RCOND)
+
+
+@numba.njit(cache=True)
+def _ex_compiled(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, damping: float, rcond: float) -> Array:
+    """EX in one compiled call: J# and N = I − V_r V_rᵀ from one SVD (rank: s > rcond ‖J‖_F, as ``_ginv``),
+    then q̇ = J# ẋ + Σ_i scale_i (J_do,i N)# (ẋ_o,i − J_do,i J# ẋ) with (J_do,i N)# = (J_do,i N)ᵀ/(‖J_do,i N‖² + λ²),
+    0 where ‖J_do,i N‖ ≤ rcond ‖J_do,i‖ (as ``_row_gains``)."""
+    m, n = J.shape
+    if m:
+        U, s, Vt = np.linalg.svd(J, full_matrices=False)
+    else:  # no end-effector rows: J# = 0, N = I
+        U, s, Vt = np.zeros((0, 0)), np.zeros(0), np.zeros((0, n))
+    fro = math.sqrt(np.sum(s * s))
+    r = 0
+    for i in range(s.shape[0]):
+        if s[i] > rcond * fro:
+            r += 1
+    lam2 = damping * damping
+    # q0 = V_r diag(s/(s² + λ²)) U_rᵀ ẋ
+    c = np.zeros(r)
+    for i in range(r):
+        t = 0.0
+        for a in range(m):
+            t += U[a, i] * xdot[a]
+        c[i] = t * s[i] / (s[i] * s[i] + lam2)
+    q = np.zeros(n)
+    for j in range(n):
+        for i in range(r):
+            q[j] += Vt[i, j] * c[i]
+    k = R.shape[0]
+    if k == 0:
+        return q
+    q0 = q.copy()
+    rn = np.empty(n)
+    for row in range(k):
+        # rn = R_row N = R_row − (R_row V_r) V_rᵀ
+        for j in range(n):
+            rn[j] = R[row, j]
+        for i in range(r):
+            p = 0.0
+            for j in range(n):
+                p += R[row, j] * Vt[i, j]
+            for j in range(n):
+                rn[j] -= p * Vt[i, j]
+        sq = 0.0
+        ref = 0.0
+        err = xo[row]
+        for j in range(n):
+            sq += rn[j] * rn[j]
+            ref += R[row, j] * R[row, j]
+            err -= R[row, j] * q0[j]
+        if not sq > rcond * rcond * ref:
+            continue
+        g = scale[row] * err / (sq + lam2)
+        for j in range(n):
+            q[j] += rn[j] * g
+    return q
 
 
 def ap_solve(J: ArrayLike, xdot: ArrayLike, J_do_list: Sequence[ArrayLike],

@@ -162,6 +162,26 @@ def test_ex_several_obstacles_is_weighted_sum_19(problem, seed):
     assert_close(ex_solve(J, xdot, rows, xo, alpha_h=a, weights=w), expected, 1e-7)
 
 
+@SETTINGS
+@given(problems(), dampings, st.booleans())
+def test_ex_with_a_rank_deficient_end_effector_task(problem, lam, damped):
+    """A repeated end-effector row: J# is the (damped) inverse on the rank-r row space and N projects onto its
+    exact null space; the compiled EX still equals (19) written with those."""
+    J, xdot, rows, xo = problem
+    assume(J.shape[0] >= 2)
+    J = J.copy()
+    J[1] = J[0]
+    lam = lam if damped else 0.0
+    N = nullspace_projector(J)
+    q0 = (dls_pinv(J, lam) if lam else pinv(J)) @ xdot
+    expected = q0.copy()
+    for r, x in zip(rows, xo, strict=True):
+        rn = r @ N
+        if rn @ rn > 1e-20 * (r @ r):
+            expected += rn * (x - r @ q0) / (rn @ rn + lam * lam) / len(rows)
+    assert_close(ex_solve(J, xdot, rows, xo, damping=lam), expected, 1e-7)
+
+
 # --------------------------------------------------------------------------- AP (21)-(23)
 @SETTINGS
 @given(problems())
