@@ -34,6 +34,8 @@ METHODS = CLOSED_FORM + PAPER + QP
 #: Default damping λ of the least-squares methods ("dls", "pwdls", "wqp", "hqp"); the exact forms use 0.
 DEFAULT_DAMPING = 1e-3
 _LEAST_SQUARES = ("dls", "pwdls", "wqp", "hqp")
+#: Damping λ from which "dls" solves the normal equations (well conditioned) instead of an SVD.
+_NORMAL_EQUATIONS = 1e-3
 #: Relative singular value below which "pinv" reports "singular" and truncates (no huge velocities).
 SINGULAR_RCOND = 1e-3
 
@@ -122,7 +124,9 @@ def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: 
     so with inequalities a damping of 0 is minimum-norm only to about 1e-6 relative.
     """
     start = time.perf_counter()
-    if method in QP and isinstance(state, State):  # the control-loop path: the State's cached plan
+    normal_dls = method == "dls" and not constraints and (damping is None or (type(damping) is float
+                                                                             and damping >= _NORMAL_EQUATIONS))
+    if (method in QP or normal_dls) and isinstance(state, State):  # the control-loop path: the cached plan
         fast = fast_plan.solve_cached(state, stack, method, constraints, damping, backend, dt, qdot_previous,
                                       qp_bridge.workspace_cache, DEFAULT_DAMPING)
         if fast is not None:
@@ -196,7 +200,7 @@ def weighted_level(level_terms: list[TaskTerms]) -> tuple[np.ndarray, np.ndarray
 def _dls(J: np.ndarray, x: np.ndarray, lam: float) -> np.ndarray:
     """J^T (J J^T + λ² I)^-1 x: a Cholesky-sized solve in the smaller dimension when λ ≥ 1e-3 (the normal
     equations are then well conditioned), the SVD form of ``dls_pinv`` otherwise."""
-    if lam < 1e-3:
+    if lam < _NORMAL_EQUATIONS:
         return cf.dls_pinv(J, lam) @ x
     m, n = J.shape
     if m >= n:

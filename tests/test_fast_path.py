@@ -109,6 +109,28 @@ def test_wqp_plan_equals_general_path_at_random_states(limits: bool, collision: 
         assert used_plan(state, "wqp")
 
 
+def test_dls_plan_equals_general_path_and_small_damping_keeps_the_svd() -> None:
+    """"dls" with λ ≥ 1e-3 takes the plan's normal equations and equals the general path's (also on a planar
+    arm with axes="xy" and several weighted levels); λ < 1e-3 and constraints leave the plan alone."""
+    rng = np.random.default_rng(5)
+    for name, axes in (("lwr", None), ("planar5", "xy")):
+        r = robot(name)
+        for _ in range(10):
+            state = tq.State(r, r.random_configuration(rng, margin=0.2))
+            ee = tq.FrameTask("ee", gain=10.0, axes=axes)
+            pose = random_target(state, rng)
+            ee.set_target(pose.translation if axes else pose)
+            posture = tq.PostureTask(r.q_home, gain=1.0, weight=1e-2)
+            for damping in (None, 1e-3, 0.05):
+                compare(state, [[ee], [posture]], "dls", [ee, posture], damping=damping)
+            assert used_plan(state, "dls")
+    state.__dict__.pop("_solve_plans")
+    tq.solve(state, [ee, posture], "dls", damping=1e-4)
+    assert not used_plan(state, "dls")
+    with pytest.raises(tq.UnsupportedStackError):
+        tq.solve(state, [ee, posture], "dls", constraints=[tq.JointLimits()])
+
+
 @pytest.mark.parametrize("limits", [False, True])
 def test_hqp_plan_equals_general_path_at_random_states(limits: bool) -> None:
     """3 levels position > orientation > posture, and 2 levels [ee] > [posture]: same q̇, paths, residuals."""

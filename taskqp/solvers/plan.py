@@ -9,6 +9,7 @@ known task types and constraints with compiled kernels (``_assembly``) and solve
 - ``"wqp"``: the normal equations of the weighted level; when the unconstrained minimiser already satisfies
   every bound and row it is the QP's solution, else one warm-started solver call on the same QP as the general
   path;
+- ``"dls"`` (λ ≥ 1e-3, no constraints): the same normal equations, the closed form of ``solve``'s ``_dls``;
 - ``"hqp"``: the levels of ``solve_hierarchy`` (same SVD rank decisions, damping floors, bound widening), the
   solver called only for the levels whose unconstrained minimiser violates a hard bound or row.
 
@@ -251,9 +252,12 @@ class _Plan:
         hard = self._hard(state, dt, qdot_previous)
         if hard is None:
             return None
-        if self.method == "wqp":
+        if self.method == "dls":  # the normal equations of the weighted rows, as solve's _dls for λ ≥ 1e-3
             out = self._wqp(lam * lam, hard)
-            info: dict[str, Any] = {"path": "qp" if hard[6] else "closed_form"}
+            info: dict[str, Any] = {}
+        elif self.method == "wqp":
+            out = self._wqp(lam * lam, hard)
+            info = {"path": "qp" if hard[6] else "closed_form"}
         else:
             out = self._hqp(lam * lam, hard)
             info = {}
