@@ -1,8 +1,8 @@
 """State: kinematics and robot–obstacle distances computed once per ``update(q)``, read-only to tasks.
 
 One update is one pass of pinocchio forward kinematics with joint Jacobians and frame placements, and one
-batched distance computation between the robot's capsules/spheres and the scene's point-like obstacles
-(spheres and point clouds). Capsule and box obstacles, meshes and self-collision pairs go through coal.
+compiled pass over every pair of a robot capsule/sphere with an obstacle (sphere, point cloud, capsule, box)
+or with another robot capsule (self-collision). Only non-primitive robot shapes (meshes) go through coal.
 Critical points (eq. 9–14) are built from these arrays only for the pairs within the requested influence.
 """
 
@@ -16,6 +16,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import _pair_kernels as kernels
+from . import _solid_kernels as solid_kernels
 from ._checks import LazyList
 from .exceptions import InvalidInputError
 from .robot import Robot
@@ -166,11 +167,7 @@ class State:
         placements = self._placements
         if placements is None:  # pinocchio's SE3 layout could not be viewed: copy the placements
             placements = _copy_placement_rows(data.oMi)
-        if self._has_points:
-            kernels.pair_table(placements, self._capsules, self._capsule_joint, self._points, self._groups,
-                               self._point_table)
-        if self._needs_coal:
-            self._append_coal_pairs()
+        self._fill_table(placements)
         self._cache.clear()
         return self
 
@@ -251,7 +248,9 @@ class State:
 
     # -- internals ---------------------------------------------------------------------------------------------
     def _rebuild_obstacles(self) -> None:
-        """Split the scene into point-like obstacles (compiled kernel) and coal-handled ones."""
+        """The pair table's layout: robot capsules × point-like obstacles (spheres, clouds), × solid obstacles
+        (capsules, boxes), the robot's capsule pairs (self-collision), then pairs with non-primitive robot
+        shapes (coal). Names and joints per row are fixed here; the kernels fill the numbers per update."""
         self._structure_version = self.scene.structure_version
         self._motion_version = -1
         obstacles = list(self.scene)
@@ -259,28 +258,44 @@ class State:
             if not isinstance(o, Sphere | PointCloud | Capsule | Box):
                 raise InvalidInputError(f"obstacle {o.name!r}: unsupported type {type(o).__name__}")
         self._point_obstacles = [o for o in obstacles if isinstance(o, Sphere | PointCloud)]
-        self._coal_obstacles = [o for o in obstacles if isinstance(o, Capsule | Box)]
-        self._coal_obstacle_geoms = {o.name: _coal_shape(o) for o in self._coal_obstacles}
-        self._self_pairs = self.robot.self_collision_pairs() if self.self_collision else []
-        # coal handles capsule/box obstacles, self-collision, and point obstacles near non-primitive links
-        self._needs_coal = bool(self._coal_obstacles or self._self_pairs
-                                or (self._point_obstacles and not all(s.primitive for s in self.robot.links)))
-        self._has_points = bool(self._point_obstacles and len(self._capsule_names))
-        n_capsules, n_groups = len(self._capsule_names), len(self._point_obstacles)
-        self._point_table = np.zeros((n_capsules * n_groups if self._has_points else 0, kernels.TABLE_COLUMNS))
-        self._point_joints = np.zeros((self._point_table.shape[0], 2), dtype=np.int64)
-        self._point_joints[:, 0] = np.repeat(self._capsule_joint, n_groups) if self._has_points else 0
-        names = [o.name for o in self._point_obstacles]
-        self._point_links = [c for c in self._capsule_names for _ in names] if self._has_points else []
-        self._point_names = names * n_capsules if self._has_points else []
-        self._use_point_table()
+        self._solid_obstacles = [o for o in obstacles if isinstance(o, Capsule | Box)]
+        links = self.robot.links
+        capsule_of = {i: k for k, i in enumerate(i for i, s in enumerate(links) if s.primitive)}
+        self_pairs = self.robot.self_collision_pairs() if self.self_collision else []
+        self._self_capsules = np.array([(capsule_of[i], capsule_of[j]) for i, j in self_pairs
+                                        if i in capsule_of and j in capsule_of], dtype=np.int64).reshape(-1, 2)
+        # coal: the pairs with a non-primitive robot shape (meshes, boxes of user URDFs)
+        self._coal_links = [i for i, s in enumerate(links) if not s.primitive]
+        self._coal_self_pairs = [(i, j) for i, j in self_pairs if not (i in capsule_of and j in capsule_of)]
+        self._coal_obstacle_geoms = {o.name: _coal_shape(o) for o in self._solid_obstacles}
+        self._needs_coal = bool((self._coal_links and obstacles) or self._coal_self_pairs)
+        n_caps = len(self._capsule_names)
+        names_p = [o.name for o in self._point_obstacles]
+        names_s = [o.name for o in self._solid_obstacles]
+        sizes = (n_caps * len(names_p), n_caps * len(names_s), len(self._self_capsules))
+        self._base_table = np.zeros((sum(sizes), kernels.TABLE_COLUMNS))
+        self._point_table = self._base_table[:sizes[0]]
+        self._solid_table = self._base_table[sizes[0]:sizes[0] + sizes[1]]
+        self._self_table = self._base_table[sizes[0] + sizes[1]:]
+        joints = np.zeros((sum(sizes), 2), dtype=np.int64)
+        joints[:sizes[0], 0] = np.repeat(self._capsule_joint, len(names_p))
+        joints[sizes[0]:sizes[0] + sizes[1], 0] = np.repeat(self._capsule_joint, len(names_s))
+        joints[sizes[0] + sizes[1]:] = self._capsule_joint[self._self_capsules]
+        self._base_joints = joints
+        cap = self._capsule_names
+        self._base_links = ([c for c in cap for _ in names_p] + [c for c in cap for _ in names_s]
+                            + [cap[i] for i, _ in self._self_capsules])
+        self._base_obstacles = names_p * n_caps + names_s * n_caps + [cap[j] for _, j in self._self_capsules]
+        self._has_points, self._has_solids = bool(sizes[0]), bool(sizes[1])
+        self._use_base_table()
 
-    def _use_point_table(self) -> None:
-        self._table, self._table_joints = self._point_table, self._point_joints
-        self._pair_links, self._pair_obstacles = self._point_links, self._point_names
+    def _use_base_table(self) -> None:
+        self._table, self._table_joints = self._base_table, self._base_joints
+        self._pair_links, self._pair_obstacles = self._base_links, self._base_obstacles
 
     def _read_obstacle_motion(self) -> None:
-        """The positions, radii and velocities of the point-like obstacles, and their groups (clouds)."""
+        """Positions, radii and velocities of the point-like obstacles and their groups (clouds); the world
+        geometry of the solid obstacles."""
         self._motion_version = self.scene.motion_version
         blocks, groups, start = [], [], 0
         for o in self._point_obstacles:
@@ -293,20 +308,41 @@ class State:
             start += len(pts)
         self._points = np.concatenate(blocks) if blocks else np.zeros((0, 7))
         self._groups = np.array(groups, dtype=np.int64).reshape(-1, 2)
+        solids = np.zeros((len(self._solid_obstacles), solid_kernels.SOLID_COLUMNS))
+        for row, o in zip(solids, self._solid_obstacles, strict=True):
+            if isinstance(o, Capsule):
+                row[0], shape = solid_kernels.CAPSULE, (0.5 * o.length, o.radius, 0.0)
+            else:
+                row[0], shape = solid_kernels.BOX, 0.5 * o.size
+            row[1:4], row[4:13], row[13:16], row[16:19] = o.position, o.rotation.ravel(order="F"), shape, o.velocity
+        self._solids = solids
+
+    def _fill_table(self, placements: np.ndarray) -> None:
+        """The kernels' rows of the pair table at this update, then the coal rows when there are any."""
+        if self._has_points:
+            kernels.pair_table(placements, self._capsules, self._capsule_joint, self._points, self._groups,
+                               self._point_table)
+        if self._has_solids:
+            solid_kernels.solid_table(placements, self._capsules, self._capsule_joint, self._solids,
+                                      self._solid_table)
+        if len(self._self_capsules):
+            solid_kernels.self_table(placements, self._capsules, self._capsule_joint, self._self_capsules,
+                                     self._self_table)
+        if self._needs_coal:
+            self._append_coal_pairs()
 
     def _append_coal_pairs(self) -> None:
-        """Pairs involving a non-point obstacle, a non-primitive robot shape, or two robot shapes (coal),
-        appended to the kernel's pairs."""
-        self._use_point_table()
+        """Pairs with a non-primitive robot shape (coal), appended to the kernels' rows."""
+        self._use_base_table()
         entries = self._coal_entries()
         if not entries:
             return
         rows = np.array([e[0] for e in entries])
         joints = np.array([e[1] for e in entries], dtype=np.int64)
-        self._table = np.concatenate([self._point_table, rows])
-        self._table_joints = np.concatenate([self._point_joints, joints])
-        self._pair_links = self._point_links + [e[2] for e in entries]
-        self._pair_obstacles = self._point_names + [e[3] for e in entries]
+        self._table = np.concatenate([self._base_table, rows])
+        self._table_joints = np.concatenate([self._base_joints, joints])
+        self._pair_links = self._base_links + [e[2] for e in entries]
+        self._pair_obstacles = self._base_obstacles + [e[3] for e in entries]
 
     def _coal_entries(self) -> list[tuple]:
         request = coal.DistanceRequest()
@@ -315,22 +351,19 @@ class State:
         shapes = [geoms[s.geometry_index].geometry for s in links]
         placements = [coal.Transform3s(self.data.oMi[s.joint] * geoms[s.geometry_index].placement) for s in links]
         entries = []
-        for o in self._coal_obstacles:
-            tf = coal.Transform3s(o.rotation, o.position)
-            geom = self._coal_obstacle_geoms[o.name]
-            entries += [self._coal_entry(i, shapes[i], placements[i], geom, tf, o.name, o.velocity, request)
-                        for i in range(len(links))]
-        for i, shape in enumerate(links):
-            if shape.primitive:
-                continue
-            for o in self._point_obstacles:  # the kernel covers primitive links only
+        for i in self._coal_links:
+            for o in self._solid_obstacles:
+                tf = coal.Transform3s(o.rotation, o.position)
+                entries.append(self._coal_entry(i, shapes[i], placements[i], self._coal_obstacle_geoms[o.name], tf,
+                                                o.name, o.velocity, request))
+            for o in self._point_obstacles:
                 pts = o.points if isinstance(o, PointCloud) else o.position[None]
                 sphere = coal.Sphere(max(o.radius, 1e-9))
                 candidates = [self._coal_entry(i, shapes[i], placements[i], sphere,
                                                coal.Transform3s(np.eye(3), p), o.name, o.velocity, request)
                               for p in pts]
                 entries.append(min(candidates, key=lambda e: e[0][0]))
-        for i, j in self._self_pairs:
+        for i, j in self._coal_self_pairs:
             entries.append(self._coal_entry(i, shapes[i], placements[i], shapes[j], placements[j],
                                             links[j].name, np.zeros(3), request, other_joint=links[j].joint))
         return entries

@@ -76,12 +76,13 @@ def test_critical_point_jacobian_moves_the_attached_point(name):
         np.testing.assert_allclose(st.point_jacobian(cp.link, cp.point_robot), cp.jacobian, atol=1e-12)
 
 
-@pytest.mark.parametrize("name", ["planar5", "lwr", "dual_lwr"])
-def test_jacobian_1d_is_the_derivative_of_the_distance(name):
-    """n^T J_o (eq. 14) is the gradient of the distance where the closest points are unique."""
+@pytest.mark.parametrize("name,solids", [("planar5", False), ("lwr", False), ("dual_lwr", False), ("lwr", True)])
+def test_jacobian_1d_is_the_derivative_of_the_distance(name, solids):
+    """n^T J_o (eq. 14) is the gradient of the distance where the closest points are unique (spheres, and
+    capsules and boxes)."""
     robot = load_robot(name)
     rng = np.random.default_rng(3)
-    scene = _scene_near(robot, rng, count=3)
+    scene = _solid_scene(robot, rng) if solids else _scene_near(robot, rng, count=3)
     q = robot.q_home + rng.normal(0, 0.2, robot.nq)
     st = State(robot, q, scene)
 
@@ -210,6 +211,101 @@ def test_capsule_and_box_obstacles_through_coal():
         by_obstacle[c.obstacle] = min(by_obstacle.get(c.obstacle, np.inf), c.distance)
     assert set(by_obstacle) == {"box", "bar"}
     assert by_obstacle["bar"] < 0.3
+
+
+def _solid_scene(robot, rng, count=6):
+    """Capsules and boxes of random size and orientation around the arm; some cut through links."""
+    st = State(robot, robot.q_home)
+    centre = np.mean([st.frame_position(s.name) for s in robot.links], axis=0)
+    obstacles = []
+    for k in range(count):
+        position = centre + rng.normal(0, 0.25, 3)
+        rotation = pin.exp3(rng.normal(size=3))
+        if k % 2:
+            obstacles.append(Capsule(rng.uniform(0.02, 0.08), rng.uniform(0.0, 0.4), position, rotation, name=f"c{k}"))
+        else:
+            obstacles.append(Box(rng.uniform(0.05, 0.3, 3), position, rotation, name=f"b{k}"))
+    return Scene(obstacles)
+
+
+def _coal_distance(robot, st, link, other_shape, other_tf):
+    import coal
+
+    shape = next(s for s in robot.links if s.name == link)
+    obj = robot.collision_model.geometryObjects[shape.geometry_index]
+    result = coal.DistanceResult()
+    return coal.distance(obj.geometry, coal.Transform3s(st.data.oMi[shape.joint] * obj.placement), other_shape,
+                         other_tf, coal.DistanceRequest(), result)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_capsule_and_box_distances_agree_with_coal(seed):
+    """The compiled capsule–capsule and capsule–box distances equal coal's for every (link, obstacle) pair
+    outside contact (coal's signed distance inside is not exact), and the points and normal are consistent:
+    p_robot − p_obstacle = d n with n a unit vector."""
+    import coal
+
+    robot = load_robot("lwr")
+    rng = np.random.default_rng(20 + seed)
+    scene = _solid_scene(robot, rng)
+    for _ in range(4):
+        st = State(robot, robot.random_configuration(rng, margin=0.1), scene)
+        cs = st.critical_set(np.inf)
+        assert len(cs) == len(robot.links) * len(scene)
+        np.testing.assert_allclose(np.linalg.norm(cs.normal, axis=1), 1.0, atol=1e-12)
+        np.testing.assert_allclose(cs.point_robot - cs.point_obstacle, cs.distance[:, None] * cs.normal, atol=1e-9)
+        for link, name, d in zip(cs.links, cs.obstacles, cs.distance, strict=True):
+            o = scene[name]
+            shape = coal.Capsule(o.radius, o.length) if isinstance(o, Capsule) else coal.Box(*o.size)
+            expected = _coal_distance(robot, st, link, shape, coal.Transform3s(o.rotation, o.position))
+            if expected > 1e-6:
+                assert abs(d - expected) < 1e-7, (link, name, d, expected)
+            else:
+                assert d < 1e-6, (link, name, d, expected)
+
+
+def test_box_penetration_depth_is_the_nearest_face():
+    """A link axis point inside a box: the distance is −(depth to the nearest face) − the link radius."""
+    robot = load_robot("planar3")
+    st = State(robot, robot.q_home)
+    shape = robot.links[1]
+    mid = 0.5 * (st.data.oMi[shape.joint].act(shape.a_local) + st.data.oMi[shape.joint].act(shape.b_local))
+    axis = st.data.oMi[shape.joint].act(shape.b_local) - st.data.oMi[shape.joint].act(shape.a_local)
+    side = np.cross([0.0, 0.0, 1.0], axis / np.linalg.norm(axis))
+    # a thin box across the link, its face 0.01 m beyond the axis on one side
+    box = Box([0.05, 0.05, 0.05], mid + 0.015 * side, rotation_z_to_side(side), name="slab")
+    st = State(robot, robot.q_home, Scene([box]))
+    cp = next(c for c in st.critical_points() if c.link == shape.name)
+    assert cp.distance < -shape.radius
+    assert cp.distance == pytest.approx(-(0.025 - 0.015) - shape.radius, abs=1e-9)
+    np.testing.assert_allclose(cp.normal, -side, atol=1e-9)
+
+
+def rotation_z_to_side(side):
+    """A rotation whose local x axis is ``side`` and z the world z (planar arms move in the xy plane)."""
+    x = side / np.linalg.norm(side)
+    z = np.array([0.0, 0.0, 1.0])
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def test_self_collision_distances_agree_with_coal():
+    """Every self-collision pair of dual_lwr (compiled capsule–capsule) equals coal's distance."""
+    import coal
+
+    robot = load_robot("dual_lwr")
+    rng = np.random.default_rng(31)
+    geoms = robot.collision_model.geometryObjects
+    by_name = {s.name: s for s in robot.links}
+    for _ in range(4):
+        st = State(robot, robot.random_configuration(rng, margin=0.1), self_collision=True)
+        cs = st.critical_set(np.inf)
+        assert len(cs) == len(robot.self_collision_pairs())
+        for link, other, d in zip(cs.links, cs.obstacles, cs.distance, strict=True):
+            o = by_name[other]
+            tf = coal.Transform3s(st.data.oMi[o.joint] * geoms[o.geometry_index].placement)
+            expected = _coal_distance(robot, st, link, geoms[o.geometry_index].geometry, tf)
+            if expected > 1e-6:
+                assert abs(d - expected) < 1e-7, (link, other, d, expected)
 
 
 def test_self_collision_pairs_between_the_two_arms():
