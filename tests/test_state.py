@@ -288,6 +288,55 @@ def rotation_z_to_side(side):
     return np.column_stack([x, np.cross(z, x), z])
 
 
+_MIXED_URDF = """<robot name="mixed">
+  <link name="base"/>
+  <link name="upper"><collision><origin xyz="0 0 0.2"/><geometry><cylinder radius="0.04" length="0.4"/></geometry>
+  </collision></link>
+  <link name="fore"><collision><origin xyz="0 0 0.15"/><geometry><box size="0.06 0.08 0.3"/></geometry>
+  </collision></link>
+  <link name="hand"><collision><geometry><sphere radius="0.05"/></geometry></collision></link>
+  <link name="ee"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="upper"/><axis xyz="0 1 0"/>
+    <limit lower="-2" upper="2" effort="1" velocity="2"/></joint>
+  <joint name="j2" type="revolute"><parent link="upper"/><child link="fore"/><origin xyz="0 0 0.4"/>
+    <axis xyz="0 1 0"/><limit lower="-2" upper="2" effort="1" velocity="2"/></joint>
+  <joint name="j3" type="revolute"><parent link="fore"/><child link="hand"/><origin xyz="0 0 0.3"/>
+    <axis xyz="0 1 0"/><limit lower="-2" upper="2" effort="1" velocity="2"/></joint>
+  <joint name="tool" type="fixed"><parent link="hand"/><child link="ee"/><origin xyz="0 0 0.05"/></joint>
+</robot>"""
+
+
+def test_non_primitive_robot_shapes_go_through_coal_beside_the_kernels(tmp_path):
+    """A user URDF with a box link: its pairs come from coal, the capsule and sphere links' from the kernels,
+    in one critical set; every distance equals coal's and n^T J_o is the distance's derivative."""
+    import coal
+
+    path = tmp_path / "mixed.urdf"
+    path.write_text(_MIXED_URDF)
+    robot = tq.Robot.from_urdf(path)
+    assert [s.primitive for s in robot.links] == [True, False, True]
+    scene = Scene([Sphere(0.05, [0.25, 0.0, 0.5], name="ball"), Box([0.1, 0.1, 0.1], [-0.2, 0.0, 0.6], name="box"),
+                   Capsule.between([0.2, -0.2, 0.2], [0.2, 0.2, 0.2], 0.03, name="bar")])
+    q = np.array([0.3, 0.8, -0.4])
+    st = State(robot, q, scene)
+    cs = st.critical_set(np.inf)
+    assert len(cs) == 3 * 3
+    shapes = {"ball": coal.Sphere(0.05), "box": coal.Box(0.1, 0.1, 0.1), "bar": coal.Capsule(0.03, 0.4)}
+    for link, name, d in zip(cs.links, cs.obstacles, cs.distance, strict=True):
+        o = scene[name]
+        expected = _coal_distance(robot, st, link, shapes[name], coal.Transform3s(o.rotation, o.position))
+        assert abs(d - expected) < 1e-7, (link, name, d, expected)
+    for k, (link, name) in enumerate(zip(cs.links, cs.obstacles, strict=True)):
+        grad = []
+        for i in range(robot.nv):
+            dq = np.zeros(robot.nv)
+            dq[i] = EPS
+            plus = State(robot, q + dq, scene).critical_set(np.inf)
+            minus = State(robot, q - dq, scene).critical_set(np.inf)
+            grad.append((plus.distance[k] - minus.distance[k]) / (2 * EPS))
+        np.testing.assert_allclose(cs.jacobian_1d[k], grad, atol=1e-5, err_msg=f"{link}-{name}")
+
+
 def test_self_collision_distances_agree_with_coal():
     """Every self-collision pair of dual_lwr (compiled capsule–capsule) equals coal's distance."""
     import coal
