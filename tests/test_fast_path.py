@@ -292,22 +292,39 @@ def test_infeasible_hard_constraints_are_still_reported(method: str) -> None:
         assert np.array_equal(sol.qdot, ref.qdot)
 
 
-def test_inequality_avoidance_takes_the_general_path() -> None:
-    """An inequality AvoidanceTask is not in the plan: the general path solves it, results unchanged."""
+@pytest.mark.parametrize("method", ["hqp", "wqp"])
+def test_inequality_avoidance_in_the_plan_equals_the_general_path(method: str) -> None:
+    """Inequality AvoidanceTasks (soft rows with slacks in "hqp", hard rows in "wqp"): the plan gives the
+    general path's q̇, binding rows and residuals along a closed loop towards spheres on the tool's way, with
+    the inequality task at the top, in the middle and beside an equality task; the equality form too.
+
+    λ = 0.05 (as the scenarios use): with λ = 1e-3 and six joints at their bounds, the direction left to a level
+    has a curvature of λ² only, and rounding alone (a different summation order) moves q̇ by ~1e-3 there."""
     r = robot()
-    state = tq.State(r, r.q_home)
-    ball = state.frame_position("ee") + np.array([0.0, 0.15, 0.0])
-    state = tq.State(r, r.q_home, tq.Scene([tq.Sphere(0.05, ball, name="ball")]))
-    avoid = tq.AvoidanceTask(d_m=0.2, d_i=0.4, inequality=True)
-    ee = tq.FrameTask("ee")
-    ee.set_target(state.frame_pose("ee"))
-    stack = [avoid, ee, tq.PostureTask(r.q_home, weight=1e-2)]
-    compare(state, stack, "hqp", constraints=[tq.JointLimits(), tq.VelocityLimits()])
-    plan = state.__dict__["_solve_plans"][("hqp", "daqp")]
-    assert plan.solve(state, 1e-3, 0.01, None) is None  # the plan declines: the general path ran
-    avoid.inequality = False  # an equality avoidance task is evaluated by the plan
-    compare(state, stack, "hqp", constraints=[tq.JointLimits(), tq.VelocityLimits()])
-    assert plan.solve(state, 1e-3, 0.01, None) is not None
+    rng = np.random.default_rng(9)
+    start = tq.State(r, r.q_home)
+    tool = start.frame_position("ee")
+    scene = tq.Scene([tq.Sphere(0.05, tool + [0.0, 0.12, 0.0], name="ball"),
+                      tq.Sphere(0.08, tool + [0.1, -0.1, -0.15], name="ball2")])
+    limits = [tq.JointLimits(), tq.VelocityLimits()]
+    for variant in range(3):
+        state = tq.State(r, r.q_home + rng.normal(0.0, 0.05, r.nq), scene)
+        avoid = tq.AvoidanceTask(d_m=0.2, d_i=0.4, inequality=True)
+        ee = tq.FrameTask("ee")
+        ee.set_target(pin.SE3(start.frame_pose("ee").rotation, tool + [0.0, 0.3, 0.0]))
+        posture = tq.PostureTask(r.q_home, weight=1e-2)
+        if method == "wqp":
+            stack: list = [[ee, posture, avoid]]
+        else:
+            stack = [[avoid, ee, posture], [ee, avoid, posture], [avoid, [ee, tq.AvoidanceTask(0.1, 0.3)],
+                                                               posture]][variant]
+        tasks = [t for item in stack for t in (item if isinstance(item, list) else [item])]
+        for _ in range(25):
+            fast, _ = compare(state, stack, method, tasks, constraints=limits, dt=0.01, damping=0.05)
+            assert used_plan(state, method)
+            state.update(r.integrate(state.q, fast.qdot, 0.01))
+    avoid.inequality = False  # the same task as an equality task
+    compare(state, stack, method, tasks, constraints=limits, dt=0.01, damping=0.05)
 
 
 def test_rotation_log_kernel_equals_pinocchio_log3():

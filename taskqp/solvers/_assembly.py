@@ -27,7 +27,8 @@ NEED_QP = 1  # the caller must solve the QP left in the buffers
 FALLBACK = -1  # not finite / not positive definite / contradictory bounds: take the general path
 
 # indices into the integer state array ``meta`` of :func:`hqp_run`
-M_R, M_XZERO, M_ZID, M_HARDOK, M_BOXPEND, M_RANK, M_NS, M_BOXZ = range(8)
+M_R, M_XZERO, M_ZID, M_HARDOK, M_BOXPEND, M_RANK, M_NS, M_BOXZ, M_NREL, M_CLOSED, M_NQ = range(11)
+META_SIZE = 11
 #: path codes of the hqp levels (taskqp.solvers.hqp names them "closed_form", "qp", "fixed")
 P_CLOSED, P_QP, P_FIXED = 0, 1, 2
 
@@ -253,16 +254,20 @@ def residual_norms(Jr: np.ndarray, vel: np.ndarray, starts: np.ndarray, x: np.nd
 @numba.njit(cache=True)
 def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, lam2: float, rank_tol: float,
             lb: np.ndarray, ub: np.ndarray, has_hard: bool, has_box: bool, G: np.ndarray, lower: np.ndarray,
-            upper: np.ndarray, x: np.ndarray, Z: np.ndarray, Vt: np.ndarray, meta: np.ndarray, paths: np.ndarray,
-            ranks: np.ndarray, qH: np.ndarray, qg: np.ndarray, qC: np.ndarray, qlo: np.ndarray, qhi: np.ndarray,
-            qlb: np.ndarray, qub: np.ndarray, k0: int, zs: np.ndarray) -> int:
+            upper: np.ndarray, Gi: np.ndarray, lower_i: np.ndarray, upper_i: np.ndarray, istarts: np.ndarray,
+            RG: np.ndarray, Rlo: np.ndarray, Rhi: np.ndarray, x: np.ndarray, Z: np.ndarray, Vt: np.ndarray,
+            meta: np.ndarray, paths: np.ndarray, ranks: np.ndarray, qH: np.ndarray, qg: np.ndarray, qC: np.ndarray,
+            qlo: np.ndarray, qhi: np.ndarray, qlb: np.ndarray, qub: np.ndarray, k0: int, zs: np.ndarray) -> int:
     """The lexicographic hierarchy of ``taskqp.solvers.hqp.solve_hierarchy`` for levels of equality rows
-    (rows starts[k]:starts[k+1], weighted by √w) under hard bounds and rows, from level ``k0``.
+    (rows starts[k]:starts[k+1], weighted by √w) and soft inequality rows (Gi rows istarts[k]:istarts[k+1],
+    one slack each) under hard bounds and rows, from level ``k0``.
 
     ``k0 == 0`` starts afresh; ``k0 > 0`` resumes after the caller solved the QP of level k0 − 1 (``zs`` its
-    solution). Returns the number of levels when done (x holds q̇), ``k`` when the QP of level k must be solved
-    by the caller (its data in ``qH`` (r x r flat), ``qg``, ``qC`` (nS x r flat), ``qlo``, ``qhi``, ``qlb``,
-    ``qub``; sizes in ``meta``), or FALLBACK (non-finite data, failed Cholesky).
+    solution in (z, s)). Returns the number of levels when done (x holds q̇), ``k`` when the QP of level k must
+    be solved by the caller (its data in ``qH`` (nq x nq flat), ``qg``, ``qC`` (nS x nq flat), ``qlo``, ``qhi``,
+    ``qlb``, ``qub``; sizes in ``meta``), or FALLBACK (non-finite data, failed Cholesky). The inequality rows
+    of the levels solved so far, relaxed by their optimal slack, are kept in RG / Rlo / Rhi for the levels
+    below.
     """
     n = x.shape[0]
     K = starts.shape[0] - 1
@@ -275,12 +280,18 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
         meta[M_ZID] = 1
         meta[M_HARDOK] = 0 if has_hard else 1
         meta[M_BOXPEND] = 1 if has_box else 0
+        meta[M_NREL] = 0
+        meta[M_CLOSED] = 0 if has_hard else 1
     else:  # finish level k0 - 1 with the solver's zs
         _hqp_accept(x, Z, Vt, meta, zs, k0 - 1 == K - 1)
+        _hqp_relax(Gi, lower_i, upper_i, istarts[k0 - 1], istarts[k0], x, RG, Rlo, Rhi, meta)
     for k in range(k0, K):
         last = k == K - 1
+        i0, i1 = istarts[k], istarts[k + 1]
+        ns = i1 - i0
         r = meta[M_R]
-        if r == 0:
+        if r == 0:  # every direction is locked: x is fixed; keep this level's inequalities for the levels below
+            _hqp_relax(Gi, lower_i, upper_i, i0, i1, x, RG, Rlo, Rhi, meta)
             paths[k] = P_FIXED
             ranks[k] = 0
             continue
@@ -329,8 +340,8 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
                     for j in range(r):
                         Vt[i, j] = V[i, j]
         meta[M_RANK] = rank
-        if not has_hard:
-            # ---- closed form (no hard constraints and no inequalities anywhere) ---------------------------
+        if meta[M_CLOSED] == 1 and ns == 0:
+            # ---- closed form (no hard constraints and no inequalities at this level or above) ----------------
             if not truncated:
                 N = B.T @ B
                 for i in range(r):
@@ -353,7 +364,9 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
             paths[k] = P_CLOSED
             ranks[k] = rank
             continue
-        # ---- QP level in z -----------------------------------------------------------------------------------
+        # ---- QP level in (z, s) -------------------------------------------------------------------------------
+        meta[M_CLOSED] = 0
+        nq = r + ns
         qlam2 = max(lam2, _MIN_QP_REG * max(1.0, fro2))
         Hz = np.zeros((r, r))
         gz = np.zeros(r)
@@ -376,34 +389,44 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
         if meta[M_BOXPEND] == 1 and not zid:  # the bounds become rows once x is parametrised
             meta[M_BOXPEND] = 0
         box_rows = has_box and meta[M_BOXPEND] == 0
-        nS = mh + (n if box_rows else 0)
+        nb = n if box_rows else 0
+        nrel = meta[M_NREL]
+        nS = mh + nb + nrel
         hard_ok = meta[M_HARDOK] == 1
-        C = np.empty((nS, r))
-        lo = np.empty(nS)
-        hi = np.empty(nS)
-        for i in range(nS):  # the stacked rows [G; I] in x-space, mapped through Z and shifted by x
+        C = np.empty((nS + ns, r))
+        lo = np.empty(nS + ns)
+        hi = np.empty(nS + ns)
+        for i in range(nS + ns):
+            # the stacked rows [G; I; relaxed rows above; this level's inequality rows] in x-space, through Z
+            if i < mh:
+                row, li, ui = G[i], lower[i], upper[i]
+            elif i < mh + nb:
+                row, li, ui = x, lb[i - mh], ub[i - mh]  # an identity row (``row`` unused)
+            elif i < nS:
+                row, li, ui = RG[i - mh - nb], Rlo[i - mh - nb], Rhi[i - mh - nb]
+            else:
+                row, li, ui = Gi[i0 + i - nS], lower_i[i0 + i - nS], upper_i[i0 + i - nS]
+            identity = mh <= i < mh + nb
             v = 0.0
             for j in range(r):
                 c = 0.0
-                if zid:
-                    c = G[i, j] if i < mh else (1.0 if i - mh == j else 0.0)
-                elif i < mh:
-                    for a in range(n):
-                        c += G[i, a] * Z[a, j]
+                if identity:
+                    c = (1.0 if i - mh == j else 0.0) if zid else Z[i - mh, j]
+                elif zid:
+                    c = row[j]
                 else:
-                    c = Z[i - mh, j]
+                    for a in range(n):
+                        c += row[a] * Z[a, j]
                 C[i, j] = c
             if not x_zero:
-                if i < mh:
-                    for a in range(n):
-                        v += G[i, a] * x[a]
-                else:
+                if identity:
                     v = x[i - mh]
-            li = lower[i] if i < mh else lb[i - mh]
-            ui = upper[i] if i < mh else ub[i - mh]
-            lo[i] = li - v if not x_zero else li
-            hi[i] = ui - v if not x_zero else ui
-            if hard_ok:
+                else:
+                    for a in range(n):
+                        v += row[a] * x[a]
+            lo[i] = li - v
+            hi[i] = ui - v
+            if hard_ok and i < nS:
                 lo[i] = min(lo[i], -_WIDEN)
                 hi[i] = max(hi[i], _WIDEN)
         boxz = has_box and meta[M_BOXPEND] == 1  # Z is the identity: the bounds stay simple bounds on z
@@ -419,30 +442,52 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
         z = np.empty(r)
         if not _cholesky_solve(Hz, -gz, z):
             return FALLBACK
-        if _feasible(z, lbz, ubz, boxz, C, lo, hi):
+        if _feasible(z, lbz, ubz, boxz, C, lo, hi):  # slacks 0 at the unconstrained minimiser
             meta[M_HARDOK] = 1
             _hqp_accept(x, Z, Vt, meta, z, last)
+            _hqp_relax(Gi, lower_i, upper_i, i0, i1, x, RG, Rlo, Rhi, meta)
             paths[k] = P_QP
             ranks[k] = rank
             continue
-        # hand the QP to the caller
-        for i in range(r):
-            qg[i] = gz[i]
-            qlb[i] = lbz[i]
-            qub[i] = ubz[i]
-            for j in range(r):
-                qH[i * r + j] = Hz[i, j]
-        for i in range(nS):
+        # hand the QP in (z, s) to the caller: H = diag(Hz, 2 I), g = (gz, 0), rows [C_z, −I on the slacks]
+        for i in range(nq):
+            qg[i] = gz[i] if i < r else 0.0
+            qlb[i] = lbz[i] if i < r else -math.inf
+            qub[i] = ubz[i] if i < r else math.inf
+            for j in range(nq):
+                qH[i * nq + j] = Hz[i, j] if (i < r and j < r) else (2.0 if i == j else 0.0)
+        for i in range(nS + ns):
             qlo[i] = lo[i]
             qhi[i] = hi[i]
-            for j in range(r):
-                qC[i * r + j] = C[i, j]
-        meta[M_NS] = nS
+            for j in range(nq):
+                if j < r:
+                    qC[i * nq + j] = C[i, j]
+                else:
+                    qC[i * nq + j] = -1.0 if i >= nS and j - r == i - nS else 0.0
+        meta[M_NS] = nS + ns
+        meta[M_NQ] = nq
         meta[M_BOXZ] = 1 if boxz else 0
         paths[k] = P_QP
         ranks[k] = rank
         return k
     return K
+
+
+@numba.njit(cache=True)
+def _hqp_relax(Gi: np.ndarray, lower_i: np.ndarray, upper_i: np.ndarray, i0: int, i1: int, x: np.ndarray,
+               RG: np.ndarray, Rlo: np.ndarray, Rhi: np.ndarray, meta: np.ndarray) -> None:
+    """Keep a solved level's inequality rows for the levels below, relaxed by their optimal slack:
+    [min(lower, G x), max(upper, G x)]."""
+    nrel = meta[M_NREL]
+    for i in range(i0, i1):
+        v = 0.0
+        for a in range(x.shape[0]):
+            v += Gi[i, a] * x[a]
+            RG[nrel, a] = Gi[i, a]
+        Rlo[nrel] = min(lower_i[i], v)
+        Rhi[nrel] = max(upper_i[i], v)
+        nrel += 1
+    meta[M_NREL] = nrel
 
 
 @numba.njit(cache=True)

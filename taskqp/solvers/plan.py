@@ -50,7 +50,7 @@ if TYPE_CHECKING:
 
 _KEY = "_solve_plans"
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-_FRAME, _POSTURE, _JOINT, _GENERIC = range(4)
+_FRAME, _POSTURE, _JOINT, _GENERIC, _INEQUALITY = range(5)
 _JL, _COLL, _OTHER = range(3)
 _FRAME_TYPES = (FrameTask, PositionTask, OrientationTask)
 _PATHS = ("closed_form", "qp", "fixed")
@@ -123,6 +123,7 @@ class _Plan:
         self.workspaces = cache(state, method, backend)
         self.entries: list[list[Any]] = []  # per task: [kind, task, level, r0, m, extra]
         self.avoidance = [t for level in self.levels for t in level if isinstance(t, AvoidanceTask)]
+        self.avoidance_modes = [(t, bool(t.inequality)) for t in self.avoidance]
         for k, level in enumerate(self.levels):
             for task in level:
                 kind = _GENERIC
@@ -137,8 +138,12 @@ class _Plan:
                 elif type(task) is JointTask:
                     idx = task._indices(state)[0]
                     kind, m, extra = _JOINT, int(idx.shape[0]), np.asarray(idx, dtype=np.int64)
+                elif isinstance(task, AvoidanceTask) and task.inequality:
+                    kind, m = _INEQUALITY, 0  # soft rows of its level, no least-squares rows
                 self.entries.append([kind, task, k, 0, m, extra])
         self.has_generic = any(e[0] == _GENERIC for e in self.entries)
+        self.has_inequalities = any(e[0] == _INEQUALITY for e in self.entries)
+        self._soft: list[tuple[int, np.ndarray, np.ndarray, np.ndarray, Sequence[str]]] = []
         self.cons: list[tuple[int, Constraint]] = []
         joint_limits = False
         for c in self.constraints:
@@ -161,7 +166,7 @@ class _Plan:
         K = len(self.levels)
         self.Z = np.zeros((nv, nv))
         self.Vt = np.zeros((nv, nv))
-        self.meta = np.zeros(8, dtype=np.int64)
+        self.meta = np.zeros(asm.META_SIZE, dtype=np.int64)
         self.paths = np.zeros(K, dtype=np.int64)
         self.ranks = np.zeros(K, dtype=np.int64)
         self.level_res = np.zeros(K)
@@ -192,6 +197,9 @@ class _Plan:
                             return False
                 elif len(level) != 1 or level[0] is not item:
                     return False
+        for task, inequality in self.avoidance_modes:  # an AvoidanceTask switched between equality and inequality
+            if bool(task.inequality) != inequality:
+                return False
         mine = self.constraints
         if len(constraints) != len(mine):
             return False
@@ -243,23 +251,25 @@ class _Plan:
     # -- one step ---------------------------------------------------------------------------------------------
     def solve(self, state: State, lam: float, dt: float, qdot_previous: np.ndarray | None) -> FastResult | None:
         """q̇ and the Solution parts at ``state``, or None (take the general path)."""
-        for task in self.avoidance:
-            if task.inequality:
-                return None
+        if self.method == "dls" and self.has_inequalities:
+            return None  # the general path says why a closed form cannot take an inequality task
         terms = self._fill(state)
         if terms is None:
             return None
         hard = self._hard(state, dt, qdot_previous)
         if hard is None:
             return None
+        soft = self._soft
         if self.method == "dls":  # the normal equations of the weighted rows, as solve's _dls for λ ≥ 1e-3
             out = self._wqp(lam * lam, hard)
             info: dict[str, Any] = {}
         elif self.method == "wqp":
+            if soft:  # "wqp" keeps the inequality tasks' rows as hard rows, after the constraints'
+                hard = _append_rows(hard, soft)
             out = self._wqp(lam * lam, hard)
             info = {"path": "qp" if hard[6] else "closed_form"}
         else:
-            out = self._hqp(lam * lam, hard)
+            out = self._hqp(lam * lam, hard, soft)
             info = {}
         if out is None:
             return None
@@ -271,6 +281,7 @@ class _Plan:
             return {name: float(np.linalg.norm(J() @ x - v)) for name, J, v in resid}
 
         snapshot = hard
+        levels_soft = soft if self.method == "hqp" else []
 
         def active() -> list[str]:
             G, lower, upper, names, lb, ub, _ = snapshot
@@ -280,7 +291,10 @@ class _Plan:
             lc.lb, lc.ub = lb, ub
             lc.names = names
             lc.bound_names = self.robot.joint_names if has_box else None
-            return lc.active(x)
+            out = lc.active(x)
+            for _, Gs, lo, hi, row_names in levels_soft:  # then each level's binding inequality rows
+                out += LinearConstraints(Gs, lo, hi, names=list(row_names)).active(x)
+            return out
 
         halted = any(task.halts(state) for task in self.avoidance)
         return x, residuals, active, halted, info
@@ -312,8 +326,9 @@ class _Plan:
         model, data = state.model, state.data
         frames = state.frame_placements()
         out: list[tuple[str, Callable[[], np.ndarray], np.ndarray]] = []
+        self._soft = []
         for e in self.entries:
-            kind, task, _, r0, m, extra = e
+            kind, task, level, r0, m, extra = e
             r1 = r0 + m
             mf = task.max_feedback
             mf = math.inf if mf is None else float(mf)
@@ -328,6 +343,11 @@ class _Plan:
                 task.last_error = err[r0:r1]
                 getter = (lambda J6=J6: J6) if all_rows else (lambda J6=J6, rows=rows: J6[rows])
                 out.append((task.name, getter, vel[r0:r1]))
+            elif kind == _INEQUALITY:
+                t = task.evaluate(state)
+                if not self._soft_rows(task, t, level):
+                    return None
+                out.append((task.name, lambda J=t.jacobian: J, t.velocity))
             elif kind == _GENERIC:
                 t = generic[id(e)]  # type: ignore[index]
                 Jr[r0:r1] = t.jacobian
@@ -351,6 +371,32 @@ class _Plan:
                 J = task.compute_jacobian(state)
                 out.append((task.name, lambda J=J: J, vel[r0:r1]))
         return out
+
+    def _soft_rows(self, task: AvoidanceTask, t: Any, level: int) -> bool:
+        """An inequality AvoidanceTask's rows ``J_do q̇ ≥ ẋ_o`` for its points inside d_m (as the general
+        path's ``_inequality_rows``), kept for its level; False when the terms are malformed."""
+        nv = self.nv
+        J, v = t.jacobian, t.velocity
+        if (type(J) is not np.ndarray or J.ndim != 2 or J.shape[1] != nv or type(v) is not np.ndarray
+                or v.shape != (J.shape[0],) or t.critical is None):
+            return False
+        inside = t.critical.distance < task.d_m
+        if t.rows_per_point != 1:
+            inside = np.repeat(inside, t.rows_per_point)
+        if inside.shape != v.shape:
+            return False
+        G = np.ascontiguousarray(J[inside])
+        names = t.names
+        row_names = LazyList(lambda: [n for n, keep in zip(names, inside, strict=True) if keep], G.shape[0])
+        self._soft.append((level, G, np.ascontiguousarray(v[inside]), self._upper_inf(G.shape[0]), row_names))
+        return True
+
+    def _upper_inf(self, size: int) -> np.ndarray:
+        upper = self.upper_inf.get(size)
+        if upper is None:
+            upper = self.upper_inf[size] = np.full(size, math.inf)
+            upper.flags.writeable = False
+        return upper
 
     def _hard(self, state: State, dt: float, qdot_previous: np.ndarray | None) -> tuple | None:
         """(G, lower, upper, names, lb, ub, has_hard) of the hard constraints at this step (fresh arrays)."""
@@ -427,30 +473,35 @@ class _Plan:
             return None
         return res.x, {}
 
-    def _hqp(self, lam2: float, hard: tuple) -> tuple[np.ndarray, dict[str, Any]] | None:
+    def _hqp(self, lam2: float, hard: tuple, soft: list) -> tuple[np.ndarray, dict[str, Any]] | None:
         G, lower, upper, _, lb, ub, has_hard = hard
         has_box = lb is not None
         nv = self.nv
         if not has_box:
             lb, ub = self.inf_lb, self.inf_ub
-        n_rows = G.shape[0] + nv
-        q = self.qp_buffers
-        if q is None or q[3].shape[0] != n_rows:  # the QP data of a level handed to the solver
-            q = self.qp_buffers = (np.empty(nv * nv), np.empty(nv), np.empty(n_rows * nv), np.empty(n_rows),
-                                   np.empty(n_rows), np.empty(nv), np.empty(nv))
-        qH, qg, qC, qlo, qhi, qlb, qub = q
         K = len(self.levels)
+        Gi, lower_i, upper_i, istarts = self._level_rows(soft, K)
+        mi = Gi.shape[0]
+        n_rows = G.shape[0] + nv + 2 * mi  # hard rows, bounds as rows, relaxed rows above, this level's rows
+        n_vars = nv + mi
+        q = self.qp_buffers
+        if q is None or q[3].shape[0] != n_rows or q[1].shape[0] != n_vars:  # a level's QP for the solver
+            q = self.qp_buffers = (np.empty(n_vars * n_vars), np.empty(n_vars), np.empty(n_rows * n_vars),
+                                   np.empty(n_rows), np.empty(n_rows), np.empty(n_vars), np.empty(n_vars),
+                                   np.empty((mi, nv)), np.empty(mi), np.empty(mi))
+        qH, qg, qC, qlo, qhi, qlb, qub, RG, Rlo, Rhi = q
         meta = self.meta
         args = (self.Jr, self._last_vel, self.w, self.starts, lam2, _RANK_TOL, lb, ub, has_hard, has_box, G, lower,
-                upper, self.x, self.Z, self.Vt, meta, self.paths, self.ranks, qH, qg, qC, qlo, qhi, qlb, qub)
+                upper, Gi, lower_i, upper_i, istarts, RG, Rlo, Rhi, self.x, self.Z, self.Vt, meta, self.paths,
+                self.ranks, qH, qg, qC, qlo, qhi, qlb, qub)
         code = asm.hqp_run(*args, 0, _NO_ZS)
         while 0 <= code < K:
-            r, nS, boxz = int(meta[asm.M_R]), int(meta[asm.M_NS]), bool(meta[asm.M_BOXZ])
-            ws = self.workspaces.get(code, r, nS, 0, boxz)
+            nq, nS, boxz = int(meta[asm.M_NQ]), int(meta[asm.M_NS]), bool(meta[asm.M_BOXZ])
+            ws = self.workspaces.get(code, nq, nS, 0, boxz)
             # copies: daqp keeps pointers to the arrays it was set up with, and the buffers are reused
-            res = ws.solve(qH[:r * r].reshape(r, r).copy(), qg[:r].copy(), qC[:nS * r].reshape(nS, r).copy(),
-                           qhi[:nS].copy(), qlo[:nS].copy(), qlb[:r].copy() if boxz else None,
-                           qub[:r].copy() if boxz else None, check=False)
+            res = ws.solve(qH[:nq * nq].reshape(nq, nq).copy(), qg[:nq].copy(), qC[:nS * nq].reshape(nS, nq).copy(),
+                           qhi[:nS].copy(), qlo[:nS].copy(), qlb[:nq].copy() if boxz else None,
+                           qub[:nq].copy() if boxz else None, check=False)
             if res.status != OPTIMAL:
                 return None
             code = asm.hqp_run(*args, code + 1, res.x)
@@ -460,4 +511,41 @@ class _Plan:
         if not math.isfinite(x.sum()):
             return None
         asm.residual_norms(self.Jr, self._last_vel, self.starts, x, self.level_res)
-        return x, {"paths": [_PATHS[p] for p in self.paths], "level_residuals": self.level_res.tolist()}
+        return x, {"paths": [_PATHS[p] for p in self.paths.tolist()], "level_residuals": self.level_res.tolist()}
+
+    def _level_rows(self, soft: list, K: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The inequality tasks' rows stacked level by level (level k: rows istarts[k]:istarts[k+1])."""
+        nv = self.nv
+        if not soft:
+            return self.no_rows[0], self.no_rows[1], self.no_rows[2], self._no_istarts(K)
+        istarts = np.zeros(K + 1, dtype=np.int64)
+        for level, Gs, _, _, _ in soft:
+            istarts[level + 1] += Gs.shape[0]
+        np.cumsum(istarts, out=istarts)
+        order = sorted(soft, key=lambda part: part[0])  # stable: task order inside a level
+        if len(order) == 1:
+            return order[0][1], order[0][2], order[0][3], istarts
+        return (np.concatenate([p[1] for p in order]).reshape(-1, nv), np.concatenate([p[2] for p in order]),
+                np.concatenate([p[3] for p in order]), istarts)
+
+    def _no_istarts(self, K: int) -> np.ndarray:
+        starts = self.zero_ff.get(-K - 1)
+        if starts is None:
+            starts = np.zeros(K + 1, dtype=np.int64)
+            starts.flags.writeable = False
+            self.zero_ff[-K - 1] = starts
+        return starts
+
+
+def _append_rows(hard: tuple, soft: list) -> tuple:
+    """The hard constraints with the inequality tasks' rows after them (the general "wqp" path's order)."""
+    G, lower, upper, names, lb, ub, _ = hard
+    parts = [p for p in soft if p[1].shape[0]]
+    if not parts:
+        return hard
+    G = np.concatenate([G, *[p[1] for p in parts]])
+    lower = np.concatenate([lower, *[p[2] for p in parts]])
+    upper = np.concatenate([upper, *[p[3] for p in parts]])
+    head = names
+    all_names = LazyList(lambda: [*head, *[n for p in parts for n in p[4]]], G.shape[0])
+    return G, lower, upper, all_names, lb, ub, True
