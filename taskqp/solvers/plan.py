@@ -8,15 +8,18 @@ known task types and constraints with compiled kernels (``_assembly``) and solve
 
 - ``"wqp"``: the normal equations of the weighted level; when the unconstrained minimiser already satisfies
   every bound and row it is the QP's solution, else one warm-started solver call on the same QP as the general
-  path;
+  path (an inequality AvoidanceTask's rows join the hard rows, as there);
 - ``"dls"`` (λ ≥ 1e-3, no constraints): the same normal equations, the closed form of ``solve``'s ``_dls``;
-- ``"hqp"``: the levels of ``solve_hierarchy`` (same SVD rank decisions, damping floors, bound widening), the
-  solver called only for the levels whose unconstrained minimiser violates a hard bound or row.
+- ``"hqp"``: the levels of ``solve_hierarchy`` (same SVD rank decisions, damping floors, bound widening,
+  inequality tasks as soft rows with one slack each, relaxed by their optimal slack for the levels below), the
+  solver called only for the levels whose unconstrained minimiser violates a row or bound.
 
 Other Task subclasses are evaluated with ``task.evaluate(state)``; other constraints through ``rows``. Anything
-the plan does not cover (inequality AvoidanceTasks, robots with nq ≠ nv, a solver status other than optimal,
-non-finite or contradictory data) returns None: the caller then runs the general path, which also diagnoses
-infeasibility. Results equal the general path's to solver precision.
+the plan does not cover (robots with nq ≠ nv, a solver status other than optimal, non-finite or contradictory
+data, an inequality task in "dls") returns None: the caller then runs the general path, which also diagnoses
+infeasibility or raises. Results equal the general path's to solver precision; where a level's free directions
+have a curvature of only λ² (tiny damping with several bounds active) rounding alone can move q̇ by ~1e-3
+there, in either path.
 """
 
 from __future__ import annotations
