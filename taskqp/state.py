@@ -17,7 +17,7 @@ import pinocchio as pin
 
 from . import _pair_kernels as kernels
 from . import _solid_kernels as solid_kernels
-from ._checks import LazyList
+from ._checks import LazyList, as_vector
 from .exceptions import InvalidInputError
 from .robot import Robot
 from .scene import Box, Capsule, Obstacle, PointCloud, Scene, Sphere
@@ -192,7 +192,7 @@ class State:
     def point_jacobian(self, link: str, point: np.ndarray) -> np.ndarray:
         """3 x nv Jacobian of the world ``point`` (m) rigidly attached to ``link`` (a frame name)."""
         joint = self.model.frames[self.robot.frame_id(link)].parentJoint
-        p = np.asarray(point, float).reshape(3)
+        p = as_vector(point, 3, "point_jacobian point")
         J = self.data.J
         return (J[:3] + np.cross(J[3:].T, p).T) * self._support[joint]
 
