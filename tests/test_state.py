@@ -5,10 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 import taskqp as tq
 from taskqp.robot import BUNDLED, load_robot
-from taskqp.scene import Box, Capsule, PointCloud, Scene, Sphere
+from taskqp.scene import Box, Capsule, PointCloud, Scene, Sphere, rotation_z_to
 from taskqp.state import State
 
 ROBOTS = list(BUNDLED)
@@ -506,3 +508,91 @@ def test_critical_points_behave_as_a_list():
     assert [c.link for c in points[:2]] == [c.link for c in list(points)[:2]]
     assert points[-1].link == list(points)[-1].link
     assert st.critical_points(-1.0) == []
+
+
+def _kernel_capsule_pair(a1, b1, r1, a2, b2, r2):
+    """The kernel's row for two world capsules (robot first)."""
+    from taskqp import _solid_kernels as sk
+
+    row = np.empty(13)
+    sk._capsule_row(np.asarray(a1, float), np.asarray(b1, float) - a1, r1, np.asarray(a2, float),
+                    np.asarray(b2, float) - a2, r2, row)
+    return row
+
+
+def _coal_capsules(a1, b1, r1, a2, b2, r2):
+    import coal
+
+    from taskqp.scene import rotation_z_to
+
+    def shape(a, b, r):
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        axis = b - a
+        R = rotation_z_to(axis) if np.linalg.norm(axis) > 0 else np.eye(3)
+        return coal.Capsule(r, float(np.linalg.norm(axis))), coal.Transform3s(R, (a + b) / 2)
+
+    (s1, t1), (s2, t2) = shape(a1, b1, r1), shape(a2, b2, r2)
+    return coal.distance(s1, t1, s2, t2, coal.DistanceRequest(), coal.DistanceResult())
+
+
+@pytest.mark.parametrize("case", ["parallel", "parallel_offset", "collinear", "crossing", "skew", "point_segment",
+                                  "points", "end_to_end"])
+def test_capsule_pair_kernel_in_degenerate_configurations(case):
+    """Segment–segment closest points where the generic formula breaks down (parallel or collinear axes,
+    crossing axes, zero-length capsules): distance equals coal's, the normal is a unit vector and the points
+    satisfy p_robot − p_other = d n."""
+    a1, b1 = np.array([0.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0])
+    other = {"parallel": ([0.2, 0.3, 0.0], [0.8, 0.3, 0.0]), "parallel_offset": ([1.5, 0.3, 0.0], [2.5, 0.3, 0.0]),
+             "collinear": ([1.4, 0.0, 0.0], [2.0, 0.0, 0.0]), "crossing": ([0.5, -0.5, 0.0], [0.5, 0.5, 0.0]),
+             "skew": ([0.3, -0.5, 0.4], [0.6, 0.5, 0.4]), "point_segment": ([0.4, 0.5, 0.0], [0.4, 0.5, 0.0]),
+             "points": ([0.0, 0.0, 0.7], [0.0, 0.0, 0.7]), "end_to_end": ([1.0, 0.0, 0.0], [1.0, 1.0, 0.0])}[case]
+    if case == "points":
+        b1 = a1.copy()
+    a2, b2 = np.array(other[0]), np.array(other[1])
+    row = _kernel_capsule_pair(a1, b1, 0.05, a2, b2, 0.04)
+    n = row[1:4]
+    assert np.isclose(np.linalg.norm(n), 1.0)
+    np.testing.assert_allclose(row[4:7] - row[7:10], row[0] * n, atol=1e-12)
+    expected = _coal_capsules(a1, b1, 0.05, a2, b2, 0.04)
+    if expected > 0:
+        assert row[0] == pytest.approx(expected, abs=1e-9)
+    else:  # crossing axes: both capsules overlap by their radii
+        assert row[0] == pytest.approx(-0.09, abs=1e-12)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-1.0, 1.0), min_size=12, max_size=12), st.floats(0.0, 0.1), st.floats(0.01, 0.1))
+def test_capsule_pair_kernel_equals_coal(coords, r1, r2):
+    a1, b1, a2, b2 = (np.array(coords[i:i + 3]) for i in range(0, 12, 3))
+    expected = _coal_capsules(a1, b1, max(r1, 1e-9), a2, b2, r2)
+    assume(expected > 1e-6)
+    row = _kernel_capsule_pair(a1, b1, max(r1, 1e-9), a2, b2, r2)
+    assert row[0] == pytest.approx(expected, abs=1e-8)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-0.6, 0.6), min_size=6, max_size=6), st.lists(st.floats(-3.0, 3.0), min_size=3,
+                                                                          max_size=3),
+       st.lists(st.floats(0.02, 0.3), min_size=3, max_size=3), st.floats(0.0, 0.05))
+def test_capsule_box_kernel_equals_coal(ends, turn, size, radius):
+    """The capsule–box line search equals coal's distance outside contact, for any box orientation."""
+    import coal
+
+    from taskqp import _solid_kernels as sk
+
+    a, b = np.array(ends[:3]), np.array(ends[3:])
+    R = pin.exp3(np.array(turn))
+    centre = np.array([0.05, -0.02, 0.1])
+    solid = np.zeros(sk.SOLID_COLUMNS)
+    solid[0], solid[1:4], solid[4:13], solid[13:16] = sk.BOX, centre, R.ravel(order="F"), 0.5 * np.array(size)
+    point, closest, normal = np.empty(3), np.empty(3), np.empty(3)
+    d = sk._capsule_box(a, b - a, solid, point, closest, normal) - radius
+    axis = b - a
+    length = float(np.linalg.norm(axis))
+    frame = rotation_z_to(axis) if length > 0 else np.eye(3)
+    expected = coal.distance(coal.Capsule(max(radius, 1e-9), length), coal.Transform3s(frame, (a + b) / 2),
+                             coal.Box(*size), coal.Transform3s(R, centre), coal.DistanceRequest(),
+                             coal.DistanceResult())
+    assume(expected > 1e-6)
+    assert d == pytest.approx(expected, abs=1e-8)
+    assert np.isclose(np.linalg.norm(normal), 1.0)
