@@ -680,22 +680,45 @@ class DaqpWorkspace(QPWorkspace):
             self._raise_bounds()
         return self._run(True)
 
-    def _run(self, retry: bool) -> QPResult:
+    def solve_optimum(self, H: np.ndarray, g: np.ndarray, C: np.ndarray, u: np.ndarray, l: np.ndarray,
+                      lb: np.ndarray, ub: np.ndarray) -> np.ndarray | None:
+        """The control-loop call of the cached solve plans: arrays of exactly this workspace's shapes (not
+        checked), the warm-started optimum, or None when daqp reports anything else (the caller then takes the
+        general path, which retries and says why)."""
+        self._H, self._g, self._cur_A = H, g, C
+        self._bu_box[...] = ub
+        self._bl_box[...] = lb
+        self._bu_in[...] = u
+        self._bl_in[...] = l
+        model, _ = self._load()
+        if model is None:
+            return None
+        x, fval, exitflag, _ = model.solve()
+        if exitflag > 0 and math.isfinite(fval):
+            return x
+        self._model = None  # never warm start from a failed state
+        return None
+
+    def _load(self) -> tuple[Any, int]:
+        """(the daqp model holding the current data, set up on first use and updated after; its flag). The
+        model is None when set-up or update failed (flag < 0)."""
         model = self._model
         if model is None:
             flag = self._setup()
-            if flag < 0:
-                self._model = None
-                return self._fail(flag, None)
-            model = self._model
+        elif self._cur_A.shape[0]:
+            flag = model.update(H=self._H, f=self._g, A=self._cur_A, bupper=self._bu, blower=self._bl)
         else:
-            if self._cur_A.shape[0]:
-                flag = model.update(H=self._H, f=self._g, A=self._cur_A, bupper=self._bu, blower=self._bl)
-            else:
-                flag = model.update(H=self._H, f=self._g, bupper=self._bu, blower=self._bl)
-            if flag < 0:
-                self._model = None
-                return self._run(False) if retry else self._fail(flag, None)
+            flag = model.update(H=self._H, f=self._g, bupper=self._bu, blower=self._bl)
+        if flag < 0:
+            self._model = None
+            return None, flag
+        return self._model, flag
+
+    def _run(self, retry: bool) -> QPResult:
+        fresh = self._model is None
+        model, flag = self._load()
+        if model is None:  # a failed update is retried once from a fresh set-up
+            return self._run(False) if retry and not fresh else self._fail(flag, None)
         x, fval, exitflag, info = model.solve()
         if exitflag > 0 and math.isfinite(fval):
             return QPResult(x, OPTIMAL, info["iterations"], fval, {"backend": "daqp", "solver_status": exitflag})

@@ -45,7 +45,7 @@ from ..tasks.orientation import OrientationTask
 from ..tasks.position import PositionTask
 from ..tasks.posture import PostureTask
 from . import _assembly as asm
-from .backends import DEFAULT_BACKEND, OPTIMAL, WorkspaceCache
+from .backends import DEFAULT_BACKEND, OPTIMAL, DaqpWorkspace, WorkspaceCache
 from .qp import LinearConstraints
 
 if TYPE_CHECKING:
@@ -471,6 +471,9 @@ class _Plan:
         if code != asm.NEED_QP or not has_hard:
             return None
         ws = self.workspaces.get(0, self.nv, G.shape[0], 0, has_box)
+        if has_box and type(ws) is DaqpWorkspace:  # the lean call: no result object, None unless optimal
+            x = ws.solve_optimum(self.H, self.f, G, upper, lower, lb, ub)
+            return None if x is None or not math.isfinite(x.sum()) else (x, {})
         res = ws.solve(self.H, self.f, G, upper, lower, lb, ub, check=False)
         if res.status != OPTIMAL or not math.isfinite(res.x.sum()):
             return None
