@@ -178,9 +178,9 @@ def ex_core(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, damping: f
 
 @numba.njit(cache=True)
 def _ex_compiled(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, damping: float, rcond: float) -> Array:
-    """EX in one compiled call: J# and N = I − V_r V_rᵀ from one SVD (rank: s > rcond ‖J‖_F, as ``_ginv``),
-    then q̇ = J# ẋ + Σ_i scale_i (J_do,i N)# (ẋ_o,i − J_do,i J# ẋ) with (J_do,i N)# = (J_do,i N)ᵀ/(‖J_do,i N‖² + λ²),
-    0 where ‖J_do,i N‖ ≤ rcond ‖J_do,i‖ (as ``_row_gains``)."""
+    """EX (17)-(20) in one compiled call: J# and N = I − V_r V_rᵀ (5) from one SVD (rank: s > rcond ‖J‖_F, as
+    ``_ginv``), then q̇ = J# ẋ + Σ_i scale_i (J_do,i N)# (ẋ_o,i − J_do,i J# ẋ) with
+    (J_do,i N)# = (J_do,i N)ᵀ/(‖J_do,i N‖² + λ²), 0 where ‖J_do,i N‖ ≤ rcond ‖J_do,i‖ (as ``_row_gains``)."""
     m, n = J.shape
     if m:
         U, s, Vt = np.linalg.svd(J, full_matrices=False)
