@@ -8,6 +8,7 @@ Critical points (eq. 9–14) are built from these arrays only for the pairs with
 
 from __future__ import annotations
 
+import copy
 import ctypes
 from collections.abc import Sequence
 
@@ -149,6 +150,10 @@ class State:
         self._cache: dict[float, CriticalSet] = {}
         self.q = robot.q_home.copy() if q is None else robot.check_q(q)
         self.update(self.q)
+
+    def __deepcopy__(self, memo: dict) -> State:
+        """A new State at the same q among a copy of the scene (its own pinocchio data and placement views)."""
+        return State(self.robot, self.q.copy(), copy.deepcopy(self.scene, memo), self.self_collision)
 
     # -- the one update per step ---------------------------------------------------------------------------
     def update(self, q: np.ndarray) -> State:

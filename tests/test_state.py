@@ -596,3 +596,19 @@ def test_capsule_box_kernel_equals_coal(ends, turn, size, radius):
     assume(expected > 1e-6)
     assert d == pytest.approx(expected, abs=1e-8)
     assert np.isclose(np.linalg.norm(normal), 1.0)
+
+
+def test_deep_copied_state_follows_its_own_updates():
+    """copy.deepcopy gives a State with its own pinocchio data and placement views: updating the copy moves
+    its distances and leaves the original alone."""
+    import copy
+
+    robot = load_robot("lwr")
+    st = State(robot, robot.q_home, _scene_near(robot, np.random.default_rng(4), count=3))
+    twin = copy.deepcopy(st)
+    np.testing.assert_array_equal(twin.critical_set(np.inf).distance, st.critical_set(np.inf).distance)
+    q = robot.q_home + 0.3
+    twin.update(q)
+    expected = State(robot, q, st.scene).critical_set(np.inf).distance
+    np.testing.assert_allclose(twin.critical_set(np.inf).distance, expected, atol=1e-14)
+    assert not np.allclose(twin.critical_set(np.inf).distance, st.critical_set(np.inf).distance)
