@@ -113,7 +113,8 @@ class State:
     """Kinematic state of ``robot`` at ``q`` among the obstacles of ``scene``.
 
     ``self_collision=True`` adds the robot's non-adjacent shape pairs (e.g. between the two arms of
-    dual_lwr) to the critical points, with the other link's name in ``obstacle``.
+    dual_lwr) to the critical points, with the other link's name in ``obstacle``. ``data`` (pinocchio) belongs
+    to the State, which reads its placements through views: read it, do not replace it.
     """
 
     def __init__(self, robot: Robot, q: np.ndarray | None = None, scene: Scene | None = None,
