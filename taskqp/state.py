@@ -221,19 +221,17 @@ class State:
         return result
 
     def _damper_rows(self, d_s: float, d_i: float, xi: float, size: int
-                     ) -> tuple[np.ndarray, np.ndarray, Sequence[str], Sequence[str]]:
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str], list[str]]:
         """The velocity dampers of the pairs within ``d_i`` (m) straight from the pair table (eq. 14 rows):
-        (G (size x nv), lower (size,), links, obstacles of the K active rows); rows K..size−1 relaxed. ``size``
-        must be at least ``pair_count()``. See ``CollisionConstraint``."""
+        (G (size x nv), lower (size,), the K active rows' pair indices, and the pair link and obstacle names
+        they index); rows K..size−1 relaxed. ``size`` must be at least ``pair_count()``. See
+        ``CollisionConstraint``."""
         G = np.empty((size, self.robot.nv))
         lower = np.empty(size)
         rows = np.empty(self._table.shape[0], dtype=np.int64)
         k = kernels.damper_rows(self._table, self._table_joints, self._support, self.data.J, float(d_s), float(d_i),
                                 float(xi), G, lower, rows)
-        rows = rows[:k]
-        links, obstacles = self._pair_links, self._pair_obstacles
-        return (G, lower, LazyList(lambda: [links[r] for r in rows], k),
-                LazyList(lambda: [obstacles[r] for r in rows], k))
+        return G, lower, rows[:k], self._pair_links, self._pair_obstacles
 
     def critical_points(self, influence: float = np.inf) -> Sequence[CriticalPoint]:
         """One critical point per (robot link, obstacle) pair closer than ``influence`` (m): a list-like

@@ -48,8 +48,8 @@ class CollisionConstraint(Constraint):
         ``max_rows`` (default every candidate pair). Rows of points no joint moves are relaxed."""
         pairs = state.pair_count()
         size = max(pairs, self.max_rows or 0)
-        G, lower, links, obstacles = state._damper_rows(self.d_s, self.d_i, self.xi, size)
-        k = len(links)
+        G, lower, rows, links, obstacles = state._damper_rows(self.d_s, self.d_i, self.xi, size)
+        k = rows.shape[0]
         if self.max_rows is not None and max(k, self.max_rows) < size:  # fewer rows than candidate pairs asked
             size = max(k, self.max_rows)
             G, lower = G[:size], lower[:size]
@@ -57,13 +57,14 @@ class CollisionConstraint(Constraint):
         if upper is None:
             upper = self._upper[size] = np.full(size, np.inf)
             upper.flags.writeable = False
-        return G, lower, upper, LazyList(lambda: self._row_names(links, obstacles, size - k))
+        return G, lower, upper, LazyList(lambda: self._row_names(rows, links, obstacles, size - k), size)
 
-    def _row_names(self, links: list[str], obstacles: list[str], inactive: int) -> list[str]:
-        """``collision:<link>-<obstacle>`` per active row, then ``collision:inactive[i]`` (cached strings)."""
+    def _row_names(self, rows: np.ndarray, links: list[str], obstacles: list[str], inactive: int) -> list[str]:
+        """``collision:<link>-<obstacle>`` per active row (pair indices ``rows``), then ``collision:inactive[i]``
+        (cached strings)."""
         cache = self._names
         names = []
-        for pair in zip(links, obstacles, strict=True):
+        for pair in ((links[r], obstacles[r]) for r in rows):
             name = cache.get(pair)
             if name is None:
                 name = cache[pair] = f"collision:{pair[0]}-{pair[1]}"
