@@ -330,7 +330,7 @@ def test_inequality_avoidance_in_the_plan_equals_the_general_path(method: str) -
 def test_rotation_log_kernel_equals_pinocchio_log3():
     """The plan's log3(R_d Rᵀ) (quaternion form) equals pinocchio's log3 for random rotations, near the
     identity and near a half turn."""
-    from taskqp.solvers import _assembly as asm
+    from taskqp.tasks import _frame_kernel as asm
 
     rng = np.random.default_rng(21)
     out = np.empty(3)

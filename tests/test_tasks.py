@@ -235,3 +235,21 @@ def test_gain_of_the_wrong_size():
     state = tq.State(tq.load_robot("planar3"))
     with pytest.raises(tq.ShapeError):
         tq.PositionTask("ee", gain=[1.0, 2.0, 3.0], axes="xy").evaluate(state)
+
+
+def test_frame_error_with_targets_assigned_by_hand():
+    """target_position / target_rotation assigned as lists are validated and used (the compiled error reads
+    float arrays); a wrong shape is a ShapeError with expected and received."""
+    robot = tq.load_robot("lwr")
+    state = tq.State(robot, robot.q_home)
+    pose = state.frame_pose("ee")
+    ee = tq.FrameTask("ee")
+    ee.target_position = (pose.translation + [0.1, 0.0, 0.0]).tolist()
+    ee.target_rotation = pose.rotation.tolist()
+    np.testing.assert_allclose(ee.compute_error(state), [0.1, 0, 0, 0, 0, 0], atol=1e-12)
+    turn = pin.exp3(np.array([0.0, 0.0, 0.3]))
+    ee.target_rotation = turn @ pose.rotation
+    np.testing.assert_allclose(ee.compute_error(state)[3:], pin.log3(turn), atol=1e-12)
+    ee.target_position = [1.0, 2.0]
+    with pytest.raises(tq.ShapeError, match="expected"):
+        ee.compute_error(state)

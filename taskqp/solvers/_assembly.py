@@ -17,6 +17,8 @@ import math
 import numba
 import numpy as np
 
+from ..tasks._frame_kernel import frame_error
+
 _WIDEN = 1e-12  # as taskqp.solvers.hqp._WIDEN
 _SKIP_SVD = 1e-8  # as taskqp.solvers.hqp._SKIP_SVD
 _MIN_QP_REG = 1e-10  # as taskqp.solvers.hqp.MIN_QP_REGULARIZATION
@@ -53,35 +55,6 @@ def _velocity(err: np.ndarray, ff: np.ndarray, gain: np.ndarray, max_fb: float, 
 
 
 @numba.njit(cache=True)
-def rotation_log(Rd: np.ndarray, placement: np.ndarray, out: np.ndarray, o0: int) -> None:
-    """out[o0:o0+3] = log3(R_d Rᵀ) (rad, world axes), R the rotation of a 12-number placement row (column-major
-    rotation, then translation). Through the unit quaternion (Shepperd's branch choice), so the angle comes from
-    atan2 and stays accurate near 0 and near π."""
-    m = np.empty((3, 3))
-    for i in range(3):
-        for k in range(3):
-            m[i, k] = Rd[i, 0] * placement[k] + Rd[i, 1] * placement[k + 3] + Rd[i, 2] * placement[k + 6]
-    trace = m[0, 0] + m[1, 1] + m[2, 2]
-    if trace > 0.0:
-        s = 2.0 * math.sqrt(trace + 1.0)
-        w, x, y, z = 0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        w, x, y, z = (m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        w, x, y, z = (m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s
-    else:
-        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        w, x, y, z = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s
-    if w < 0.0:
-        w, x, y, z = -w, -x, -y, -z
-    vn = math.sqrt(x * x + y * y + z * z)
-    scale = 2.0 * math.atan2(vn, w) / vn if vn > 1e-300 else 2.0 / w
-    out[o0], out[o0 + 1], out[o0 + 2] = scale * x, scale * y, scale * z
-
-
-@numba.njit(cache=True)
 def frame_rows(J6: np.ndarray, rows: np.ndarray, placement: np.ndarray, target: np.ndarray, Rd: np.ndarray,
                needs_rotation: bool, ff6: np.ndarray, gain: np.ndarray, max_fb: float, weight: float, Jr: np.ndarray,
                w: np.ndarray, err: np.ndarray, vel: np.ndarray, r0: int) -> None:
@@ -90,10 +63,7 @@ def frame_rows(J6: np.ndarray, rows: np.ndarray, placement: np.ndarray, target: 
     m = rows.shape[0]
     nv = J6.shape[1]
     e6 = np.empty(6)
-    for i in range(3):
-        e6[i] = target[i] - placement[9 + i]
-    if needs_rotation:
-        rotation_log(Rd, placement, e6, 3)
+    frame_error(placement, target, Rd, needs_rotation, e6)
     ff = np.empty(m)
     for i in range(m):
         a = rows[i]

@@ -338,11 +338,10 @@ class _Plan:
             if kind == _FRAME:
                 rows, needs_rot, all_rows = extra
                 fid = task._frame_id(state)
-                if task.target_position is None or task.target_rotation is None:
-                    task._ensure_target(state)
+                target, rotation = task.targets(state)
                 J6 = pin.getFrameJacobian(model, data, fid, _LWA)
-                asm.frame_rows(J6, rows, frames[fid], task.target_position, task.target_rotation, needs_rot,
-                               task.target_velocity, self._gain(task, m), mf, float(task.weight), Jr, w, err, vel, r0)
+                asm.frame_rows(J6, rows, frames[fid], target, rotation, needs_rot, task.target_velocity,
+                               self._gain(task, m), mf, float(task.weight), Jr, w, err, vel, r0)
                 task.last_error = err[r0:r1]
                 getter = (lambda J6=J6: J6) if all_rows else (lambda J6=J6, rows=rows: J6[rows])
                 out.append((task.name, getter, vel[r0:r1]))

@@ -9,6 +9,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._checks import as_matrix, as_vector
+from ._frame_kernel import frame_error
 from .base import AXES, Task, parse_axes
 
 if TYPE_CHECKING:
@@ -106,12 +107,22 @@ class FrameTask(Task):
             self.target_rotation = np.array(pose.rotation)
         return pose
 
+    def targets(self, state: State) -> tuple[np.ndarray, np.ndarray]:
+        """(target position (3,) m, target rotation (3 x 3)) as float arrays; the current pose where unset."""
+        if self.target_position is None or self.target_rotation is None:
+            self._ensure_target(state)
+        p, R = self.target_position, self.target_rotation
+        if not (type(p) is np.ndarray and p.shape == (3,) and p.dtype == np.float64):  # assigned by hand
+            p = self.target_position = as_vector(p, 3, f"{self.name} target position")
+        if not (type(R) is np.ndarray and R.shape == (3, 3) and R.dtype == np.float64):
+            R = self.target_rotation = as_matrix(R, (3, 3), f"{self.name} target rotation")
+        return p, R
+
     def compute_error(self, state: State) -> np.ndarray:
-        """[p_d − p (m); log3(R_d R^T) (rad)], world axes, selected rows."""
-        pose = self._ensure_target(state)
+        """[p_d − p (m); log3(R_d R^T) (rad)], world axes, selected rows (one compiled call)."""
+        p, R = self.targets(state)
         error = np.empty(6)
-        error[:3] = self.target_position - pose.translation
-        error[3:] = pin.log3(self.target_rotation @ pose.rotation.T)
+        frame_error(state.frame_placements()[self._frame_id(state)], p, R, True, error)
         return error if self._all_rows else error[self._rows]
 
     def compute_jacobian(self, state: State) -> np.ndarray:
