@@ -58,8 +58,6 @@ _JL, _COLL, _OTHER = range(3)
 _FRAME_TYPES = (FrameTask, PositionTask, OrientationTask)
 _PATHS = ("closed_form", "qp", "fixed")
 _RANK_TOL = 1e-9  # solve_hierarchy's default rank_tol, as the general path uses it
-_ZERO3 = np.zeros(3)
-_ZERO3.flags.writeable = False
 _NO_ZS = np.zeros(0)
 _FAILURES = (TaskqpError, TypeError, ValueError, IndexError, AttributeError, NumbaError)
 
