@@ -107,6 +107,19 @@ class _LearnedReach(ScenarioBase):
         """The (tool's) DMP learned from the straight minimum-jerk demonstration, with the scenario's coupling."""
         return learn_reach(self.p1, self.p2, self.tau, self.n_basis, _coupling_of(self.coupling))
 
+    def _simulate(self, robot: Robot, scene: Scene, stack: list[Any], tracked: PositionTask, source: DMPTarget,
+                  method: str, solver: str, constraints: list[Any], options: dict[str, Any],
+                  progress: bool | None, on_step: Callable | None, duration: float | None) -> SimLog:
+        """Run ``solver`` on ``stack`` from the start configuration, ``tracked`` following ``source``; the log
+        is labelled ``method`` and keeps the DMP path the source generated in ``info["dmp_path"]``."""
+        log = simulate(robot, scene, self.start_configuration(robot), stack, tracked, source,
+                       duration if duration is not None else self.duration, self.dt, solver, constraints,
+                       scenario=self.name, progress=progress, on_step=on_step, **options)
+        log.method = method
+        path = source.path()
+        log.info["dmp_path"] = {"t": path.t, "y": path.y, "yd": path.yd}
+        return log
+
 
 @dataclass
 class DMPSphereScenario(_LearnedReach):
@@ -190,12 +203,8 @@ class DMPSphereScenario(_LearnedReach):
             avoid = AvoidanceTask(d_m=self.d_m, d_i=self.d_i, v_o=self.v_o)
             stack, constraints, solver = [ee, avoid], [], "ex"
             options["damping"] = self.ex_damping
-        log = simulate(robot, scene, self.start_configuration(robot), stack, ee, source,
-                       duration if duration is not None else self.duration, self.dt, solver, constraints,
-                       scenario=self.name, progress=progress, on_step=on_step, **options)
-        log.method = method
-        path = source.path()
-        log.info["dmp_path"] = {"t": path.t, "y": path.y, "yd": path.yd}
+        log = self._simulate(robot, scene, stack, ee, source, method, solver, constraints, options, progress,
+                             on_step, duration)
         log.info["coupled"] = coupled
         return log
 
@@ -351,12 +360,8 @@ class DualArmBallScenario(_LearnedReach):
             stack = [[left_position, left_rotation], relative, posture]
             constraints = [JointLimits(), VelocityLimits(),
                            CollisionConstraint(d_s=self.d_s, d_i=self.d_i, xi=self.xi)]
-        log = simulate(robot, scene, self.start_configuration(robot), stack, left_position, source,
-                       duration if duration is not None else self.duration, self.dt, method, constraints,
-                       scenario=self.name, progress=progress, on_step=on_step, **options)
-        log.method = method
-        path = source.path()
-        log.info["dmp_path"] = {"t": path.t, "y": path.y, "yd": path.yd}
+        log = self._simulate(robot, scene, stack, left_position, source, method, method, constraints, options,
+                             progress, on_step, duration)
         nominal = DMPTarget(self.dmp(), t0=self.t_start, max_step=self.dt)
         shift = np.array(self.offset, dtype=float)
         state = State(robot, log.q[0])
