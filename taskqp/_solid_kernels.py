@@ -66,14 +66,20 @@ def _segment_parameters(a1: np.ndarray, u1: np.ndarray, a2: np.ndarray, u2: np.n
     return s, t
 
 
+@numba.njit(cache=True, inline="always")
+def _box_local(p: np.ndarray, solid: np.ndarray) -> tuple[float, float, float]:
+    """Rᵀ (p − c): world point p in the frame of the box ``solid`` (R column-major in solid[4:13])."""
+    dx, dy, dz = p[0] - solid[1], p[1] - solid[2], p[2] - solid[3]
+    return (solid[4] * dx + solid[5] * dy + solid[6] * dz, solid[7] * dx + solid[8] * dy + solid[9] * dz,
+            solid[10] * dx + solid[11] * dy + solid[12] * dz)
+
+
 @numba.njit(cache=True)
 def _box_signed_distance(p: np.ndarray, solid: np.ndarray) -> float:
     """Signed distance (m) from world point p to the box ``solid`` (negative inside); no allocation, for the
     line search."""
-    dx, dy, dz = p[0] - solid[1], p[1] - solid[2], p[2] - solid[3]
-    gx = abs(solid[4] * dx + solid[5] * dy + solid[6] * dz) - solid[13]  # |Rᵀ (p − c)| − h, per axis
-    gy = abs(solid[7] * dx + solid[8] * dy + solid[9] * dz) - solid[14]
-    gz = abs(solid[10] * dx + solid[11] * dy + solid[12] * dz) - solid[15]
+    lx, ly, lz = _box_local(p, solid)
+    gx, gy, gz = abs(lx) - solid[13], abs(ly) - solid[14], abs(lz) - solid[15]  # |local| − half edges
     if gx > 0.0 or gy > 0.0 or gz > 0.0:
         ox, oy, oz = max(gx, 0.0), max(gy, 0.0), max(gz, 0.0)
         return math.sqrt(ox * ox + oy * oy + oz * oz)
@@ -84,32 +90,21 @@ def _box_signed_distance(p: np.ndarray, solid: np.ndarray) -> float:
 def _box_distance(p: np.ndarray, solid: np.ndarray, closest: np.ndarray, normal: np.ndarray) -> float:
     """Signed distance (m) from world point p to the box ``solid``; its closest surface point and the unit
     normal from the box towards p (outward through the nearest face when p is inside)."""
-    local = np.empty(3)
-    for i in range(3):  # Rᵀ (p − c), R column-major in solid[4:13]
-        local[i] = solid[4 + 3 * i] * (p[0] - solid[1]) + solid[5 + 3 * i] * (p[1] - solid[2]) \
-            + solid[6 + 3 * i] * (p[2] - solid[3])
-    outside = False
-    for i in range(3):
-        if abs(local[i]) > solid[13 + i]:
-            outside = True
-    n_local = np.zeros(3)
+    dist = _box_signed_distance(p, solid)
+    lx, ly, lz = _box_local(p, solid)
+    local = (lx, ly, lz)
     c_local = np.empty(3)
-    if outside:
-        s = 0.0
+    n_local = np.zeros(3)
+    if dist > 0.0:  # outside: the clamped point, the normal along p minus it
         for i in range(3):
             h = solid[13 + i]
             c_local[i] = min(max(local[i], -h), h)
-            n_local[i] = local[i] - c_local[i]
-            s += n_local[i] * n_local[i]
-        dist = math.sqrt(s)
-        for i in range(3):
-            n_local[i] /= dist
+            n_local[i] = (local[i] - c_local[i]) / dist
     else:  # inside or on the surface: through the nearest face
-        k, dist = 0, -math.inf
+        k, gap = 0, -math.inf
         for i in range(3):
-            gap = abs(local[i]) - solid[13 + i]
-            if gap > dist:
-                k, dist = i, gap
+            if abs(local[i]) - solid[13 + i] > gap:
+                k, gap = i, abs(local[i]) - solid[13 + i]
         sign = 1.0 if local[k] >= 0.0 else -1.0
         for i in range(3):
             c_local[i] = local[i]
