@@ -57,3 +57,15 @@ def bounds_only(lb: np.ndarray, ub: np.ndarray) -> ConstraintRows:
         rows = _NO_ROWS[n] = np.zeros((0, n))
         rows.flags.writeable = False
     return ConstraintRows(rows, _NO_VALUES, _NO_VALUES, [], lb, ub)
+
+
+_UNBOUNDED: dict[int, np.ndarray] = {}
+
+
+def unbounded(size: int) -> np.ndarray:
+    """``size`` upper bounds of +inf (rows bounded below only), shared and read-only."""
+    upper = _UNBOUNDED.get(size)
+    if upper is None:
+        upper = _UNBOUNDED[size] = np.full(size, np.inf)
+        upper.flags.writeable = False
+    return upper

@@ -17,7 +17,7 @@ import numpy as np
 
 from .._checks import LazyList, positive
 from ..exceptions import InvalidInputError
-from .base import Constraint, ConstraintRows, StepContext
+from .base import Constraint, ConstraintRows, StepContext, unbounded
 
 if TYPE_CHECKING:
     from ..state import State
@@ -37,7 +37,6 @@ class CollisionConstraint(Constraint):
         self.max_rows = max_rows
         self._names: dict[tuple[str, str], str] = {}
         self._inactive: list[str] = []
-        self._upper: dict[int, np.ndarray] = {}  # the all-inf upper bounds, read-only, per row count
 
     def rows(self, state: State, context: StepContext) -> ConstraintRows:
         G, lower, upper, names = self.damper(state)
@@ -53,11 +52,7 @@ class CollisionConstraint(Constraint):
         if self.max_rows is not None and max(k, self.max_rows) < size:  # fewer rows than candidate pairs asked
             size = max(k, self.max_rows)
             G, lower = G[:size], lower[:size]
-        upper = self._upper.get(size)
-        if upper is None:
-            upper = self._upper[size] = np.full(size, np.inf)
-            upper.flags.writeable = False
-        return G, lower, upper, LazyList(lambda: self._row_names(rows, links, obstacles, size - k), size)
+        return G, lower, unbounded(size), LazyList(lambda: self._row_names(rows, links, obstacles, size - k), size)
 
     def _row_names(self, rows: np.ndarray, links: list[str], obstacles: list[str], inactive: int) -> list[str]:
         """``collision:<link>-<obstacle>`` per active row (pair indices ``rows``), then ``collision:inactive[i]``

@@ -623,11 +623,7 @@ class DaqpWorkspace(QPWorkspace):
                 and u.shape == l.shape == self._bu_in.shape and lb.shape == ub.shape == self._gs
                 and H.dtype == g.dtype == C.dtype == _F64):
             # fast path (the control loop): every array given with its exact shape
-            self._H, self._g, self._cur_A = H, g, C
-            self._bu_box[...] = ub
-            self._bl_box[...] = lb
-            self._bu_in[...] = u
-            self._bl_in[...] = l
+            self._take(H, g, C, u, l, lb, ub)
             if check and not (self._bl <= self._bu).all():
                 self._raise_bounds()
             return self._run(True)
@@ -685,11 +681,7 @@ class DaqpWorkspace(QPWorkspace):
         """The control-loop call of the cached solve plans: arrays of exactly this workspace's shapes (not
         checked), the warm-started optimum, or None when daqp reports anything else (the caller then takes the
         general path, which retries and says why)."""
-        self._H, self._g, self._cur_A = H, g, C
-        self._bu_box[...] = ub
-        self._bl_box[...] = lb
-        self._bu_in[...] = u
-        self._bl_in[...] = l
+        self._take(H, g, C, u, l, lb, ub)
         model, _ = self._load()
         if model is None:
             return None
@@ -698,6 +690,15 @@ class DaqpWorkspace(QPWorkspace):
             return x
         self._model = None  # never warm start from a failed state
         return None
+
+    def _take(self, H: np.ndarray, g: np.ndarray, C: np.ndarray, u: np.ndarray, l: np.ndarray, lb: np.ndarray,
+              ub: np.ndarray) -> None:
+        """Hold H, g, C (daqp reads them in place) and copy the bounds into the preallocated buffers."""
+        self._H, self._g, self._cur_A = H, g, C
+        self._bu_box[...] = ub
+        self._bl_box[...] = lb
+        self._bu_in[...] = u
+        self._bl_in[...] = l
 
     def _load(self) -> tuple[Any, int]:
         """(the daqp model holding the current data, set up on first use and updated after; its flag). The

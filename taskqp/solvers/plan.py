@@ -33,7 +33,7 @@ import pinocchio as pin
 from numba.core.errors import NumbaError
 
 from .._checks import LazyList
-from ..constraints.base import Constraint, ConstraintRows, StepContext
+from ..constraints.base import Constraint, ConstraintRows, StepContext, unbounded
 from ..constraints.collision import CollisionConstraint
 from ..constraints.joint_limits import JointLimits
 from ..exceptions import TaskqpError
@@ -158,7 +158,6 @@ class _Plan:
         self.inf_lb = np.full(nv, -math.inf)
         self.inf_ub = np.full(nv, math.inf)
         self.no_rows = (np.zeros((0, nv)), np.zeros(0), np.zeros(0))
-        self.upper_inf: dict[int, np.ndarray] = {}
         self.gains: dict[int, tuple[float, np.ndarray]] = {}
         self.zero_ff: dict[int, np.ndarray] = {}
         self.H = np.zeros((nv, nv))
@@ -388,15 +387,8 @@ class _Plan:
         G = np.ascontiguousarray(J[inside])
         names = t.names
         row_names = LazyList(lambda: [n for n, keep in zip(names, inside, strict=True) if keep], G.shape[0])
-        self._soft.append((level, G, np.ascontiguousarray(v[inside]), self._upper_inf(G.shape[0]), row_names))
+        self._soft.append((level, G, np.ascontiguousarray(v[inside]), unbounded(G.shape[0]), row_names))
         return True
-
-    def _upper_inf(self, size: int) -> np.ndarray:
-        upper = self.upper_inf.get(size)
-        if upper is None:
-            upper = self.upper_inf[size] = np.full(size, math.inf)
-            upper.flags.writeable = False
-        return upper
 
     def _hard(self, state: State, dt: float, qdot_previous: np.ndarray | None) -> tuple | None:
         """(G, lower, upper, names, lb, ub, has_hard) of the hard constraints at this step (fresh arrays)."""
