@@ -170,6 +170,7 @@ class _Plan:
         self.paths = np.zeros(K, dtype=np.int64)
         self.ranks = np.zeros(K, dtype=np.int64)
         self.level_res = np.zeros(K)
+        self.no_istarts = np.zeros(K + 1, dtype=np.int64)  # no inequality rows at any level
         self.layout: tuple[int, ...] = ()
         self._last_vel = np.zeros(0)
         self.qp_buffers: tuple[np.ndarray, ...] | None = None
@@ -512,7 +513,7 @@ class _Plan:
         """The inequality tasks' rows stacked level by level (level k: rows istarts[k]:istarts[k+1])."""
         nv = self.nv
         if not soft:
-            return self.no_rows[0], self.no_rows[1], self.no_rows[2], self._no_istarts(K)
+            return self.no_rows[0], self.no_rows[1], self.no_rows[2], self.no_istarts
         istarts = np.zeros(K + 1, dtype=np.int64)
         for level, Gs, _, _, _ in soft:
             istarts[level + 1] += Gs.shape[0]
@@ -522,14 +523,6 @@ class _Plan:
             return order[0][1], order[0][2], order[0][3], istarts
         return (np.concatenate([p[1] for p in order]).reshape(-1, nv), np.concatenate([p[2] for p in order]),
                 np.concatenate([p[3] for p in order]), istarts)
-
-    def _no_istarts(self, K: int) -> np.ndarray:
-        starts = self.zero_ff.get(-K - 1)
-        if starts is None:
-            starts = np.zeros(K + 1, dtype=np.int64)
-            starts.flags.writeable = False
-            self.zero_ff[-K - 1] = starts
-        return starts
 
 
 def _append_rows(hard: tuple, soft: list) -> tuple:
