@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,6 +29,9 @@ class ConstraintRows:
     names: list[str]
     lb: np.ndarray | None = None
     ub: np.ndarray | None = None
+    #: Points inside the protected distance that these rows cannot protect (e.g. a zero n^T J row, relaxed):
+    #: one dict each with "link", "obstacle" and "distance" (m). A solver reports them as status "unprotected".
+    unprotected: list[dict[str, Any]] = field(default_factory=list)
 
 
 class Constraint:
