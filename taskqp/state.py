@@ -16,10 +16,10 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from . import _pair_kernels as kernels
-from . import _solid_kernels as solid_kernels
 from ._checks import LazyList, as_vector
 from .exceptions import InvalidInputError
+from .geometry import pair_kernels as kernels
+from .geometry import solid_kernels as solid_kernels
 from .robot import Robot
 from .scene import Box, Capsule, Obstacle, PointCloud, Scene, Sphere
 

@@ -8,9 +8,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from taskqp.calibration import MIN_PAIRS, as_rotation_translation, fit_rigid_transform, transform_points
 from taskqp.exceptions import InvalidInputError, ShapeError, TaskqpError
-from taskqp.sensors import look_at
+from taskqp.perception import MIN_PAIRS, as_rotation_translation, fit_rigid_transform, look_at, transform_points
 
 CAMERA = look_at([1.4, 0.3, 1.0], [0.5, 0.0, 0.6])  # a depth camera about 1 m from the calibration volume
 CORNERS = np.array(list(itertools.product([0.1, 0.9], [-0.4, 0.4], [0.2, 1.0])))  # m, base frame

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import taskqp as tq
-import taskqp.scenarios_dmp as scenarios_dmp  # registers dmp-sphere and dual-lwr-ball
+import taskqp.scenarios.dmp as scenarios_dmp
 from taskqp.cli import main, write_outputs
 from taskqp.exceptions import InvalidInputError
 from taskqp.scenarios import SCENARIOS, get_scenario

@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import taskqp.scenarios_human  # noqa: F401  (registers the scenarios)
 from taskqp.cli import main
 from taskqp.scenarios import get_scenario
 

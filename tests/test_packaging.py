@@ -37,3 +37,14 @@ def test_wheel_install_loads_every_bundled_robot(tmp_path):
     location, sizes = out.strip().splitlines()
     assert location.startswith(site), f"taskqp imported from {location}, not from the wheel install"
     assert sizes == "[3, 4, 5, 7, 14]"
+
+
+def test_every_package_folder_is_listed_in_pyproject():
+    """robots/ ships as taskqp.robots (package-dir), which setuptools' discovery cannot express: the list is
+    explicit, and this test keeps it complete (a new subpackage missing from it would be left out of the wheel)."""
+    import re
+
+    text = (ROOT / "pyproject.toml").read_text()
+    listed = set(re.findall(r'"(taskqp(?:\.\w+)*)"', text.split("packages = [", 1)[1].split("]", 1)[0]))
+    found = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "taskqp").rglob("__init__.py")}
+    assert found | {"taskqp.robots"} == listed

@@ -13,8 +13,7 @@ import pytest
 
 import taskqp as tq
 from taskqp.exceptions import InvalidInputError, ShapeError
-from taskqp.scene import Capsule, PointCloud, Scene
-from taskqp.sensors import (
+from taskqp.perception import (
     ARM_EDGES,
     DroppedFrameWarning,
     HumanFrame,
@@ -26,6 +25,7 @@ from taskqp.sensors import (
     look_at,
     synthetic_human_arm,
 )
+from taskqp.scene import Capsule, PointCloud, Scene
 
 CAMERA = look_at([2.0, 0.3, 1.2], [0.2, 0.2, 0.6])
 SHOULDER = (0.2, 0.62, 1.05)
@@ -122,7 +122,7 @@ def test_load_rejects_bad_files(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("suffix", [".csv", ".npz"])
 def test_saved_stream_gives_the_same_run(tmp_path: Path, suffix: str) -> None:
-    from taskqp.scenarios_human import LWR_HUMAN
+    from taskqp.scenarios.human import LWR_HUMAN
 
     scenario = dataclasses.replace(LWR_HUMAN, duration=1.4)
     path = scenario.stream().save(tmp_path / f"recording{suffix}")

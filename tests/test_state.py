@@ -512,7 +512,7 @@ def test_critical_points_behave_as_a_list():
 
 def _kernel_capsule_pair(a1, b1, r1, a2, b2, r2):
     """The kernel's row for two world capsules (robot first)."""
-    from taskqp import _solid_kernels as sk
+    from taskqp.geometry import solid_kernels as sk
 
     row = np.empty(13)
     sk._capsule_row(np.asarray(a1, float), np.asarray(b1, float) - a1, r1, np.asarray(a2, float),
@@ -578,7 +578,7 @@ def test_capsule_box_kernel_equals_coal(ends, turn, size, radius):
     """The capsule–box line search equals coal's distance outside contact, for any box orientation."""
     import coal
 
-    from taskqp import _solid_kernels as sk
+    from taskqp.geometry import solid_kernels as sk
 
     a, b = np.array(ends[:3]), np.array(ends[3:])
     R = pin.exp3(np.array(turn))

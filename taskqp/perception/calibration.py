@@ -19,8 +19,8 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
-from ._checks import as_matrix, positive
-from .exceptions import InvalidInputError, ShapeError
+from .._checks import as_matrix, positive
+from ..exceptions import InvalidInputError, ShapeError
 
 __all__ = ["MIN_PAIRS", "as_rotation_translation", "fit_rigid_transform", "transform_points"]
 

@@ -1,6 +1,6 @@
 """Compiled kernels of ``State`` for solid shapes: robot capsule – capsule and robot capsule – box distances.
 
-They fill rows of the same pair table as ``_pair_kernels.pair_table`` (distance, normal from the other shape to
+They fill rows of the same pair table as ``pair_kernels.pair_table`` (distance, normal from the other shape to
 the robot, robot point, other point, other point's velocity), so the critical set, the collision rows and the
 avoidance task treat every pair alike (eq. 9–14):
 
@@ -20,7 +20,7 @@ import math
 import numba
 import numpy as np
 
-from ._pair_kernels import _perpendicular, _to_world
+from .pair_kernels import _perpendicular, _to_world
 
 #: Columns of a solid obstacle: kind (CAPSULE or BOX), centre (3), rotation column-major (9), then for a
 #: capsule (half length, radius, 0) and for a box its half edge lengths (3), velocity (3, m/s).

@@ -1,11 +1,11 @@
 """The paper's experiments with a tracked human: ``lwr-human`` (section 4.5) and ``dual-lwr-plate`` (section 5.3).
 
 Both scenarios run the whole perception chain in simulation: a synthetic human arm (shoulder, elbow, wrist,
-hand, :func:`taskqp.sensors.synthetic_human_arm`) reaches into the workspace and is "seen" by a depth camera at
+hand, :func:`taskqp.perception.synthetic_human_arm`) reaches into the workspace and is "seen" by a depth camera at
 ``sensor_rate`` Hz with ``sensor_noise`` m of noise, in the camera frame; the camera is calibrated to the robot
 base as in the paper (the hand put at ``calibration_targets``, ≥ 4 point pairs, measured with
-``calibration_noise`` m of noise, least-squares rigid fit, :func:`taskqp.calibration.fit_rigid_transform`); the
-tracker (:class:`taskqp.sensors.HumanTracker`) turns each frame, with the *estimated* calibration, into capsules
+``calibration_noise`` m of noise, least-squares rigid fit, :func:`taskqp.perception.fit_rigid_transform`); the
+tracker (:class:`taskqp.perception.HumanTracker`) turns each frame, with the *estimated* calibration, into capsules
 around the arm's bones (or a point cloud) that move in the scene, with finite-difference velocities.
 ``simulate(before_step=...)`` feeds the frames as the simulated time reaches their stamps (sample and hold
 between frames; ``before_step`` runs before the State update, so a frame reaches the controller at the first
@@ -31,16 +31,15 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from .calibration import fit_rigid_transform
-from .constraints import CollisionConstraint, JointLimits, VelocityLimits
-from .exceptions import UnknownNameError
-from .robot import BUNDLED, Robot, load_robot
-from .scenarios import register
-from .scene import Scene
-from .sensors import HumanStream, HumanTracker, StreamPlayer, look_at, synthetic_human_arm
-from .sim import SimLog, simulate
-from .state import State
-from .tasks import AvoidanceTask, OrientationTask, PositionTask, PostureTask, RelativeFrameTask
+from ..constraints import CollisionConstraint, JointLimits, VelocityLimits
+from ..exceptions import UnknownNameError
+from ..perception import HumanStream, HumanTracker, StreamPlayer, fit_rigid_transform, look_at, synthetic_human_arm
+from ..robot import BUNDLED, Robot, load_robot
+from ..scene import Scene
+from ..sim import SimLog, simulate
+from ..state import State
+from ..tasks import AvoidanceTask, OrientationTask, PositionTask, PostureTask, RelativeFrameTask
+from .base import register
 
 __all__ = ["HumanScenario", "LwrHumanScenario", "PlateScenario", "plate_figure"]
 

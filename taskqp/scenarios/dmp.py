@@ -25,16 +25,17 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from .constraints import CollisionConstraint, JointLimits, VelocityLimits
-from .exceptions import UnknownNameError
-from .robot import Robot
-from .scenarios import ObstacleSpec, ScenarioBase, inverse_kinematics, register
-from .scene import Scene
-from .sim import SimLog, simulate
-from .state import State
-from .tasks import AvoidanceTask, OrientationTask, PositionTask, PostureTask, RelativeFrameTask
-from .trajectories.dmp import DMP, ObstacleCoupling
-from .trajectories.dmp_source import DMPTarget
+from ..constraints import CollisionConstraint, JointLimits, VelocityLimits
+from ..exceptions import UnknownNameError
+from ..robot import Robot
+from ..scene import Scene
+from ..sim import SimLog, simulate
+from ..solvers.ik import inverse_kinematics
+from ..state import State
+from ..tasks import AvoidanceTask, OrientationTask, PositionTask, PostureTask, RelativeFrameTask
+from ..trajectories.dmp import DMP, ObstacleCoupling
+from ..trajectories.dmp_source import DMPTarget
+from .base import ObstacleSpec, ScenarioBase, register
 
 __all__ = ["DMPSphereScenario", "DualArmBallScenario", "learn_reach", "minimum_jerk"]
 
@@ -323,7 +324,7 @@ class DualArmBallScenario(_LearnedReach):
 
     def start_configuration(self, robot: Robot) -> np.ndarray:
         """Both tools at their start poses, by damped Newton steps from ``q_seed`` (rad)."""
-        from .tasks import FrameTask
+        from ..tasks import FrameTask
 
         left, right = self.start_poses()
         tasks = [FrameTask("left_ee", gain=1.0), FrameTask("right_ee", gain=1.0)]

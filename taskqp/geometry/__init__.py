@@ -1,0 +1,1 @@
+"""Geometry: the compiled distance kernels of the robot–obstacle and self-collision pair table."""
