@@ -16,8 +16,8 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from ._checks import as_vector
-from .exceptions import InvalidInputError, UnknownNameError, URDFError
+from ._checks import as_vector, positive
+from .exceptions import InvalidInputError, ShapeError, UnknownNameError, URDFError
 
 
 @dataclass(frozen=True)
@@ -70,6 +70,10 @@ class Robot:
 
     Attributes: ``nq``, ``nv``, ``joint_names``, ``q_min``/``q_max`` (rad or m), ``v_max`` (rad/s or m/s),
     ``q_home``, ``end_effectors`` (tool frame names), ``links`` (the collision shapes as capsules).
+
+    The limits and ``q_home`` are validated properties returning read-only views: assign a new vector to
+    change them (``set_position_limits`` moves both position bounds at once). Every change increments
+    ``version``, which solvers that cache limits compare to know when to read them again.
     """
 
     def __init__(self, model: pin.Model, collision_model: pin.GeometryModel, name: str = "robot",
@@ -81,11 +85,14 @@ class Robot:
         self.nq = model.nq
         self.nv = model.nv
         self.joint_names = [model.names[j] for j in range(1, model.njoints)]
-        self.q_min = np.array(model.lowerPositionLimit, dtype=float)
-        self.q_max = np.array(model.upperPositionLimit, dtype=float)
-        self.v_max = (np.array(model.velocityLimit, dtype=float) if v_max is None
-                      else as_vector(v_max, model.nv, "v_max"))
-        self.v_max[self.v_max <= 0] = np.inf
+        self._version = 0
+        self._q_min, self._q_max = self._check_position_limits(model.lowerPositionLimit, model.upperPositionLimit)
+        if v_max is None:  # a URDF velocity of 0 means "not given": unbounded
+            urdf_v_max = np.array(model.velocityLimit, dtype=float)
+            urdf_v_max[urdf_v_max <= 0] = np.inf
+            self._v_max = self._check_v_max(urdf_v_max)
+        else:
+            self._v_max = self._check_v_max(v_max)
         self.frame_names = [f.name for f in model.frames]
         self._frame_ids = {f.name: i for i, f in enumerate(model.frames)}
         self.end_effectors = end_effectors if end_effectors is not None else self._find_tool_frames()
@@ -94,7 +101,79 @@ class Robot:
         self.links = self._link_shapes()
         self.link_names = sorted({shape.name for shape in self.links})
         neutral = pin.neutral(model)
-        self.q_home = self.clip(neutral) if q_home is None else self.check_q(q_home)
+        self._q_home = self.clip(neutral) if q_home is None else self.check_q(q_home, "q_home")
+
+    # -- limits (validated on every write; each change bumps ``version``) ---------------------------------
+    @property
+    def version(self) -> int:
+        """Incremented on every change of ``q_min``, ``q_max``, ``v_max`` or ``q_home``: a cache of these
+        values is current while its recorded version equals this one."""
+        return self._version
+
+    def _limits_changed(self) -> None:
+        self._version += 1
+
+    @property
+    def q_min(self) -> np.ndarray:
+        """Lower position limits, rad or m (nq,), -inf where unbounded (read-only view)."""
+        return _read_only(self._q_min)
+
+    @q_min.setter
+    def q_min(self, value: np.ndarray) -> None:
+        self._q_min, _ = self._check_position_limits(value, self._q_max)
+        self._limits_changed()
+
+    @property
+    def q_max(self) -> np.ndarray:
+        """Upper position limits, rad or m (nq,), +inf where unbounded (read-only view)."""
+        return _read_only(self._q_max)
+
+    @q_max.setter
+    def q_max(self, value: np.ndarray) -> None:
+        _, self._q_max = self._check_position_limits(self._q_min, value)
+        self._limits_changed()
+
+    def set_position_limits(self, q_min: np.ndarray, q_max: np.ndarray) -> None:
+        """Replace both position limits at once (rad or m), checked together: q_min <= q_max."""
+        self._q_min, self._q_max = self._check_position_limits(q_min, q_max)
+        self._limits_changed()
+
+    @property
+    def v_max(self) -> np.ndarray:
+        """Velocity limits |q̇_i| <= v_max_i, rad/s or m/s (nv,), each > 0, +inf where unbounded (read-only
+        view)."""
+        return _read_only(self._v_max)
+
+    @v_max.setter
+    def v_max(self, value: np.ndarray) -> None:
+        self._v_max = self._check_v_max(value)
+        self._limits_changed()
+
+    @property
+    def q_home(self) -> np.ndarray:
+        """Home configuration, rad or m (nq,), finite (read-only view)."""
+        return _read_only(self._q_home)
+
+    @q_home.setter
+    def q_home(self, value: np.ndarray) -> None:
+        self._q_home = self.check_q(value, "q_home")
+        self._limits_changed()
+
+    def _check_position_limits(self, q_min: object, q_max: object) -> tuple[np.ndarray, np.ndarray]:
+        lower = _limit_vector(q_min, self.model.nq, f"q_min for robot {self.name!r} (nq={self.model.nq})")
+        upper = _limit_vector(q_max, self.model.nq, f"q_max for robot {self.name!r} (nq={self.model.nq})")
+        bad = np.flatnonzero(lower > upper)
+        if bad.size:
+            raise InvalidInputError(f"robot {self.name!r}: q_min must be <= q_max; joints {bad.tolist()} have "
+                                    f"q_min {lower[bad]} > q_max {upper[bad]} (set_position_limits sets both)")
+        return lower, upper
+
+    def _check_v_max(self, value: object) -> np.ndarray:
+        v_max = _limit_vector(value, self.model.nv, f"v_max for robot {self.name!r} (nv={self.model.nv})")
+        if np.any(v_max <= 0):
+            raise InvalidInputError(f"v_max for robot {self.name!r}: every limit must be > 0 (rad/s or m/s; "
+                                    f"inf for none), received {v_max}")
+        return v_max
 
     # -- construction ------------------------------------------------------------------------------------
     @classmethod
@@ -174,7 +253,16 @@ class Robot:
         return rng.uniform(lo, hi)
 
     def integrate(self, q: np.ndarray, qdot: np.ndarray, dt: float) -> np.ndarray:
-        """q ⊕ q̇ dt on the configuration manifold (pinocchio ``integrate``)."""
+        """q ⊕ q̇ dt on the configuration manifold (pinocchio ``integrate``): ``q`` finite (nq,), ``qdot``
+        finite (nv,) in rad/s or m/s, ``dt`` finite and >= 0 in s."""
+        if not (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (self.nq,)
+                and np.isfinite(q).all()):
+            q = self.check_q(q)
+        if not (type(qdot) is np.ndarray and qdot.dtype == np.float64 and qdot.shape == (self.nv,)
+                and np.isfinite(qdot).all()):
+            qdot = as_vector(qdot, self.nv, f"qdot for robot {self.name!r} (nv={self.nv})")
+        if not (type(dt) is float and 0.0 <= dt < np.inf):
+            dt = positive(dt, "integrate dt (s)", allow_zero=True)
         return pin.integrate(self.model, q, qdot * dt)
 
     def self_collision_pairs(self) -> list[tuple[int, int]]:
@@ -195,6 +283,27 @@ class Robot:
     def __repr__(self) -> str:
         return (f"Robot({self.name!r}, nq={self.nq}, end_effectors={self.end_effectors}, "
                 f"{len(self.links)} collision shapes)")
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    view = array.view()
+    view.flags.writeable = False
+    return view
+
+
+def _limit_vector(value: object, size: int, what: str) -> np.ndarray:
+    """``value`` as a float vector of length ``size`` whose entries are numbers or ±inf, never NaN."""
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(f"{what}: cannot be read as numbers ({exc})") from None
+    if arr.ndim == 0 and size == 1:
+        arr = arr.reshape(1)
+    if arr.shape != (size,):
+        raise ShapeError(what, (size,), arr.shape)
+    if np.isnan(arr).any():
+        raise InvalidInputError(f"{what}: contains NaN (use ±inf for an unbounded joint): {arr}")
+    return arr
 
 
 def _capsules_from_cylinders(geometry: pin.GeometryModel) -> pin.GeometryModel:

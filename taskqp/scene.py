@@ -26,20 +26,48 @@ class Obstacle:
 
     def __init__(self, position: Sequence[float], name: str | None, velocity: Sequence[float] | None,
                  rotation: np.ndarray | None, motion: Motion | None) -> None:
-        self.name = name if name is not None else f"{self.kind}{next(_counter)}"
         self._scenes: list[Scene] = []
+        self._name = _check_name(name) if name is not None else f"{self.kind}{next(_counter)}"
         self._position = as_vector(position, 3, f"{self.name}.position")
         self._velocity = np.zeros(3) if velocity is None else as_vector(velocity, 3, f"{self.name}.velocity")
         self._rotation = np.eye(3) if rotation is None else _rotation_matrix(rotation, self.name)
         self.motion = motion
 
+    # -- name and motion -------------------------------------------------------------------------------
+    @property
+    def name(self) -> str:
+        """The obstacle's name, unique in every scene that holds it (renaming re-indexes those scenes)."""
+        return self._name
+
+    @name.setter
+    def name(self, value: str) -> None:
+        new = _check_name(value)
+        if new == self._name:
+            return
+        for scene in self._scenes:
+            if new in scene:
+                raise InvalidInputError(f"{self._name}.name: an obstacle named {new!r} is already in the scene")
+        old, self._name = self._name, new
+        for scene in self._scenes:
+            scene._renamed(old, self)
+
+    @property
+    def motion(self) -> Motion | None:
+        """A function of time t (s) returning the position (m) or (position, velocity); None when static."""
+        return self._motion
+
+    @motion.setter
+    def motion(self, value: Motion | None) -> None:
+        if value is not None and not callable(value):
+            raise InvalidInputError(f"{self._name}.motion: expected a function of time t (s) or None, "
+                                    f"received {type(value).__name__}")
+        self._motion = value
+
     # -- pose and velocity -----------------------------------------------------------------------------
     @property
     def position(self) -> np.ndarray:
         """World position of the obstacle's centre, m (read-only view; assign to move it)."""
-        view = self._position.view()
-        view.flags.writeable = False
-        return view
+        return _read_only(self._position)
 
     @position.setter
     def position(self, value: Sequence[float]) -> None:
@@ -48,10 +76,8 @@ class Obstacle:
 
     @property
     def velocity(self) -> np.ndarray:
-        """Linear velocity, m/s, used by avoidance tasks and collision constraints."""
-        view = self._velocity.view()
-        view.flags.writeable = False
-        return view
+        """Linear velocity, m/s, used by avoidance tasks and collision constraints (read-only view)."""
+        return _read_only(self._velocity)
 
     @velocity.setter
     def velocity(self, value: Sequence[float]) -> None:
@@ -68,29 +94,38 @@ class Obstacle:
         self._rotation = _rotation_matrix(value, self.name)
         self._touch(moved=True)
 
-    def __setattr__(self, name: str, value: object) -> None:
-        super().__setattr__(name, value)
-        if name in ("radius", "length", "size") and "_scenes" in self.__dict__:
-            self._touch(moved=False)  # a new shape: states rebuild their collision data
-
     def set_time(self, t: float) -> None:
         """Apply ``motion(t)`` if the obstacle has one (position, and velocity when it is returned)."""
-        if self.motion is None:
+        if self._motion is None:
             return
-        out = self.motion(t)
+        self._position, self._velocity = self._motion_at(t)
+        self._touch(moved=True)
+
+    def _motion_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(position m, velocity m/s) of ``motion`` at time ``t`` (s); velocity by central difference when
+        the motion returns only a position."""
+        motion = self._motion
+        out = motion(t)  # type: ignore[misc]
         if isinstance(out, tuple):
             position, velocity = out
         else:
             h = 1e-4
             position = out
-            velocity = (np.asarray(self.motion(t + h), float) - np.asarray(self.motion(t - h), float)) / (2 * h)
-        self._position = as_vector(position, 3, f"{self.name}.motion(t)")
-        self._velocity = as_vector(velocity, 3, f"{self.name}.motion(t) velocity")
-        self._touch(moved=True)
+            ahead = as_vector(motion(t + h), 3, f"{self.name}.motion(t)")  # type: ignore[misc]
+            behind = as_vector(motion(t - h), 3, f"{self.name}.motion(t)")  # type: ignore[misc]
+            velocity = (ahead - behind) / (2 * h)
+        return (as_vector(position, 3, f"{self.name}.motion(t)"),
+                as_vector(velocity, 3, f"{self.name}.motion(t) velocity"))
 
     def _touch(self, moved: bool) -> None:
+        """Tell the scenes holding this obstacle: a motion (states re-read poses) or a new shape (states rebuild
+        their collision data)."""
         for scene in self._scenes:
             scene._changed(structure=not moved)
+
+    def _set_radius(self, value: float, allow_zero: bool) -> None:
+        self._radius = positive(value, f"{type(self).__name__}.radius", allow_zero=allow_zero)
+        self._touch(moved=False)
 
     def __repr__(self) -> str:
         p = np.array2string(self._position, precision=3)
@@ -104,8 +139,17 @@ class Sphere(Obstacle):
 
     def __init__(self, radius: float, position: Sequence[float] = (0.0, 0.0, 0.0), name: str | None = None,
                  velocity: Sequence[float] | None = None, motion: Motion | None = None) -> None:
-        self.radius = positive(radius, "Sphere.radius")
+        self._radius = positive(radius, "Sphere.radius")
         super().__init__(position, name, velocity, None, motion)
+
+    @property
+    def radius(self) -> float:
+        """Radius, m (> 0)."""
+        return self._radius
+
+    @radius.setter
+    def radius(self, value: float) -> None:
+        self._set_radius(value, allow_zero=False)
 
 
 class Capsule(Obstacle):
@@ -116,9 +160,28 @@ class Capsule(Obstacle):
     def __init__(self, radius: float, length: float, position: Sequence[float] = (0.0, 0.0, 0.0),
                  rotation: np.ndarray | None = None, name: str | None = None,
                  velocity: Sequence[float] | None = None, motion: Motion | None = None) -> None:
-        self.radius = positive(radius, "Capsule.radius")
-        self.length = positive(length, "Capsule.length", allow_zero=True)
+        self._radius = positive(radius, "Capsule.radius")
+        self._length = positive(length, "Capsule.length", allow_zero=True)
         super().__init__(position, name, velocity, rotation, motion)
+
+    @property
+    def radius(self) -> float:
+        """Radius swept around the axis, m (> 0)."""
+        return self._radius
+
+    @radius.setter
+    def radius(self, value: float) -> None:
+        self._set_radius(value, allow_zero=False)
+
+    @property
+    def length(self) -> float:
+        """Length of the axis, m (>= 0; 0 is a sphere)."""
+        return self._length
+
+    @length.setter
+    def length(self, value: float) -> None:
+        self._length = positive(value, "Capsule.length", allow_zero=True)
+        self._touch(moved=False)
 
     @classmethod
     def between(cls, a: Sequence[float], b: Sequence[float], radius: float, **kwargs: object) -> Capsule:
@@ -142,11 +205,18 @@ class Box(Obstacle):
     def __init__(self, size: Sequence[float], position: Sequence[float] = (0.0, 0.0, 0.0),
                  rotation: np.ndarray | None = None, name: str | None = None,
                  velocity: Sequence[float] | None = None, motion: Motion | None = None) -> None:
-        size_arr = as_vector(size, 3, "Box.size")
-        if np.any(size_arr <= 0):
-            raise InvalidInputError(f"Box.size: every edge length must be > 0 m, received {size_arr}")
-        self.size = size_arr
+        self._size = _check_size(size)
         super().__init__(position, name, velocity, rotation, motion)
+
+    @property
+    def size(self) -> np.ndarray:
+        """Full edge lengths (x, y, z), m, each > 0 (read-only view; assign to resize)."""
+        return _read_only(self._size)
+
+    @size.setter
+    def size(self, value: Sequence[float]) -> None:
+        self._size = _check_size(value)
+        self._touch(moved=False)
 
 
 class PointCloud(Obstacle):
@@ -160,7 +230,7 @@ class PointCloud(Obstacle):
 
     def __init__(self, points: np.ndarray, radius: float = 0.0, name: str | None = None,
                  velocity: np.ndarray | None = None) -> None:
-        self.radius = positive(radius, "PointCloud.radius", allow_zero=True)
+        self._radius = positive(radius, "PointCloud.radius", allow_zero=True)
         pts = self._check_points(points, name)
         self._points = pts
         super().__init__(pts.mean(axis=0), name, None, None, None)
@@ -176,9 +246,18 @@ class PointCloud(Obstacle):
         return pts
 
     @property
+    def radius(self) -> float:
+        """Inflation radius of every point, m (>= 0)."""
+        return self._radius
+
+    @radius.setter
+    def radius(self, value: float) -> None:
+        self._set_radius(value, allow_zero=True)
+
+    @property
     def points(self) -> np.ndarray:
-        """The points, P x 3, m."""
-        return self._points
+        """The points, P x 3, m (read-only view; assign to replace the cloud)."""
+        return _read_only(self._points)
 
     @points.setter
     def points(self, value: np.ndarray) -> None:
@@ -192,11 +271,15 @@ class PointCloud(Obstacle):
 
     @property
     def velocity(self) -> np.ndarray:
-        return self._velocity
+        """Mean velocity of the points, m/s (read-only view); assign one 3-vector or one per point (P x 3)."""
+        return _read_only(self._velocity)
 
     @velocity.setter
     def velocity(self, value: np.ndarray) -> None:
-        arr = np.asarray(value, dtype=float)
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError(f"{self.name}.velocity: cannot be read as numbers ({exc})") from None
         if arr.shape == (3,):
             self._point_velocities = np.broadcast_to(arr, self._points.shape).copy()
         else:
@@ -208,20 +291,33 @@ class PointCloud(Obstacle):
 
     @property
     def point_velocities(self) -> np.ndarray:
-        """Velocity of every point, P x 3, m/s."""
-        return self._point_velocities
+        """Velocity of every point, P x 3, m/s (read-only view)."""
+        return _read_only(self._point_velocities)
 
     @Obstacle.position.setter
     def position(self, value: Sequence[float]) -> None:
         new = as_vector(value, 3, f"{self.name}.position")
         self.points = self._points + (new - self._position)
 
+    def set_time(self, t: float) -> None:
+        """Translate the whole cloud to ``motion(t)`` (its centroid), with that velocity for every point."""
+        if self._motion is None:
+            return
+        position, velocity = self._motion_at(t)
+        self._points = self._points + (position - self._position)
+        self._position = position
+        self._point_velocities = np.broadcast_to(velocity, self._points.shape).copy()
+        self._velocity = velocity
+        self._touch(moved=True)
+
 
 class Scene:
     """The obstacles around the robot, indexed by name.
 
-    A ``State`` reads the scene at every ``update``: moved obstacles are seen at the next update; added or
-    removed obstacles make the state rebuild its collision pairs.
+    A ``State`` reads the scene at every ``update``: every setter of an obstacle (pose, velocity, radius,
+    length, size, points, name) bumps ``motion_version`` (and ``structure_version`` for a new shape or an
+    added, removed or renamed obstacle), so the change is seen at the next update. The arrays an obstacle
+    returns are read-only views: assign a new value instead of writing into them.
     """
 
     def __init__(self, obstacles: Iterable[Obstacle] = ()) -> None:
@@ -258,6 +354,11 @@ class Scene:
         for obstacle in self._obstacles.values():
             obstacle.set_time(self.time)
 
+    def _renamed(self, old: str, obstacle: Obstacle) -> None:
+        """Re-index ``obstacle`` after it was renamed from ``old`` (insertion order kept)."""
+        self._obstacles = {(obstacle.name if key == old else key): o for key, o in self._obstacles.items()}
+        self._changed(structure=True)
+
     def _changed(self, structure: bool) -> None:
         self.motion_version += 1
         if structure:
@@ -285,6 +386,26 @@ class Scene:
 
     def __repr__(self) -> str:
         return f"Scene({list(self._obstacles.values())!r})"
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    """A view of ``array`` that cannot be written: changes go through the setters, which tell the scenes."""
+    view = array.view()
+    view.flags.writeable = False
+    return view
+
+
+def _check_name(value: object) -> str:
+    if not isinstance(value, str) or not value:
+        raise InvalidInputError(f"obstacle name: expected a non-empty string, received {value!r}")
+    return value
+
+
+def _check_size(value: object) -> np.ndarray:
+    size = as_vector(value, 3, "Box.size")
+    if np.any(size <= 0):
+        raise InvalidInputError(f"Box.size: every edge length must be > 0 m, received {size}")
+    return size
 
 
 def _rotation_matrix(value: object, name: str) -> np.ndarray:

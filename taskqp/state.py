@@ -121,11 +121,9 @@ class State:
                  self_collision: bool = False) -> None:
         if not isinstance(robot, Robot):
             raise InvalidInputError(f"State: expected a taskqp Robot, received {type(robot).__name__}")
-        self.robot = robot
-        self.scene = scene if scene is not None else Scene()
-        if not isinstance(self.scene, Scene):
-            raise InvalidInputError(f"State: expected a taskqp Scene, received {type(self.scene).__name__}")
-        self.self_collision = self_collision
+        self._robot = robot
+        self._scene = _check_scene(scene if scene is not None else Scene())
+        self._self_collision = _check_flag(self_collision, "State.self_collision")
         self.model = robot.model
         self.data = robot.model.createData()
         shapes = [s for s in robot.links if s.primitive]
@@ -152,9 +150,52 @@ class State:
         self.q = robot.q_home.copy() if q is None else robot.check_q(q)
         self.update(self.q)
 
+    # -- what the state is built on -----------------------------------------------------------------------
+    @property
+    def robot(self) -> Robot:
+        """The robot (fixed for the life of the State: build a new State for another robot)."""
+        return self._robot
+
+    @property
+    def scene(self) -> Scene:
+        """The obstacles. Assigning another Scene rebuilds the collision pairs and distances at the current q."""
+        return self._scene
+
+    @scene.setter
+    def scene(self, value: Scene) -> None:
+        self._scene = _check_scene(value)
+        self._refresh_obstacles()
+
+    @property
+    def self_collision(self) -> bool:
+        """Whether the robot's non-adjacent shape pairs are among the critical points; assigning rebuilds them."""
+        return self._self_collision
+
+    @self_collision.setter
+    def self_collision(self, value: bool) -> None:
+        self._self_collision = _check_flag(value, "State.self_collision")
+        self._refresh_obstacles()
+
+    def _refresh_obstacles(self) -> None:
+        """Forget the pair layout (versions are per scene, so another scene's counters say nothing) and
+        recompute the distances at the current q, without new kinematics."""
+        self._structure_version = -1
+        self._motion_version = -1
+        if hasattr(self, "_base_table"):  # built: read the new obstacles now, not at the next update
+            self._rebuild_obstacles()
+            self._read_obstacle_motion()
+            self._fill_table(self._placements if self._placements is not None
+                             else _copy_placement_rows(self.data.oMi))
+            self._cache.clear()
+
+    def __copy__(self) -> State:
+        """A new State at the same q on the same robot and scene, with its own pinocchio data: updating the
+        copy never moves this State's frames."""
+        return State(self._robot, self.q.copy(), self._scene, self._self_collision)
+
     def __deepcopy__(self, memo: dict) -> State:
         """A new State at the same q among a copy of the scene (its own pinocchio data and placement views)."""
-        return State(self.robot, self.q.copy(), copy.deepcopy(self.scene, memo), self.self_collision)
+        return State(self._robot, self.q.copy(), copy.deepcopy(self._scene, memo), self._self_collision)
 
     # -- the one update per step ---------------------------------------------------------------------------
     def update(self, q: np.ndarray) -> State:
@@ -166,9 +207,10 @@ class State:
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
-        if self.scene.structure_version != self._structure_version:
+        scene = self._scene
+        if scene.structure_version != self._structure_version:
             self._rebuild_obstacles()
-        if self.scene.motion_version != self._motion_version:
+        if scene.motion_version != self._motion_version:
             self._read_obstacle_motion()
         placements = self._placements
         if placements is None:  # pinocchio's SE3 layout could not be viewed: copy the placements
@@ -402,6 +444,18 @@ def _placement_rows(placements: object, count: int) -> np.ndarray | None:
     view = np.ctypeslib.as_array((ctypes.c_double * (12 * count)).from_address(address)).reshape(count, 12)
     view.flags.writeable = False
     return view
+
+
+def _check_scene(scene: object) -> Scene:
+    if not isinstance(scene, Scene):
+        raise InvalidInputError(f"State.scene: expected a taskqp Scene, received {type(scene).__name__}")
+    return scene
+
+
+def _check_flag(value: object, what: str) -> bool:
+    if not isinstance(value, bool | np.bool_):
+        raise InvalidInputError(f"{what}: expected True or False, received {value!r}")
+    return bool(value)
 
 
 def _copy_placement_rows(placements: object) -> np.ndarray:
