@@ -1,0 +1,164 @@
+"""Validation on every write: an attribute assigned after construction is checked like the constructor
+argument, with the same TaskqpError message; a refused value leaves the object as it was."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import taskqp as tq
+from taskqp.scene import Box, Capsule, PointCloud, Scene, Sphere
+from taskqp.state import State
+
+BAD_RADII = [(np.nan, "finite and > 0"), (-0.1, "finite and > 0"), (0.0, "finite and > 0"), (np.inf, "finite"),
+             ("big", "expected a number")]
+
+
+def _message(make) -> str:
+    with pytest.raises(tq.TaskqpError) as info:
+        make()
+    return str(info.value)
+
+
+@pytest.mark.parametrize(("value", "match"), BAD_RADII, ids=["nan", "negative", "zero", "inf", "text"])
+def test_sphere_radius_write_is_checked_like_the_constructor(value, match):
+    ball = Sphere(0.1, name="ball")
+    with pytest.raises(tq.InvalidInputError, match=match) as info:
+        ball.radius = value
+    assert str(info.value) == _message(lambda: Sphere(value))
+    assert ball.radius == 0.1
+
+
+def test_a_refused_radius_keeps_the_obstacle_protecting_the_robot():
+    """The issue's reproducer: ``radius = nan`` made the obstacle vanish while it penetrated (status "ok").
+    Now it is refused, the State still sees the penetration and the solver says so."""
+    robot = tq.load_robot("planar3")
+    state = State(robot, robot.q_home)
+    ball = Sphere(0.1, state.frame_position("ee"), name="ball")
+    state.scene = Scene([ball])
+    with pytest.raises(tq.InvalidInputError):
+        ball.radius = np.nan
+    state.update(robot.q_home)
+    assert state.min_distance()[0] < 0
+    avoid = tq.AvoidanceTask(d_m=0.05, d_i=0.3)
+    ee = tq.PositionTask("ee")
+    ee.set_target(state.frame_pose("ee"))
+    solution = tq.solve(state, [avoid, ee], method="hqp")
+    assert np.all(np.isfinite(solution.qdot))
+    closest = min(state.critical_points(0.3), key=lambda cp: cp.distance)
+    assert closest.obstacle == "ball" and closest.distance < 0
+    assert (closest.jacobian_1d @ solution.qdot).item() >= -1e-9  # the robot does not dig deeper
+
+
+@pytest.mark.parametrize(("value", "match"), [(-0.2, ">= 0"), (np.nan, ">= 0"), ("long", "expected a number")])
+def test_capsule_length_write_is_checked(value, match):
+    bar = Capsule(0.05, 0.4, name="bar")
+    with pytest.raises(tq.InvalidInputError, match=match) as info:
+        bar.length = value
+    assert str(info.value) == _message(lambda: Capsule(0.05, value))
+    bar.length = 0.0  # a capsule of zero length is a sphere
+    assert bar.length == 0.0
+
+
+@pytest.mark.parametrize("value", [[0.1, 0.0, 0.1], [0.1, -0.1, 0.1], [0.1, np.nan, 0.1], [0.1, 0.1], "cube"])
+def test_box_size_write_is_checked(value):
+    box = Box([0.1, 0.2, 0.3], name="box")
+    with pytest.raises(tq.InvalidInputError) as info:
+        box.size = value
+    assert str(info.value) == _message(lambda: Box(value))
+    np.testing.assert_array_equal(box.size, [0.1, 0.2, 0.3])
+
+
+@pytest.mark.parametrize(("value", "error"), [(np.zeros((4, 2)), tq.ShapeError),
+                                              (np.zeros((0, 3)), tq.InvalidInputError),
+                                              (np.full((2, 3), np.nan), tq.InvalidInputError)])
+def test_point_cloud_points_write_is_checked(value, error):
+    cloud = PointCloud(np.zeros((3, 3)), 0.01, name="cloud")
+    with pytest.raises(error) as info:
+        cloud.points = value
+    assert str(info.value) == _message(lambda: PointCloud(value, name="cloud"))
+    with pytest.raises(tq.InvalidInputError, match=">= 0"):
+        cloud.radius = -0.01
+    assert cloud.points.shape == (3, 3) and cloud.radius == 0.01
+
+
+@pytest.mark.parametrize("attribute", ["position", "velocity"])
+@pytest.mark.parametrize(("value", "error"), [([1.0, 2.0], tq.ShapeError),
+                                              ([np.nan, 0.0, 0.0], tq.InvalidInputError),
+                                              ("here", tq.InvalidInputError)])
+def test_pose_and_velocity_writes_are_checked(attribute, value, error):
+    for obstacle in (Sphere(0.1, name="ball"), PointCloud(np.zeros((2, 3)), name="cloud")):
+        with pytest.raises(error, match=attribute):
+            setattr(obstacle, attribute, value)
+        np.testing.assert_array_equal(getattr(obstacle, attribute), np.zeros(3))
+
+
+def test_rotation_motion_and_name_writes_are_checked():
+    box = Box([0.1, 0.1, 0.1], name="box")
+    with pytest.raises(tq.InvalidInputError, match="rotation"):
+        box.rotation = 2.0 * np.eye(3)
+    with pytest.raises(tq.InvalidInputError, match="function of time"):
+        box.motion = [0.0, 0.0, 1.0]  # type: ignore[assignment]
+    with pytest.raises(tq.InvalidInputError, match="non-empty string"):
+        box.name = ""
+    with pytest.raises(tq.InvalidInputError, match="non-empty string"):
+        Box([0.1, 0.1, 0.1], name=3)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(("dt", "match"), [(-1.0, ">= 0"), (np.nan, ">= 0"), (np.inf, ">= 0"), ("0.01", None)])
+def test_integrate_refuses_a_bad_time_step(dt, match):
+    robot = tq.load_robot("planar3")
+    if match is None:  # a number written as text is read as a number, like every other argument
+        np.testing.assert_allclose(robot.integrate(robot.q_home, np.ones(3), dt), robot.q_home + 0.01)
+        return
+    with pytest.raises(tq.InvalidInputError, match=match):
+        robot.integrate(robot.q_home, np.ones(3), dt)
+
+
+def test_integrate_refuses_wrong_shapes_and_non_finite_input():
+    robot = tq.load_robot("planar3")
+    with pytest.raises(tq.ShapeError, match=r"nq=3.*expected shape \(3,\), received \(4,\)"):
+        robot.integrate(np.zeros(4), np.zeros(3), 0.01)
+    with pytest.raises(tq.ShapeError, match=r"qdot.*nv=3.*received \(2,\)"):
+        robot.integrate(robot.q_home, np.zeros(2), 0.01)
+    with pytest.raises(tq.InvalidInputError, match="NaN"):
+        robot.integrate(robot.q_home, np.array([0.0, np.nan, 0.0]), 0.01)
+    with pytest.raises(tq.InvalidInputError, match="NaN"):
+        robot.integrate([0.0, np.inf, 0.0], np.zeros(3), 0.01)
+    np.testing.assert_allclose(robot.integrate([0.1, 0.2, 0.3], [1, 1, 1], 0.1), [0.2, 0.3, 0.4])
+
+
+def test_robot_limit_writes_are_checked():
+    robot = tq.load_robot("planar3")
+    q_min, q_max, v_max, version = robot.q_min.copy(), robot.q_max.copy(), robot.v_max.copy(), robot.version
+    with pytest.raises(tq.ShapeError, match=r"v_max.*nv=3.*received \(2,\)"):
+        robot.v_max = [1.0, 1.0]
+    for bad in ([1.0, 0.0, 1.0], [1.0, -2.0, 1.0], [1.0, np.nan, 1.0]):
+        with pytest.raises(tq.InvalidInputError, match="v_max"):
+            robot.v_max = bad
+    with pytest.raises(tq.InvalidInputError, match="q_min must be <= q_max"):
+        robot.q_min = q_max + 0.1
+    with pytest.raises(tq.InvalidInputError, match="q_min must be <= q_max"):
+        robot.q_max = q_min - 0.1
+    with pytest.raises(tq.InvalidInputError, match="NaN"):
+        robot.q_max = [np.nan, 1.0, 1.0]
+    with pytest.raises(tq.ShapeError, match="q_home"):
+        robot.q_home = np.zeros(4)
+    with pytest.raises(tq.InvalidInputError, match="q_home"):
+        robot.q_home = [0.0, np.inf, 0.0]
+    np.testing.assert_array_equal(robot.q_min, q_min)
+    np.testing.assert_array_equal(robot.q_max, q_max)
+    np.testing.assert_array_equal(robot.v_max, v_max)
+    assert robot.version == version  # nothing was changed
+    robot.v_max = [np.inf, 1.0, 2.0]  # inf: that joint has no velocity limit
+    robot.set_position_limits(np.full(3, -np.inf), np.full(3, np.inf))
+    assert robot.version == version + 2
+    assert np.array_equal(robot.clip(np.array([9.0, -9.0, 0.0])), [9.0, -9.0, 0.0])
+
+
+def test_the_constructor_checks_v_max_like_the_setter():
+    robot = tq.load_robot("planar3")
+    with pytest.raises(tq.InvalidInputError) as info:
+        tq.Robot(robot.model, robot.collision_model, name="planar3", v_max=[1.0, -1.0, 1.0])
+    setter = _message(lambda: setattr(robot, "v_max", [1.0, -1.0, 1.0]))
+    assert str(info.value) == setter
