@@ -26,15 +26,8 @@ from meshcat.path import Path as MeshcatPath
 
 import taskqp as tq
 from taskqp.viz import MeshcatView, record_animation, start_server, subsample_indices
-from taskqp.viz.meshcat_view import (
-    _line,
-    _lower_object,
-    capsule_mesh,
-    distance_color,
-    grid_segments,
-    pack_line,
-    pack_transform,
-)
+from taskqp.viz.meshcat_protocol import lower_object, pack_line, pack_transform
+from taskqp.viz.meshcat_scene import capsule_mesh, distance_color, grid_segments, line_object
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -50,7 +43,7 @@ def test_pack_line_is_meshcats_line_object():
     rng = np.random.default_rng(1)
     points, colors = rng.random((7, 3)), rng.random((7, 3))
     fast = umsgpack.unpackb(pack_line("/taskqp/critical", points, colors, segments=True))
-    slow = _lower_object(_line(points, colors=colors, segments=True), "/taskqp/critical")
+    slow = lower_object(line_object(points, colors=colors, segments=True), "/taskqp/critical")
     for name in ("position", "color"):
         a = fast["object"]["geometries"][0]["data"]["attributes"][name]
         b = slow["object"]["geometries"][0]["data"]["attributes"][name]

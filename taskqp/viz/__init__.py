@@ -2,18 +2,9 @@
 
 from .animation import record_animation, subsample_indices
 from .browser import launch_chromium, screenshot
-from .meshcat_view import (
-    MeshcatServer,
-    MeshcatView,
-    build_scene_tree,
-    close_all,
-    distance_color,
-    obstacle_path,
-    start_server,
-    target_path,
-    tool_path,
-    trace_path,
-)
+from .meshcat_scene import build_scene_tree, distance_color, obstacle_path, target_path, tool_path, trace_path
+from .meshcat_server import MeshcatServer, close_all, start_server
+from .meshcat_view import MeshcatView
 
 __all__ = [
     "MeshcatServer",

@@ -15,7 +15,9 @@ from .._checks import as_matrix, as_vector
 from ..exceptions import InvalidInputError, UnknownNameError
 from ..robot import Robot
 from ..scene import Scene
-from .meshcat_view import MeshcatView, _line, obstacle_matrix, obstacle_path, pack_transform, target_path, trace_path
+from .meshcat_protocol import pack_transform
+from .meshcat_scene import line_object, obstacle_matrix, obstacle_path, target_path, trace_path
+from .meshcat_view import MeshcatView
 
 MAX_FPS = 30.0          # frames per second of simulated time kept in an animation
 MAX_FRAMES = 3000       # frames in one animation (long logs get a lower frame rate)
@@ -115,7 +117,7 @@ def record_animation(robot: Robot, times: Sequence[float] | np.ndarray, qs: np.n
         step = max(1, int(np.ceil(len(t) / MAX_TRACE_POINTS)))
         points = np.vstack([trace[::step, i], trace[-1:, i]])
         if len(points) >= 2:
-            view.vis[trace_path(frame)].set_object(_line(points))
+            view.vis[trace_path(frame)].set_object(line_object(points))
     for name, positions in moving.items():
         base = obstacle_matrix(scene[name])
         poses = np.repeat(base[None], len(keep), axis=0)
