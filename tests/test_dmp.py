@@ -499,3 +499,41 @@ def test_coupling_fades_out_continuously_at_right_angles():
     mags = np.array(mags)
     assert np.max(np.abs(np.diff(mags))) < 0.05 * mags.max()
     assert mags[-1] == 0.0 and mags[0] > 0.0
+
+
+def test_coupling_is_importable_from_its_own_module_and_the_package():
+    import taskqp as tq
+    from taskqp.trajectories import coupling
+
+    assert tq.ObstacleCoupling is ObstacleCoupling is coupling.ObstacleCoupling
+
+
+@pytest.mark.parametrize(("name", "value"), [("gamma", -1.0), ("beta", np.nan), ("eta", 0.0), ("d", -0.01),
+                                             ("fade", np.inf), ("gamma", "strong"), ("add_to", "x")])
+def test_coupling_parameter_writes_are_checked_like_the_constructor(name, value):
+    c = ObstacleCoupling()
+    before = getattr(c, name)
+    with pytest.raises(InvalidInputError) as written:
+        setattr(c, name, value)
+    with pytest.raises(InvalidInputError) as built:
+        ObstacleCoupling(**{name: value})
+    assert str(written.value) == str(built.value)
+    assert getattr(c, name) == before
+
+
+@pytest.mark.parametrize(("name", "value"), [("gamma", 300.0), ("beta", 1.0), ("eta", 40.0), ("d", 0.1),
+                                             ("fade", 0.4)])
+def test_a_changed_coupling_parameter_gives_the_fresh_coupling_term(name, value):
+    """Everything derived from a parameter (the fade's start angle) follows a write: the term equals that of
+    a coupling built with the new value, for a point obstacle and for a point cloud."""
+    changed = ObstacleCoupling()
+    setattr(changed, name, value)
+    fresh = ObstacleCoupling(**{name: value})
+    y, v = np.zeros(3), np.array([1.0, 0.0, 0.0])
+    angle = 1.45  # rad between o - y and v: inside the 0.4 rad fade, beyond the default 0.1 rad one
+    o = 0.06 * np.array([math.cos(angle), math.sin(angle), 0.0])
+    cloud = Ball(o)
+    cloud.points = o + np.array([[0.0, 0.0, 0.0], [0.0, 0.01, 0.0]])
+    for obstacles in ([Ball(o, 0.01)], [cloud]):
+        np.testing.assert_allclose(changed(y, v, obstacles), fresh(y, v, obstacles), rtol=0, atol=1e-15)
+    assert np.any(fresh(y, v, [Ball(o, 0.01)]) != ObstacleCoupling()(y, v, [Ball(o, 0.01)]))
