@@ -7,6 +7,7 @@ position (velocity then by central difference) or a ``(position, velocity)`` pai
 
 from __future__ import annotations
 
+import copy
 import itertools
 from collections.abc import Callable, Iterable, Iterator, Sequence
 
@@ -126,6 +127,23 @@ class Obstacle:
     def _set_radius(self, value: float, allow_zero: bool) -> None:
         self._radius = positive(value, f"{type(self).__name__}.radius", allow_zero=allow_zero)
         self._touch(moved=False)
+
+    def __copy__(self) -> Obstacle:
+        """The same obstacle in no scene (a copy added to a scene does not tell the original's scenes)."""
+        new = object.__new__(type(self))
+        new.__dict__.update(self.__dict__)
+        new._scenes = []
+        return new
+
+    def __deepcopy__(self, memo: dict) -> Obstacle:
+        """A deep copy; it belongs to the copies of its scenes made by the same ``deepcopy`` call, if any."""
+        new = object.__new__(type(self))
+        memo[id(self)] = new
+        for key, value in self.__dict__.items():
+            if key != "_scenes":
+                new.__dict__[key] = copy.deepcopy(value, memo)
+        new._scenes = [memo[id(scene)] for scene in self._scenes if id(scene) in memo]
+        return new
 
     def __repr__(self) -> str:
         p = np.array2string(self._position, precision=3)
@@ -347,6 +365,12 @@ class Scene:
         obstacle._scenes.remove(self)
         self._changed(structure=True)
         return obstacle
+
+    def __copy__(self) -> Scene:
+        """A new Scene holding the same obstacle objects (adding to or removing from it leaves this one alone)."""
+        new = Scene(self)
+        new.time = self.time
+        return new
 
     def set_time(self, t: float) -> None:
         """Move every obstacle that has a ``motion`` to time ``t`` (s)."""

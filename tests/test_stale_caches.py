@@ -224,3 +224,24 @@ def test_robot_limit_setters_bump_the_version():
             array[0] = 0.0
     with pytest.raises(AttributeError):
         robot.version = 0  # type: ignore[misc]
+
+
+def test_copies_of_obstacles_and_scenes_do_not_share_membership():
+    """A copied obstacle is in no scene, a copied scene has its own index, and a deep-copied scene's
+    obstacles report to the copy only: changing one side never bumps the other's counters."""
+    ball = Sphere(0.1, name="ball")
+    scene = Scene([ball])
+    versions = (scene.structure_version, scene.motion_version)
+    twin = copy.copy(ball)
+    twin.radius = 0.3
+    Scene([twin])
+    assert (scene.structure_version, scene.motion_version) == versions and ball.radius == 0.1
+    shallow = copy.copy(scene)
+    shallow.add(Sphere(0.1, name="other"))
+    assert scene.names == ["ball"] and shallow["ball"] is ball
+    deep = copy.deepcopy(scene)
+    deep["ball"].position = [1.0, 0.0, 0.0]
+    assert deep.motion_version > 0 and scene["ball"].position[0] == 0.0
+    ball.radius = 0.2  # the original reports to both scenes that hold it, not to the deep copy
+    assert deep["ball"].radius == 0.1 and scene.structure_version > versions[0]
+    assert shallow.structure_version > 1
