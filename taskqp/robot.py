@@ -18,6 +18,7 @@ import pinocchio as pin
 
 from ._checks import as_vector, positive
 from .exceptions import InvalidInputError, ShapeError, UnknownNameError, URDFError
+from .geometry.pair_kernels import all_finite
 
 
 @dataclass(frozen=True)
@@ -71,7 +72,7 @@ class Robot:
     Attributes: ``nq``, ``nv``, ``joint_names``, ``q_min``/``q_max`` (rad or m), ``v_max`` (rad/s or m/s),
     ``q_home``, ``end_effectors`` (tool frame names), ``links`` (the collision shapes as capsules).
 
-    The limits and ``q_home`` are validated properties returning read-only views: assign a new vector to
+    The limits and ``q_home`` are validated properties returning read-only arrays: assign a new vector to
     change them (``set_position_limits`` moves both position bounds at once). Every change increments
     ``version``, which solvers that cache limits compare to know when to read them again.
     """
@@ -101,7 +102,7 @@ class Robot:
         self.links = self._link_shapes()
         self.link_names = sorted({shape.name for shape in self.links})
         neutral = pin.neutral(model)
-        self._q_home = self.clip(neutral) if q_home is None else self.check_q(q_home, "q_home")
+        self._q_home = _frozen(self.clip(neutral) if q_home is None else self.check_q(q_home, "q_home"))
 
     # -- limits (validated on every write; each change bumps ``version``) ---------------------------------
     @property
@@ -115,8 +116,8 @@ class Robot:
 
     @property
     def q_min(self) -> np.ndarray:
-        """Lower position limits, rad or m (nq,), -inf where unbounded (read-only view)."""
-        return _read_only(self._q_min)
+        """Lower position limits, rad or m (nq,), -inf where unbounded (read-only)."""
+        return self._q_min
 
     @q_min.setter
     def q_min(self, value: np.ndarray) -> None:
@@ -125,8 +126,8 @@ class Robot:
 
     @property
     def q_max(self) -> np.ndarray:
-        """Upper position limits, rad or m (nq,), +inf where unbounded (read-only view)."""
-        return _read_only(self._q_max)
+        """Upper position limits, rad or m (nq,), +inf where unbounded (read-only)."""
+        return self._q_max
 
     @q_max.setter
     def q_max(self, value: np.ndarray) -> None:
@@ -140,9 +141,8 @@ class Robot:
 
     @property
     def v_max(self) -> np.ndarray:
-        """Velocity limits |q̇_i| <= v_max_i, rad/s or m/s (nv,), each > 0, +inf where unbounded (read-only
-        view)."""
-        return _read_only(self._v_max)
+        """Velocity limits |q̇_i| <= v_max_i, rad/s or m/s (nv,), each > 0, +inf where unbounded (read-only)."""
+        return self._v_max
 
     @v_max.setter
     def v_max(self, value: np.ndarray) -> None:
@@ -151,12 +151,12 @@ class Robot:
 
     @property
     def q_home(self) -> np.ndarray:
-        """Home configuration, rad or m (nq,), finite (read-only view)."""
-        return _read_only(self._q_home)
+        """Home configuration, rad or m (nq,), finite (read-only)."""
+        return self._q_home
 
     @q_home.setter
     def q_home(self, value: np.ndarray) -> None:
-        self._q_home = self.check_q(value, "q_home")
+        self._q_home = _frozen(self.check_q(value, "q_home"))
         self._limits_changed()
 
     def _check_position_limits(self, q_min: object, q_max: object) -> tuple[np.ndarray, np.ndarray]:
@@ -166,14 +166,14 @@ class Robot:
         if bad.size:
             raise InvalidInputError(f"robot {self.name!r}: q_min must be <= q_max; joints {bad.tolist()} have "
                                     f"q_min {lower[bad]} > q_max {upper[bad]} (set_position_limits sets both)")
-        return lower, upper
+        return _frozen(lower), _frozen(upper)
 
     def _check_v_max(self, value: object) -> np.ndarray:
         v_max = _limit_vector(value, self.model.nv, f"v_max for robot {self.name!r} (nv={self.model.nv})")
         if np.any(v_max <= 0):
             raise InvalidInputError(f"v_max for robot {self.name!r}: every limit must be > 0 (rad/s or m/s; "
                                     f"inf for none), received {v_max}")
-        return v_max
+        return _frozen(v_max)
 
     # -- construction ------------------------------------------------------------------------------------
     @classmethod
@@ -256,10 +256,10 @@ class Robot:
         """q ⊕ q̇ dt on the configuration manifold (pinocchio ``integrate``): ``q`` finite (nq,), ``qdot``
         finite (nv,) in rad/s or m/s, ``dt`` finite and >= 0 in s."""
         if not (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (self.nq,)
-                and np.isfinite(q).all()):
+                and all_finite(q)):
             q = self.check_q(q)
         if not (type(qdot) is np.ndarray and qdot.dtype == np.float64 and qdot.shape == (self.nv,)
-                and np.isfinite(qdot).all()):
+                and all_finite(qdot)):
             qdot = as_vector(qdot, self.nv, f"qdot for robot {self.name!r} (nv={self.nv})")
         if not (type(dt) is float and 0.0 <= dt < np.inf):
             dt = positive(dt, "integrate dt (s)", allow_zero=True)
@@ -285,10 +285,12 @@ class Robot:
                 f"{len(self.links)} collision shapes)")
 
 
-def _read_only(array: np.ndarray) -> np.ndarray:
-    view = array.view()
-    view.flags.writeable = False
-    return view
+def _frozen(array: np.ndarray) -> np.ndarray:
+    """A read-only copy: the robot keeps its own limits (the caller's array may change later) and hands them
+    out without a copy; changes go through the setters, which bump ``version``."""
+    frozen = np.array(array, dtype=float)
+    frozen.flags.writeable = False
+    return frozen
 
 
 def _limit_vector(value: object, size: int, what: str) -> np.ndarray:

@@ -29,9 +29,9 @@ class Obstacle:
                  rotation: np.ndarray | None, motion: Motion | None) -> None:
         self._scenes: list[Scene] = []
         self._name = _check_name(name) if name is not None else f"{self.kind}{next(_counter)}"
-        self._position = as_vector(position, 3, f"{self.name}.position")
-        self._velocity = np.zeros(3) if velocity is None else as_vector(velocity, 3, f"{self.name}.velocity")
-        self._rotation = np.eye(3) if rotation is None else _rotation_matrix(rotation, self.name)
+        self._position = _frozen(as_vector(position, 3, f"{self.name}.position"))
+        self._velocity = _frozen(np.zeros(3) if velocity is None else as_vector(velocity, 3, f"{self.name}.velocity"))
+        self._rotation = _frozen(np.eye(3) if rotation is None else _rotation_matrix(rotation, self.name))
         self.motion = motion
 
     # -- name and motion -------------------------------------------------------------------------------
@@ -67,39 +67,40 @@ class Obstacle:
     # -- pose and velocity -----------------------------------------------------------------------------
     @property
     def position(self) -> np.ndarray:
-        """World position of the obstacle's centre, m (read-only view; assign to move it)."""
-        return _read_only(self._position)
+        """World position of the obstacle's centre, m (read-only; assign to move it)."""
+        return self._position
 
     @position.setter
     def position(self, value: Sequence[float]) -> None:
-        self._position = as_vector(value, 3, f"{self.name}.position")
+        self._position = _frozen(as_vector(value, 3, f"{self.name}.position"))
         self._touch(moved=True)
 
     @property
     def velocity(self) -> np.ndarray:
-        """Linear velocity, m/s, used by avoidance tasks and collision constraints (read-only view)."""
-        return _read_only(self._velocity)
+        """Linear velocity, m/s, used by avoidance tasks and collision constraints (read-only)."""
+        return self._velocity
 
     @velocity.setter
     def velocity(self, value: Sequence[float]) -> None:
-        self._velocity = as_vector(value, 3, f"{self.name}.velocity")
+        self._velocity = _frozen(as_vector(value, 3, f"{self.name}.velocity"))
         self._touch(moved=True)
 
     @property
     def rotation(self) -> np.ndarray:
-        """World rotation matrix of the obstacle (3 x 3)."""
-        return self._rotation.copy()
+        """World rotation matrix of the obstacle (3 x 3, read-only)."""
+        return self._rotation
 
     @rotation.setter
     def rotation(self, value: np.ndarray) -> None:
-        self._rotation = _rotation_matrix(value, self.name)
+        self._rotation = _frozen(_rotation_matrix(value, self.name))
         self._touch(moved=True)
 
     def set_time(self, t: float) -> None:
         """Apply ``motion(t)`` if the obstacle has one (position, and velocity when it is returned)."""
         if self._motion is None:
             return
-        self._position, self._velocity = self._motion_at(t)
+        position, velocity = self._motion_at(t)
+        self._position, self._velocity = _frozen(position), _frozen(velocity)
         self._touch(moved=True)
 
     def _motion_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -140,7 +141,9 @@ class Obstacle:
         new = object.__new__(type(self))
         memo[id(self)] = new
         for key, value in self.__dict__.items():
-            if key != "_scenes":
+            if isinstance(value, np.ndarray):
+                new.__dict__[key] = _frozen(value)
+            elif key != "_scenes":
                 new.__dict__[key] = copy.deepcopy(value, memo)
         new._scenes = [memo[id(scene)] for scene in self._scenes if id(scene) in memo]
         return new
@@ -223,17 +226,17 @@ class Box(Obstacle):
     def __init__(self, size: Sequence[float], position: Sequence[float] = (0.0, 0.0, 0.0),
                  rotation: np.ndarray | None = None, name: str | None = None,
                  velocity: Sequence[float] | None = None, motion: Motion | None = None) -> None:
-        self._size = _check_size(size)
+        self._size = _frozen(_check_size(size))
         super().__init__(position, name, velocity, rotation, motion)
 
     @property
     def size(self) -> np.ndarray:
-        """Full edge lengths (x, y, z), m, each > 0 (read-only view; assign to resize)."""
-        return _read_only(self._size)
+        """Full edge lengths (x, y, z), m, each > 0 (read-only; assign to resize)."""
+        return self._size
 
     @size.setter
     def size(self, value: Sequence[float]) -> None:
-        self._size = _check_size(value)
+        self._size = _frozen(_check_size(value))
         self._touch(moved=False)
 
 
@@ -250,9 +253,9 @@ class PointCloud(Obstacle):
                  velocity: np.ndarray | None = None) -> None:
         self._radius = positive(radius, "PointCloud.radius", allow_zero=True)
         pts = self._check_points(points, name)
-        self._points = pts
+        self._points = _frozen(pts)
         super().__init__(pts.mean(axis=0), name, None, None, None)
-        self._point_velocities = np.zeros_like(pts)
+        self._point_velocities = _frozen(np.zeros_like(pts))
         if velocity is not None:
             self.velocity = velocity  # type: ignore[assignment]
 
@@ -274,23 +277,23 @@ class PointCloud(Obstacle):
 
     @property
     def points(self) -> np.ndarray:
-        """The points, P x 3, m (read-only view; assign to replace the cloud)."""
-        return _read_only(self._points)
+        """The points, P x 3, m (read-only; assign to replace the cloud)."""
+        return self._points
 
     @points.setter
     def points(self, value: np.ndarray) -> None:
         pts = self._check_points(value, self.name)
         resized = pts.shape[0] != self._points.shape[0]
-        self._points = pts
-        self._position = pts.mean(axis=0)
+        self._points = _frozen(pts)
+        self._position = _frozen(pts.mean(axis=0))
         if resized:
-            self._point_velocities = np.zeros_like(pts)
+            self._point_velocities = _frozen(np.zeros_like(pts))
         self._touch(moved=not resized)
 
     @property
     def velocity(self) -> np.ndarray:
-        """Mean velocity of the points, m/s (read-only view); assign one 3-vector or one per point (P x 3)."""
-        return _read_only(self._velocity)
+        """Mean velocity of the points, m/s (read-only); assign one 3-vector or one per point (P x 3)."""
+        return self._velocity
 
     @velocity.setter
     def velocity(self, value: np.ndarray) -> None:
@@ -299,18 +302,18 @@ class PointCloud(Obstacle):
         except (TypeError, ValueError) as exc:
             raise InvalidInputError(f"{self.name}.velocity: cannot be read as numbers ({exc})") from None
         if arr.shape == (3,):
-            self._point_velocities = np.broadcast_to(arr, self._points.shape).copy()
+            self._point_velocities = _frozen(np.broadcast_to(arr, self._points.shape))
         else:
-            self._point_velocities = as_matrix(arr, (self._points.shape[0], 3), f"{self.name}.velocity")
+            self._point_velocities = _frozen(as_matrix(arr, (self._points.shape[0], 3), f"{self.name}.velocity"))
         if not np.all(np.isfinite(self._point_velocities)):
             raise InvalidInputError(f"{self.name}.velocity: contains NaN or inf")
-        self._velocity = self._point_velocities.mean(axis=0)
+        self._velocity = _frozen(self._point_velocities.mean(axis=0))
         self._touch(moved=True)
 
     @property
     def point_velocities(self) -> np.ndarray:
-        """Velocity of every point, P x 3, m/s (read-only view)."""
-        return _read_only(self._point_velocities)
+        """Velocity of every point, P x 3, m/s (read-only)."""
+        return self._point_velocities
 
     @Obstacle.position.setter
     def position(self, value: Sequence[float]) -> None:
@@ -322,10 +325,10 @@ class PointCloud(Obstacle):
         if self._motion is None:
             return
         position, velocity = self._motion_at(t)
-        self._points = self._points + (position - self._position)
-        self._position = position
-        self._point_velocities = np.broadcast_to(velocity, self._points.shape).copy()
-        self._velocity = velocity
+        self._points = _frozen(self._points + (position - self._position))
+        self._position = _frozen(position)
+        self._point_velocities = _frozen(np.broadcast_to(velocity, self._points.shape))
+        self._velocity = _frozen(velocity)
         self._touch(moved=True)
 
 
@@ -335,14 +338,14 @@ class Scene:
     A ``State`` reads the scene at every ``update``: every setter of an obstacle (pose, velocity, radius,
     length, size, points, name) bumps ``motion_version`` (and ``structure_version`` for a new shape or an
     added, removed or renamed obstacle), so the change is seen at the next update. The arrays an obstacle
-    returns are read-only views: assign a new value instead of writing into them.
+    returns are read-only: assign a new value instead of writing into them.
     """
 
     def __init__(self, obstacles: Iterable[Obstacle] = ()) -> None:
         self._obstacles: dict[str, Obstacle] = {}
-        self.structure_version = 0
-        self.motion_version = 0
-        self.time = 0.0
+        self._structure_version = 0
+        self._motion_version = 0
+        self._time = 0.0
         for obstacle in obstacles:
             self.add(obstacle)
 
@@ -369,14 +372,39 @@ class Scene:
     def __copy__(self) -> Scene:
         """A new Scene holding the same obstacle objects (adding to or removing from it leaves this one alone)."""
         new = Scene(self)
-        new.time = self.time
+        new._time = self._time
         return new
 
+    @property
+    def structure_version(self) -> int:
+        """Incremented when an obstacle is added, removed, renamed or changes shape (read-only)."""
+        return self._structure_version
+
+    @property
+    def motion_version(self) -> int:
+        """Incremented on every change of an obstacle, motion included (read-only)."""
+        return self._motion_version
+
+    @property
+    def time(self) -> float:
+        """Time of the last ``set_time``, s; assigning it is ``set_time``."""
+        return self._time
+
+    @time.setter
+    def time(self, t: float) -> None:
+        self.set_time(t)
+
     def set_time(self, t: float) -> None:
-        """Move every obstacle that has a ``motion`` to time ``t`` (s)."""
-        self.time = float(t)
+        """Move every obstacle that has a ``motion`` to time ``t`` (s, finite)."""
+        try:
+            time = float(t)
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"Scene.set_time: the time is a number of seconds, received {t!r}") from None
+        if not np.isfinite(time):
+            raise InvalidInputError(f"Scene.set_time: the time must be finite, received {t!r} s")
+        self._time = time
         for obstacle in self._obstacles.values():
-            obstacle.set_time(self.time)
+            obstacle.set_time(time)
 
     def _renamed(self, old: str, obstacle: Obstacle) -> None:
         """Re-index ``obstacle`` after it was renamed from ``old`` (insertion order kept)."""
@@ -384,9 +412,9 @@ class Scene:
         self._changed(structure=True)
 
     def _changed(self, structure: bool) -> None:
-        self.motion_version += 1
+        self._motion_version += 1
         if structure:
-            self.structure_version += 1
+            self._structure_version += 1
 
     def __getitem__(self, name: str) -> Obstacle:
         try:
@@ -412,11 +440,12 @@ class Scene:
         return f"Scene({list(self._obstacles.values())!r})"
 
 
-def _read_only(array: np.ndarray) -> np.ndarray:
-    """A view of ``array`` that cannot be written: changes go through the setters, which tell the scenes."""
-    view = array.view()
-    view.flags.writeable = False
-    return view
+def _frozen(array: np.ndarray) -> np.ndarray:
+    """A read-only copy of ``array``: the obstacle keeps its own values (the caller's array may change later)
+    and hands them out without a copy; changes go through the setters, which tell the scenes."""
+    frozen = np.array(array, dtype=float)
+    frozen.flags.writeable = False
+    return frozen
 
 
 def _check_name(value: object) -> str:

@@ -162,3 +162,18 @@ def test_the_constructor_checks_v_max_like_the_setter():
         tq.Robot(robot.model, robot.collision_model, name="planar3", v_max=[1.0, -1.0, 1.0])
     setter = _message(lambda: setattr(robot, "v_max", [1.0, -1.0, 1.0]))
     assert str(info.value) == setter
+
+
+def test_scene_time_and_counters():
+    """The counters are read-only (only the setters move them); the time is finite and assigning it moves the
+    obstacles that have a motion, like ``set_time``."""
+    ball = Sphere(0.1, name="ball", motion=lambda t: [t, 0.0, 0.0])
+    scene = Scene([ball])
+    with pytest.raises(AttributeError):
+        scene.motion_version = 0  # type: ignore[misc]
+    scene.time = 2.0
+    assert scene.time == 2.0 and ball.position[0] == 2.0
+    for bad in (np.nan, np.inf, "soon"):
+        with pytest.raises(tq.InvalidInputError, match=r"Scene\.set_time"):
+            scene.set_time(bad)
+    assert scene.time == 2.0
