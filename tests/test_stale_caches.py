@@ -245,3 +245,20 @@ def test_copies_of_obstacles_and_scenes_do_not_share_membership():
     ball.radius = 0.2  # the original reports to both scenes that hold it, not to the deep copy
     assert deep["ball"].radius == 0.1 and scene.structure_version > versions[0]
     assert shallow.structure_version > 1
+
+
+def test_an_array_the_caller_keeps_writing_into_does_not_move_the_obstacle_unseen(lwr):
+    """Setters keep their own copy: writing later into the array that was assigned changes nothing, so the
+    State's distances never differ from what the scene's counters announce."""
+    state = State(lwr, lwr.q_home)
+    where = state.frame_position("ee") + [0.0, 0.3, 0.0]
+    ball = Sphere(0.05, where, name="ball")
+    state.scene = Scene([ball])
+    limits = np.full(lwr.nv, 1.5)
+    robot = tq.load_robot("lwr")
+    robot.v_max = limits
+    where[1] -= 0.3  # onto the tool, in the caller's array only
+    limits[:] = -1.0
+    state.update(lwr.q_home)
+    _assert_fresh(state)
+    assert state.min_distance()[0] > 0.1 and np.all(robot.v_max == 1.5)
