@@ -177,16 +177,12 @@ class State:
         self._refresh_obstacles()
 
     def _refresh_obstacles(self) -> None:
-        """Forget the pair layout (versions are per scene, so another scene's counters say nothing) and
-        recompute the distances at the current q, without new kinematics."""
-        self._structure_version = -1
-        self._motion_version = -1
-        if hasattr(self, "_base_table"):  # built: read the new obstacles now, not at the next update
-            self._rebuild_obstacles()
-            self._read_obstacle_motion()
-            self._fill_table(self._placements if self._placements is not None
-                             else _copy_placement_rows(self.data.oMi))
-            self._cache.clear()
+        """Rebuild the pair layout and the distances at the current q, without new kinematics (the recorded
+        versions are those of the new scene: another scene's counters say nothing about this one)."""
+        self._rebuild_obstacles()
+        self._read_obstacle_motion()
+        self._fill_table(self._placements if self._placements is not None else _copy_placement_rows(self.data.oMi))
+        self._cache.clear()
 
     def __copy__(self) -> State:
         """A new State at the same q on the same robot and scene, with its own pinocchio data: updating the

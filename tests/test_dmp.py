@@ -537,3 +537,34 @@ def test_a_changed_coupling_parameter_gives_the_fresh_coupling_term(name, value)
     for obstacles in ([Ball(o, 0.01)], [cloud]):
         np.testing.assert_allclose(changed(y, v, obstacles), fresh(y, v, obstacles), rtol=0, atol=1e-15)
     assert np.any(fresh(y, v, [Ball(o, 0.01)]) != ObstacleCoupling()(y, v, [Ball(o, 0.01)]))
+
+
+@pytest.mark.parametrize(("name", "value"), [("n_basis", 1), ("n_basis", 2.5), ("alpha_z", -1.0),
+                                             ("beta_z", np.nan), ("alpha_x", 0.0), ("phase_stop", -0.1),
+                                             ("coupling", 3.0)])
+def test_dmp_parameter_writes_are_checked_like_the_constructor(name, value):
+    dmp = DMP()
+    before = getattr(dmp, name)
+    with pytest.raises(InvalidInputError) as written:
+        setattr(dmp, name, value)
+    with pytest.raises(InvalidInputError) as built:
+        DMP(**{name: value})
+    assert str(written.value) == str(built.value)
+    assert getattr(dmp, name) is before or getattr(dmp, name) == before
+
+
+def test_basis_parameters_rebuild_the_basis_before_the_fit_and_are_fixed_after_it(straight):
+    """Before ``fit`` a new n_basis or alpha_x gives the basis of a DMP built with it; after ``fit`` the
+    weights depend on every gain, so a write is refused (the weights would no longer reproduce the demo)."""
+    t, y, _ = straight
+    dmp = DMP()
+    dmp.n_basis, dmp.alpha_x, dmp.alpha_z = 12, 3.0, 30.0
+    fresh = DMP(n_basis=12, alpha_x=3.0, alpha_z=30.0, beta_z=25.0 / 4.0)
+    np.testing.assert_array_equal(dmp.centers, fresh.centers)
+    np.testing.assert_array_equal(dmp.widths, fresh.widths)
+    np.testing.assert_allclose(dmp.fit(t, y).rollout().y, fresh.fit(t, y).rollout().y, rtol=0, atol=1e-12)
+    for name in ("n_basis", "alpha_z", "beta_z", "alpha_x"):
+        with pytest.raises(InvalidInputError, match="fitted with"):
+            setattr(dmp, name, 2 * getattr(dmp, name))
+    dmp.phase_stop = 10.0  # a run-time gain: free to change after the fit
+    assert dmp.phase_stop == 10.0

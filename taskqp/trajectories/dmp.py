@@ -85,6 +85,32 @@ class DMPRollout:
     coupling: np.ndarray
 
 
+class _FitParameter:
+    """A DMP parameter the basis (47) or the fitted weights depend on: validated on every write, and fixed once
+    ``fit`` has used it (the weights would no longer reproduce the demonstration)."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name, self.private = name, f"_{name}"
+
+    def __get__(self, dmp: Any, owner: type | None = None) -> Any:
+        return self if dmp is None else getattr(dmp, self.private)
+
+    def __set__(self, dmp: Any, value: Any) -> None:
+        checked = _check_n_basis(value) if self.name == "n_basis" else positive(value, f"DMP.{self.name}")
+        if dmp.weights is not None:
+            raise InvalidInputError(f"DMP.{self.name}: the weights were fitted with {self.name} = "
+                                    f"{getattr(dmp, self.private)}; build a DMP with {self.name}={checked!r} "
+                                    "and fit it")
+        setattr(dmp, self.private, checked)
+        dmp._build_basis()
+
+
+def _check_n_basis(value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 2:
+        raise InvalidInputError(f"DMP.n_basis: expected an integer >= 2, received {value!r}")
+    return int(value)
+
+
 class DMP:
     """Discrete dynamic movement primitive, (44)-(48), any number of DOFs sharing one phase (48).
 
@@ -121,24 +147,15 @@ class DMP:
     def __init__(self, n_basis: int = 30, alpha_z: float = 25.0, beta_z: float | None = None,
                  alpha_x: float | None = None, coupling: ObstacleCoupling | Callable[..., Any] | None = None,
                  goal_scaling: bool = False, phase_stop: float = 0.0) -> None:
-        if isinstance(n_basis, bool) or not isinstance(n_basis, (int, np.integer)) or n_basis < 2:
-            raise InvalidInputError(f"DMP.n_basis: expected an integer >= 2, received {n_basis!r}")
-        self.n_basis = int(n_basis)
-        self.alpha_z = positive(alpha_z, "DMP.alpha_z")
-        self.beta_z = self.alpha_z / 4.0 if beta_z is None else positive(beta_z, "DMP.beta_z")
-        self.alpha_x = 4.6 if alpha_x is None else positive(alpha_x, "DMP.alpha_x")
-        if coupling is not None and not callable(coupling):
-            raise InvalidInputError(f"DMP.coupling: expected an ObstacleCoupling or a callable, "
-                                    f"received {coupling!r}")
-        self.coupling: ObstacleCoupling | Callable[..., Any] = (
-            ObstacleCoupling() if coupling is None else coupling)
-        self.goal_scaling = bool(goal_scaling)
-        self.phase_stop = positive(phase_stop, "DMP.phase_stop", allow_zero=True)
-        i = np.arange(self.n_basis)
-        self.centers = np.exp(-self.alpha_x * i / (self.n_basis - 1))                  # c_i of (47)
-        spacing = np.abs(np.diff(self.centers))
-        self.widths = 1.0 / np.append(spacing, spacing[-1]) ** 2                       # h_i of (47)
         self.weights: np.ndarray | None = None     # (dofs, N), w_i of (46)
+        self._n_basis = _check_n_basis(n_basis)
+        self._alpha_z = positive(alpha_z, "DMP.alpha_z")
+        self._beta_z = self._alpha_z / 4.0 if beta_z is None else positive(beta_z, "DMP.beta_z")
+        self._alpha_x = 4.6 if alpha_x is None else positive(alpha_x, "DMP.alpha_x")
+        self._build_basis()
+        self.coupling = coupling  # type: ignore[assignment]
+        self.goal_scaling = bool(goal_scaling)
+        self.phase_stop = phase_stop
         self.tau: float | None = None              # demonstrated duration, s
         self.start: np.ndarray | None = None       # y0 of the demonstration
         self.goal: np.ndarray | None = None        # g of the demonstration (its last sample)
@@ -146,8 +163,42 @@ class DMP:
         self._z0: np.ndarray | None = None
         self._demo_disp: np.ndarray | None = None
         self._flat: np.ndarray | None = None
-        self._psi = np.empty(self.n_basis)
         self._state: DMPState | None = None
+
+    # -- parameters (validated on every write) ----------------------------------------------------------
+    n_basis = _FitParameter()   # number of basis functions (47), an integer >= 2
+    alpha_z = _FitParameter()   # gain alpha_z of (44), > 0
+    beta_z = _FitParameter()    # gain beta_z of (44), > 0
+    alpha_x = _FitParameter()   # decay alpha_x of the phase (48), > 0
+
+    def _build_basis(self) -> None:
+        """Centres c_i and widths h_i of the basis functions (47) for ``n_basis`` and ``alpha_x``."""
+        i = np.arange(self._n_basis)
+        self.centers = np.exp(-self._alpha_x * i / (self._n_basis - 1))                # c_i of (47)
+        spacing = np.abs(np.diff(self.centers))
+        self.widths = 1.0 / np.append(spacing, spacing[-1]) ** 2                       # h_i of (47)
+        self._psi = np.empty(self._n_basis)
+
+    @property
+    def coupling(self) -> ObstacleCoupling | Callable[..., Any]:
+        """The coupling term used with obstacles: an ObstacleCoupling or a callable (None: the default one)."""
+        return self._coupling
+
+    @coupling.setter
+    def coupling(self, value: ObstacleCoupling | Callable[..., Any] | None) -> None:
+        if value is not None and not callable(value):
+            raise InvalidInputError(f"DMP.coupling: expected an ObstacleCoupling or a callable, "
+                                    f"received {value!r}")
+        self._coupling = ObstacleCoupling() if value is None else value
+
+    @property
+    def phase_stop(self) -> float:
+        """Phase-stopping gain, 1/m^2 (>= 0; 0: off)."""
+        return self._phase_stop
+
+    @phase_stop.setter
+    def phase_stop(self, value: float) -> None:
+        self._phase_stop = positive(value, "DMP.phase_stop", allow_zero=True)
 
     def __repr__(self) -> str:
         fitted = f"dofs={self.dofs}, tau={self.tau:.3g} s" if self.is_fitted else "not fitted"
@@ -396,7 +447,7 @@ class DMP:
         f *= x / psi.sum()                                                        # (46)
         if self.goal_scaling:
             f *= st.scale
-        acc = self.alpha_z * (self.beta_z * (st.goal - st.y) - st.z)              # (44)
+        acc = self._alpha_z * (self._beta_z * (st.goal - st.y) - st.z)            # (44)
         acc += f
         ct = None
         if parsed:
@@ -423,9 +474,9 @@ class DMP:
             st.y += (st.z + ct) * (dt / tau)                                      # printed (45) + C_t
         else:
             st.y += st.z * (dt / tau)                                             # (45)
-        rate = self.alpha_x / tau
+        rate = self._alpha_x / tau
         if err2 > 0.0:
-            rate /= 1.0 + self.phase_stop * err2                                  # phase stopping
+            rate /= 1.0 + self._phase_stop * err2                                 # phase stopping
         st.x *= math.exp(-rate * dt)                                              # (48), exact
         st.t += dt
         return zdot / tau, ct
