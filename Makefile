@@ -26,8 +26,22 @@ test: $(VENV)/.installed-test
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
-bench: $(VENV)/.installed-test
-	$(BIN)/taskqp bench
+# make bench: a separate environment (.venv-bench: taskqp + mink + pink + placo, versions in
+# benchmarks/constraints-bench.txt), so that placo's pinned pinocchio never replaces the one .venv tests with.
+BENCH_VENV := .venv-bench
+BENCH_BIN  := $(BENCH_VENV)/bin
+
+.PHONY: bench-env
+$(BENCH_VENV)/.installed: pyproject.toml benchmarks/constraints-bench.txt
+	$(PYTHON) -m venv $(BENCH_VENV)
+	$(BENCH_BIN)/python -m pip install -q --upgrade pip
+	$(BENCH_BIN)/python -m pip install -q -e ".[bench,placo]" -c benchmarks/constraints-bench.txt
+	touch $@
+
+bench-env: $(BENCH_VENV)/.installed
+
+bench: $(BENCH_VENV)/.installed
+	$(BENCH_BIN)/taskqp bench
 
 lint: $(VENV)/.installed-test
 	$(BIN)/ruff check .

@@ -33,13 +33,14 @@ placo could not solve (the loop then holds still).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
 from . import scenario as scen
+from .cases import Case
 
 HINT = ("placo is not installed in this environment: `make bench` creates .venv-bench with taskqp, mink, pink "
         "and placo (and the pinocchio/coal that placo pins) and runs the benchmark there")
@@ -176,14 +177,33 @@ class PlacoLoop:
         return self.v
 
 
-def loops(sc: scen.Scenario, qs: np.ndarray) -> list[tuple[str, str, str, Any]]:
-    """The timed placo cases as (case, method, note, loop): (a) matched, (a) own conventions, and the
-    two-level (c) case starting on the circle at ``qs[-1]`` (taskqp's configuration after ``len(qs)`` steps)."""
-    k0 = len(qs) % sc.samples
-    return [("a", "KinematicsSolver", "soft frame + soft joints, matched", PlacoLoop(sc)),
-            ("a", "KinematicsSolver own", "whole error per step (α = 1), solve(True)", PlacoLoop(sc, own=True)),
-            ("c", "KinematicsSolver 2 levels", "hard frame > soft joints, matched, starts on the circle",
-             PlacoLoop(sc, hard=True, q0=qs[-1], k0=k0))]
+MATCHED_A = "KinematicsSolver"             # the method names of the timed cases (ratios select on them)
+OWN_A = "KinematicsSolver own conventions"
+TWO_LEVEL = "KinematicsSolver 2 levels"
+FAILURE = "placo raised (Infeasible QP or a rank-deficient equality)"
+
+
+def cases(sc: scen.Scenario, qs: np.ndarray) -> list[Case]:
+    """The timed placo cases: (a) matched, (a) with placo's own conventions, and the two-level (c) case
+    starting on the circle at ``qs[-1]`` (taskqp's configuration after ``len(qs)`` steps, target index
+    ``len(qs)``). Empty when placo is missing (``missing()`` says why)."""
+    if missing() is not None:
+        return []
+    out = []
+    for case, method, note, loop in (
+            ("a", MATCHED_A, "soft frame + soft joints, matched mapping", PlacoLoop(sc)),
+            ("a", OWN_A, "whole error per step (α = 1), solve(True)", PlacoLoop(sc, own=True)),
+            ("c", TWO_LEVEL, "hard frame > soft joints, matched, starts on the circle",
+             PlacoLoop(sc, hard=True, q0=qs[-1], k0=len(qs) % sc.samples))):
+        c = Case(case, "placo", method, "eiquadprog", 0, loop.step, note=note, qdot=loop.last_qdot,
+                 failures=_counter(loop))
+        c.extra["failure"] = FAILURE
+        out.append(c)
+    return out
+
+
+def _counter(loop: PlacoLoop) -> Callable[[], int]:
+    return lambda: loop.failures
 
 
 def agreement(sc: scen.Scenario, steps: int = 200) -> list[str]:

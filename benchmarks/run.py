@@ -23,6 +23,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from . import cases as loops
+from . import placo_peer
 from . import scenario as scen
 
 FULL_STEPS, FULL_ROUNDS, FULL_WARMUP = 2000, 10, 200
@@ -30,10 +31,10 @@ QUICK_STEPS, QUICK_ROUNDS, QUICK_WARMUP = 200, 4, 30
 
 _DISTRIBUTIONS = {"taskqp": "taskqp", "pinocchio": "pin", "coal": "coal", "daqp": "daqp", "proxsuite": "proxsuite",
                   "qpsolvers": "qpsolvers", "mink": "mink", "pink": "pin-pink", "mujoco": "mujoco",
-                  "numpy": "numpy", "scipy": "scipy"}
+                  "placo": "placo", "numpy": "numpy", "scipy": "scipy"}
 _MODULES = {"taskqp": "taskqp", "pinocchio": "pinocchio", "coal": "coal", "daqp": "daqp", "proxsuite": "proxsuite",
-            "qpsolvers": "qpsolvers", "mink": "mink", "pink": "pink", "mujoco": "mujoco", "numpy": "numpy",
-            "scipy": "scipy"}
+            "qpsolvers": "qpsolvers", "mink": "mink", "pink": "pink", "mujoco": "mujoco", "placo": "placo",
+            "numpy": "numpy", "scipy": "scipy"}
 
 
 # -- environment ---------------------------------------------------------------------------------------------
@@ -181,6 +182,10 @@ def build_cases(sc: scen.Scenario, qs: np.ndarray, peers: bool = True) -> tuple[
                                         failures=_failures(loop)))
     elif peers:
         notes.append("mink or mujoco is not installed: the mink cases are skipped")
+    if peers:  # placo: its own environment (`make bench`); a note says how to get it when it is missing
+        cases.extend(placo_peer.cases(sc, qs))
+        if placo_peer.missing():
+            notes.append(f"{placo_peer.missing()}: the placo cases are skipped")
     cases.extend(floors.values())
     keys = [c.key for c in cases]
     assert len(set(keys)) == len(keys), "benchmark case keys must be unique"
@@ -305,6 +310,10 @@ def ratios(rows: list[dict[str, Any]]) -> dict[str, float | None]:
         if n != 20:
             out[f"mink_over_taskqp_b{n}"] = _ratio(_median(rows, case="b", library="mink", obstacles=n), tq_b)
         out[f"taskqp_over_floor_b{n}"] = _ratio(tq_b, floor.get(f"b{n}"))
+    out["placo_over_taskqp_a"] = _ratio(_median(rows, case="a", library="placo", method=placo_peer.MATCHED_A), tq_a)
+    out["placo_own_over_taskqp_a"] = _ratio(_median(rows, case="a", library="placo", method=placo_peer.OWN_A), tq_a)
+    out["placo_over_taskqp_hqp2"] = _ratio(_median(rows, case="c", library="placo", method=placo_peer.TWO_LEVEL),
+                                           _median(rows, case="c", library="taskqp", method="hqp 2 levels"))
     peers = [x for x in (out["pink_over_taskqp_a"], out["mink_over_taskqp_a"]) if x is not None]
     out["faster_peer_over_taskqp_a"] = min(peers) if peers else None
     for r in rows:
@@ -329,9 +338,9 @@ def markdown(rows: list[dict[str, Any]], ratio: dict[str, float | None], info: d
     floor = {r["_floor_key"]: r["median_us"] for r in rows if r["library"] == "native"}
     for r in rows:
         peer = "—"
-        if r["library"] in ("pink", "mink"):
-            ref = _median(rows, case=r["case"], library="taskqp", method="wqp", backend="daqp",
-                          obstacles=r["obstacles"])
+        if r["library"] in ("pink", "mink", "placo"):
+            ref = _median(rows, case=r["case"], library="taskqp", backend="daqp", obstacles=r["obstacles"],
+                          method="hqp 2 levels" if r["case"] == "c" else "wqp")
             peer = _fmt(_ratio(r["median_us"], ref))
         over = _fmt(_ratio(r["median_us"], floor.get(r["_floor"]))) + f" ({r['_floor']})" if r["_floor"] else "—"
         method = r["method"] + (f" — {r['_note']}" if r["_note"] else "")
@@ -376,6 +385,9 @@ def markdown(rows: list[dict[str, Any]], ratio: dict[str, float | None], info: d
         lines.append(f"- {text}: {_fmt(value)} → {status}")
     lines.append(f"- pink/taskqp (a) {_fmt(ratio['pink_over_taskqp_a'])}, mink/taskqp (a) "
                  f"{_fmt(ratio['mink_over_taskqp_a'])}")
+    lines.append(f"- placo/taskqp (a) {_fmt(ratio.get('placo_over_taskqp_a'))} (own conventions "
+                 f"{_fmt(ratio.get('placo_own_over_taskqp_a'))}), placo 2 levels / taskqp hqp 2 levels "
+                 f"{_fmt(ratio.get('placo_over_taskqp_hqp2'))}")
     if info.get("agreement"):
         lines += ["", "Velocity agreement (same q and target, no feed-forward, daqp):", "", *info["agreement"]]
     lines += ["", "Notes:", "",
@@ -385,6 +397,7 @@ def markdown(rows: list[dict[str, Any]], ratio: dict[str, float | None], info: d
               "peer damping = λ² (λ = 1e-3), joint-limit gain 0.5 and velocity limits in all three; collision "
               "d_s = 0.05 m, d_i = 0.3 m, ξ = 0.5 m/s (mink gain ξ·dt²/(d_i − d_s), pink barrier gain "
               "ξ/(d_i − d_s) on every pair, safe-displacement gain 0).",
+              f"- {placo_peer.mapping().describe()} (benchmarks/placo_peer.py).",
               "- Floors time native calls only: pinocchio computeJointJacobians + updateFramePlacement + "
               "getFrameJacobian, updateGeometryPlacements + computeDistances on the same (link, sphere) pairs, "
               "and daqp.solve (cold) on taskqp's QP at home built beforehand; hqp floors call daqp once per level.",
@@ -402,7 +415,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--steps", type=int, default=None, help=f"timed steps per case (default {FULL_STEPS})")
     p.add_argument("--rounds", type=int, default=None, help="interleaved rounds")
     p.add_argument("--warmup", type=int, default=None, help="warm-up steps per case")
-    p.add_argument("--no-peers", action="store_true", help="skip pink and mink")
+    p.add_argument("--no-peers", action="store_true", help="skip pink, mink and placo")
     p.add_argument("--no-check", action="store_true", help="skip the velocity agreement check")
     args = p.parse_args(argv)
     if args.steps is not None and args.steps < 1:
@@ -429,13 +442,16 @@ def main(argv: list[str] | None = None) -> int:
         check_steps = 200 if steps >= 200 else 40
         for n, small in ((0, False), (0, True), (10, False), (20, False)):
             agreement.append(check.agreement(sc, n, small_error=small, steps=check_steps).line())
+    if not args.no_check and not args.no_peers and not placo_peer.missing():
+        agreement += placo_peer.agreement(sc, steps=200 if steps >= 200 else 40)
     print(f"timing {len(cases)} cases: {steps} steps each in {rounds} rounds after {warmup} warm-up steps ...",
           file=log, flush=True)
     times, failed = measure(cases, steps, rounds, warmup, log)
     rows = summarize(cases, times)
     for c in cases:
         if c.failures is not None and c.failures() and c.key in times:
-            notes.append(f"{c.library} {c.method} {c.backend}, {c.obstacles} spheres: solve_ik raised NoSolutionFound "
+            failure = c.extra.get("failure", "solve_ik raised NoSolutionFound")
+            notes.append(f"{c.library} {c.method} {c.backend}, {c.obstacles} spheres: {failure} "
                          f"on {c.failures()} of {warmup + len(times[c.key])} steps (those steps are timed too; the "
                          f"loop holds still)")
     ratio = ratios(rows)
@@ -450,7 +466,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"failed: {key}: {msg}", file=log)
         for note in notes:
             print(f"note: {note}", file=log)
-        print(json.dumps({"versions": v, "cases": public, "ratios": ratio}, indent=1))
+        skipped = {} if args.no_peers or not placo_peer.missing() else {"placo": placo_peer.missing()}
+        print(json.dumps({"versions": v, "cases": public, "ratios": ratio, "skipped": skipped}, indent=1))
     else:
         info = {"versions": v, "steps": len(next(iter(times.values()))) if times else 0, "warmup": warmup,
                 "rounds": rounds, "wall": time.perf_counter() - start, "agreement": agreement, "notes": notes,
