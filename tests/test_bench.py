@@ -23,6 +23,7 @@ from benchmarks.run import main  # noqa: E402
 
 CASE_KEYS = {"case", "library", "method", "backend", "obstacles", "median_us", "p90_us"}
 RATIO_KEYS = {"pink_over_taskqp_a", "mink_over_taskqp_a", "mink_over_taskqp_b20", "taskqp_over_floor_a"}
+PLACO_RATIOS = ("placo_over_taskqp_a", "placo_own_over_taskqp_a", "placo_over_taskqp_hqp2")
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +37,7 @@ def report() -> tuple[int, dict]:
 def test_runs_and_prints_json(report: tuple[int, dict]) -> None:
     code, data = report
     assert code == 0
-    assert set(data) == {"versions", "cases", "ratios"}
+    assert set(data) == {"versions", "cases", "ratios", "skipped"}
 
 
 def test_case_entries_have_the_documented_fields(report: tuple[int, dict]) -> None:
@@ -61,3 +62,63 @@ def test_ratios_and_versions(report: tuple[int, dict]) -> None:
         assert (value is not None and value > 0) if lib in peers else value is None
     for name in ("taskqp", "pinocchio", "coal", "daqp", "proxsuite", "mink", "pink", "mujoco", "numpy", "cpu"):
         assert name in data["versions"]
+
+
+def test_placo_ratios_are_numbers_or_null_with_a_reason(report: tuple[int, dict]) -> None:
+    """With placo (the bench environment) its three ratios are positive; without it (the test environment)
+    they are null and ``skipped`` says how to get placo."""
+    _, data = report
+    has_placo = any(c["library"] == "placo" for c in data["cases"])
+    for key in PLACO_RATIOS:
+        value = data["ratios"][key]
+        assert (value is not None and value > 0) if has_placo else value is None
+    if has_placo:
+        assert "placo" not in data["skipped"] and data["versions"]["placo"]
+    else:
+        assert "make bench" in data["skipped"]["placo"]
+
+
+def test_placo_mapping_gives_taskqp_velocity() -> None:
+    """The mapping in benchmarks/placo_peer.py is an identity between two strictly convex QPs: placo's
+    problem as its KinematicsSolver builds it (cost Σ w‖A x − b‖² + r‖x‖² on the displacement x with the whole
+    task errors as b, limits q_min ≤ q + x ≤ q_max and |x| ≤ solver.dt·v_max), solved by daqp, moves the arm
+    at α·x/dt = taskqp's "wqp" velocity, here at home for the first target, where a velocity limit binds."""
+    import numpy as np
+    from qpsolvers import solve_qp
+
+    import taskqp as tq
+    from benchmarks import placo_peer, scenario
+
+    sc = scenario.build_scenario()
+    m = placo_peer.mapping()
+    q = sc.q_home
+    state = tq.State(sc.robot, q)
+    ee = tq.FrameTask("ee", gain=scenario.GAIN_EE)
+    ee.set_target(sc.poses[0])
+    posture = tq.PostureTask(sc.q_home, gain=scenario.GAIN_POSTURE, weight=scenario.WEIGHT_POSTURE)
+    sol = tq.solve(state, [[ee, posture]], "wqp", damping=scenario.DAMPING, dt=scenario.DT,
+                   constraints=[tq.JointLimits(m.joint_limit_gain), tq.VelocityLimits()])
+    assert sol.status == "ok" and sol.active  # a limit binds: the limits' mapping is exercised too
+    task = ee.evaluate(state)
+    J, e = task.jacobian, task.velocity / scenario.GAIN_EE  # the whole pose error (no feed-forward)
+    e_q = sc.q_home - q
+    nv = sc.robot.nv
+    P = m.frame_weight * J.T @ J + (m.joints_weight + m.regularization) * np.eye(nv)
+    c = -(m.frame_weight * J.T @ e + m.joints_weight * e_q)
+    v_max = m.solver_dt * sc.robot.v_max
+    x = solve_qp(P, c, lb=np.maximum(sc.robot.q_min - q, -v_max), ub=np.minimum(sc.robot.q_max - q, v_max),
+                 solver="daqp")
+    qdot_placo = m.alpha * x / scenario.DT
+    assert np.max(np.abs(qdot_placo - sol.qdot)) < 1e-9 * max(1.0, float(np.max(np.abs(sol.qdot))))
+
+
+def test_placo_missing_says_how_to_get_it() -> None:
+    from benchmarks import placo_peer
+
+    try:
+        import placo  # noqa: F401
+    except ImportError:
+        reason = placo_peer.missing()
+        assert reason is not None and "make bench" in reason
+    else:
+        assert placo_peer.missing() is None
