@@ -1,4 +1,4 @@
-"""``python -m benchmarks [--quick] [--json] [--steps N]``: per-step timings of taskqp, pink, mink and the floor.
+"""``python -m benchmarks [--quick] [--json] [--steps N]``: per-step timings of taskqp, pink, mink, placo and the floor.
 
 All cases run in one process, interleaved: every round runs a slice of steps of each case in turn (the order
 rotates between rounds), so that load from other processes and CPU frequency changes hit every case alike.
