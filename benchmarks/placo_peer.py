@@ -24,11 +24,13 @@ the whole error per step (α = 1), ``solver.dt = dt``, ``solve(True)``.
 Why a hard frame task reported "Infeasible QP" at the start pose: the target circle is centred on the home
 tool position, so at home the tool is 0.1 m from its target. With α = 1 a hard frame task demands the whole
 0.1 m in one step of 10 ms (10 m/s), more than ``|x| ≤ dt · v_max`` allows, and an equality that the
-inequalities exclude is an infeasible QP for eiquadprog. Even the matched α = 0.1 (1 m/s at the tool) asks
-the joints for about their velocity limits at home. taskqp's "hqp" minimises the first level's residual
-under the limits instead, so it never meets that case. The two-level placo loop starts on the circle (at
-taskqp's configuration after one revolution), where the matched hard task is feasible, and counts the steps
-placo could not solve (the loop then holds still).
+inequalities exclude is an infeasible QP for eiquadprog. The matched α = 0.1 (1 m/s at the tool) is infeasible
+at home too: with the velocity limits off, placo's hard-task solution there needs 1.5 times the velocity bound
+of one joint (15 times with α = 1); with them on, both conventions raise "Infeasible QP". It is neither dt
+(solver.dt only scales the velocity bounds) nor the joint limits (feasible with them alone). taskqp's "hqp"
+minimises the first level's residual under the limits instead, so it never meets that case. The two-level
+placo loop starts on the circle (at taskqp's configuration after one revolution), where the matched hard task
+is feasible, and counts the steps placo could not solve (the loop then holds still).
 """
 
 from __future__ import annotations
