@@ -4,6 +4,9 @@ No tasks and no robot: the inputs are the end-effector Jacobian ``J`` (m × n) a
 velocity ``ẋ`` (m,), and per active obstacle i the 1 × n reduced Jacobian ``J_do,i = n_o^T J_o`` (14)
 with its scalar avoidance velocity ``ẋ_o,i`` (15). ``damping=λ`` > 0 uses DLS inverses, 0 the
 pseudo-inverse; null-space projectors are always exact (as in :mod:`taskqp.solvers.closed_form`).
+``robust=VariableDamping(...)`` damps every singular value below ε, the scalar ``(J_do,i N)#`` of (17)
+included (``tq.solve`` does by default); the cores append to ``report`` one dict per damped or truncated
+term that costs part of its velocity: ``{"level": 0 | 1, "row": i or None, "sigma_min", "lost"}``.
 Every controller returns ``q̇`` of shape (n,) and reduces to ``J# ẋ`` without obstacles.
 
 For one obstacle, ``ex_solve`` equals ``nullspace_solve([J, J_do], ..., compensating=True)``,
@@ -14,6 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numba
 import numpy as np
@@ -21,7 +25,20 @@ from numpy.typing import ArrayLike, NDArray
 
 from ._checks import as_matrix, as_vector, positive
 from .exceptions import InvalidInputError, ShapeError
-from .solvers.closed_form import RCOND, _complement, _ginv, _inverse, _matrix, _nullspace, _ranked_svd
+from .solvers.closed_form import (
+    LOST_TOLERANCE,
+    RCOND,
+    VariableDamping,
+    _complement,
+    _filter,
+    _inverse,
+    _matrix,
+    _note,
+    _nullspace,
+    _ranked_svd,
+    _robust,
+    level_solve,
+)
 
 Array = NDArray[np.float64]
 
@@ -135,24 +152,39 @@ def _gains(values: ArrayLike | None, k: int, what: str, default: float, upper: f
     return g
 
 
-def _row_gains(R: Array, damping: float, ref_sq: Array | None = None) -> Array:
-    """``1/(‖r_i‖² + λ²)`` per row, so that ``r_i# = r_i^T * gain_i``; 0 where ``‖r_i‖ <= RCOND * ref_i``
-    (``ref_sq``: the squared norms of the unprojected rows; default the rows' own)."""
-    sq = np.einsum("ij,ij->i", R, R)
-    keep = sq > RCOND * RCOND * (sq if ref_sq is None else ref_sq)
-    return np.divide(1.0, sq + damping * damping, out=np.zeros_like(sq), where=keep)
+def _row_gains(R: Array, damping: float, robust: VariableDamping | None = None) -> tuple[Array, Array]:
+    """``f(‖r_i‖)/‖r_i‖`` per row (f the robust filter), so that ``r_i# = r_i^T * gain_i``; 0 where
+    ``‖r_i‖ <= RCOND ‖r_i‖`` (a zero row). Also the row norms ‖r_i‖."""
+    norms = np.sqrt(np.einsum("ij,ij->i", R, R))
+    gains = np.zeros_like(norms)
+    keep = norms > 0.0
+    gains[keep] = _filter(norms[keep], damping, robust) / norms[keep]
+    return gains, norms
 
 
-def _end_effector(J: Array, damping: float) -> tuple[Array, Array]:
-    """``J#`` and the exact projector ``N = I - J+ J`` (5), from one SVD."""
-    Jinv, V = _ginv(J, damping)
-    return Jinv, _complement(V)
+def _note_rows(report: list[dict[str, Any]] | None, norms: Array, wanted: Array,
+               robust: VariableDamping | None) -> None:
+    """Report the avoidance rows whose inverse is damped or zero (norm < ε, or 0) while they ask ``wanted``."""
+    if report is None:
+        return
+    eps = robust.sigma_threshold if robust is not None else 0.0
+    for i in np.flatnonzero(((norms < eps) | (norms == 0.0)) & (np.abs(wanted) > 1e-12)):
+        report.append({"level": 1, "row": int(i), "sigma_min": float(norms[i]), "lost": float(abs(wanted[i]))})
+
+
+def _end_effector(J: Array, xdot: Array, damping: float, robust: VariableDamping | None,
+                  report: list[dict[str, Any]] | None) -> tuple[Array, Array]:
+    """``J# ẋ`` and the exact projector ``N = I - J+ J`` (5), from one SVD."""
+    U, s, Vt, r = _ranked_svd(J)
+    _note(report, 0, U, s, r, xdot, robust)
+    return _inverse(U, s, Vt, damping, r, robust) @ xdot, _complement(Vt[:r])
 
 
 # --------------------------------------------------------------------------- controllers
 def ex_solve(J: ArrayLike, xdot: ArrayLike, J_do_list: Sequence[ArrayLike],
              xdo_list: Sequence[ArrayLike] | ArrayLike, alpha_h: ArrayLike | None = None,
-             weights: ArrayLike | None = None, damping: float = 0.0) -> Array:
+             weights: ArrayLike | None = None, damping: float = 0.0,
+             robust: VariableDamping | None = None) -> Array:
     """Exact solution EX (17)-(20), with the commanded ẋ in both terms (erratum (11))::
 
         q̇ = J# ẋ + Σ_i w_i α_h,i (J_do,i N)# (ẋ_o,i - J_do,i J# ẋ)
@@ -165,22 +197,47 @@ def ex_solve(J: ArrayLike, xdot: ArrayLike, J_do_list: Sequence[ArrayLike],
     k = R.shape[0]
     a = _gains(alpha_h, k, "alpha_h", 1.0)
     w = _gains(weights, k, "weights", 1.0 / max(k, 1), upper=None)
-    return ex_core(J, xdot, R, xo, a * w, positive(damping, "damping", allow_zero=True))
+    return ex_core(J, xdot, R, xo, a * w, positive(damping, "damping", allow_zero=True), _robust(robust))
 
 
-def ex_core(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, damping: float) -> Array:
+def ex_core(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, damping: float,
+            robust: VariableDamping | None = None, report: list[dict[str, Any]] | None = None) -> Array:
     """EX (17)-(20) on validated arrays: R (k × n) the rows J_do,i, ``scale`` = w_i α_h,i (see ``ex_solve``);
     one compiled call."""
     f64 = np.float64
-    return _ex_compiled(np.ascontiguousarray(J, f64), np.ascontiguousarray(xdot, f64), np.ascontiguousarray(R, f64),
-                        np.ascontiguousarray(xo, f64), np.ascontiguousarray(scale, f64), float(damping), RCOND)
+    eps, lam_max = (0.0, 0.0) if robust is None else (robust.sigma_threshold, robust.damping_max)
+    diagnosis = np.empty((R.shape[0] + 1, 2))
+    q = _ex_compiled(np.ascontiguousarray(J, f64), np.ascontiguousarray(xdot, f64), np.ascontiguousarray(R, f64),
+                     np.ascontiguousarray(xo, f64), np.ascontiguousarray(scale, f64), float(damping), RCOND,
+                     eps, lam_max, diagnosis)
+    if report is not None:
+        if diagnosis[0, 1] > LOST_TOLERANCE * float(np.linalg.norm(xdot)) + 1e-12:
+            report.append({"level": 0, "row": None, "sigma_min": float(diagnosis[0, 0]),
+                           "lost": float(diagnosis[0, 1])})
+        for i in np.flatnonzero(diagnosis[1:, 1] > 1e-12):
+            report.append({"level": 1, "row": int(i), "sigma_min": float(diagnosis[i + 1, 0]),
+                           "lost": float(diagnosis[i + 1, 1])})
+    return q
+
+
+@numba.njit(cache=True, inline="always")
+def _robust_gain(s: float, lam2: float, eps: float, lam_max: float) -> float:
+    """σ/(σ² + λ² + λ(σ)²), λ(σ)² = λ_max² (1 − (σ/ε)²) below ε (``VariableDamping``; ε = 0: exact)."""
+    d = s * s + lam2
+    if s < eps:
+        t = s / eps
+        d += lam_max * lam_max * (1.0 - t * t)
+    return s / d
 
 
 @numba.njit(cache=True)
-def _ex_compiled(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, damping: float, rcond: float) -> Array:
+def _ex_compiled(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, damping: float, rcond: float,
+                 eps: float, lam_max: float, diagnosis: Array) -> Array:
     """EX (17)-(20) in one compiled call: J# and N = I − V_r V_rᵀ (5) from one SVD (rank: s > rcond ‖J‖_F, as
-    ``_ginv``), then q̇ = J# ẋ + Σ_i scale_i (J_do,i N)# (ẋ_o,i − J_do,i J# ẋ) with
-    (J_do,i N)# = (J_do,i N)ᵀ/(‖J_do,i N‖² + λ²), 0 where ‖J_do,i N‖ ≤ rcond ‖J_do,i‖ (as ``_row_gains``)."""
+    ``_ginv``), then q̇ = J# ẋ + Σ_i scale_i (J_do,i N)# (ẋ_o,i − J_do,i J# ẋ) with the scalar
+    (J_do,i N)# = (J_do,i N)ᵀ f(σ)/σ, σ = ‖J_do,i N‖, f the robust filter (``_robust_gain``; ε = 0: 1/σ), 0 where
+    σ ≤ rcond ‖J_do,i‖. ``diagnosis`` (k + 1, 2): row 0 σ_min of J and the norm of ẋ along J's weak directions
+    (truncated or σ < ε); row 1 + i ‖J_do,i N‖ and |scale_i (ẋ_o,i − J_do,i J# ẋ)| when that row is weak, else 0."""
     m, n = J.shape
     if m:
         U, s, Vt = np.linalg.svd(J, full_matrices=False)
@@ -192,13 +249,19 @@ def _ex_compiled(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, dampi
         if s[i] > rcond * fro:
             r += 1
     lam2 = damping * damping
-    # q0 = V_r diag(s/(s² + λ²)) U_rᵀ ẋ
+    # q0 = V_r diag(f(s)) U_rᵀ ẋ
     c = np.zeros(r)
-    for i in range(r):
+    weak = 0.0
+    for i in range(s.shape[0]):
         t = 0.0
         for a in range(m):
             t += U[a, i] * xdot[a]
-        c[i] = t * s[i] / (s[i] * s[i] + lam2)
+        if i >= r or s[i] < eps:
+            weak += t * t
+        if i < r:
+            c[i] = t * _robust_gain(s[i], lam2, eps, lam_max)
+    diagnosis[0, 0] = s[s.shape[0] - 1] if s.shape[0] else 0.0
+    diagnosis[0, 1] = math.sqrt(weak)
     q = np.zeros(n)
     for j in range(n):
         for i in range(r):
@@ -225,9 +288,14 @@ def _ex_compiled(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, dampi
             sq += rn[j] * rn[j]
             ref += R[row, j] * R[row, j]
             err -= R[row, j] * q0[j]
+        sigma = math.sqrt(sq)
+        wanted = scale[row] * err
+        weak_row = not sq > rcond * rcond * ref or sigma < eps
+        diagnosis[row + 1, 0] = sigma
+        diagnosis[row + 1, 1] = abs(wanted) if weak_row else 0.0
         if not sq > rcond * rcond * ref:
             continue
-        g = scale[row] * err / (sq + lam2)
+        g = wanted * _robust_gain(sigma, lam2, eps, lam_max) / sigma
         for j in range(n):
             q[j] += rn[j] * g
     return q
@@ -235,7 +303,7 @@ def _ex_compiled(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, dampi
 
 def ap_solve(J: ArrayLike, xdot: ArrayLike, J_do_list: Sequence[ArrayLike],
              xdo_list: Sequence[ArrayLike] | ArrayLike, damping: float = 0.0,
-             alpha_h: ArrayLike | None = None) -> Array:
+             alpha_h: ArrayLike | None = None, robust: VariableDamping | None = None) -> Array:
     """Approximate solution AP (21)-(23): ``q̇ = J# ẋ + N Σ_i α_h,i J_do,i# ẋ_o,i``, N computed once.
 
     ``alpha_h`` (default 1) optionally scales each obstacle's term. The end-effector task stays exact;
@@ -243,34 +311,38 @@ def ap_solve(J: ArrayLike, xdot: ArrayLike, J_do_list: Sequence[ArrayLike],
     J, xdot = _task(J, xdot)
     R, xo = _obstacles(J_do_list, xdo_list, J.shape[1])
     a = _gains(alpha_h, R.shape[0], "alpha_h", 1.0)
-    return ap_core(J, xdot, R, xo, a, positive(damping, "damping", allow_zero=True))
+    return ap_core(J, xdot, R, xo, a, positive(damping, "damping", allow_zero=True), _robust(robust))
 
 
-def ap_core(J: Array, xdot: Array, R: Array, xo: Array, alpha_h: Array, damping: float) -> Array:
-    """AP (21)-(23) on validated arrays (see ``ap_solve``)."""
-    Jinv, N = _end_effector(J, damping)
-    q0 = Jinv @ xdot
+def ap_core(J: Array, xdot: Array, R: Array, xo: Array, alpha_h: Array, damping: float,
+            robust: VariableDamping | None = None, report: list[dict[str, Any]] | None = None) -> Array:
+    """AP (21)-(23) on validated arrays (see ``ap_solve``); J_do,i# is the robust scalar inverse."""
+    q0, N = _end_effector(J, xdot, damping, robust, report)
     if R.shape[0] == 0:
         return q0
-    gain = _row_gains(R, damping)
+    gain, norms = _row_gains(R, damping, robust)
+    _note_rows(report, norms, alpha_h * xo, robust)
     return q0 + N @ (R.T @ (alpha_h * gain * xo))
 
 
 def primary_solve(J_a: ArrayLike, xdot_a: ArrayLike, J_b: ArrayLike, xdot_b: ArrayLike,
-                  damping: float = 0.0, compensating: bool = True) -> Array:
+                  damping: float = 0.0, compensating: bool = True, robust: VariableDamping | None = None,
+                  report: list[dict[str, Any]] | None = None) -> Array:
     """Avoidance as the primary task (24)-(25); ``J_a`` stacks the avoidance rows J_do (k × n, k >= 0).
 
     ``compensating=True``: ``J_a# ẋ_a + (J_b N_a)# (ẋ_b - J_b J_a# ẋ_a)`` (what a strict-hierarchy QP
-    gives); ``False``: the printed (25) ``J_a# ẋ_a + N_a J_b# ẋ_b``."""
+    gives); ``False``: the printed (25) ``J_a# ẋ_a + N_a J_b# ẋ_b``. ``robust``/``report`` as in the module
+    docstring (level 0 is the avoidance)."""
     J_b, xdot_b = _task(J_b, xdot_b, "J_b")
     J_a = _rows(J_a, J_b.shape[1], "J_a")
     xdot_a = as_vector(xdot_a, J_a.shape[0], "xdot_a")
     damping = positive(damping, "damping", allow_zero=True)
-    return _nullspace([J_a, J_b], [xdot_a, xdot_b], damping, compensating, RCOND)
+    return _nullspace([J_a, J_b], [xdot_a, xdot_b], damping, compensating, RCOND, _robust(robust), report)
 
 
 def smooth_solve(J_a: ArrayLike, xdot_a: ArrayLike, alpha_h: ArrayLike, J_b: ArrayLike,
-                 xdot_b: ArrayLike, damping: float = 0.0, scale_avoidance: bool = True) -> Array:
+                 xdot_b: ArrayLike, damping: float = 0.0, scale_avoidance: bool = True,
+                 robust: VariableDamping | None = None) -> Array:
     """Smooth transition between avoidance (primary) and end effector (26)-(31), errata (27), (31)::
 
         q̇ = J_a# A ẋ_a + N'_a J_b# ẋ_b,   N'_a = I - J_a+ A J_a,   A = diag(α_h)
@@ -280,23 +352,28 @@ def smooth_solve(J_a: ArrayLike, xdot_a: ArrayLike, alpha_h: ArrayLike, J_b: Arr
     the default) changes nothing on the paper's schedule, where ẋ_a = α_v v_o is nonzero only below
     d_m and there α_h = 1, but makes α_h = 0 give exactly the plain ``J_b# ẋ_b`` for any ẋ_a, and α_h = 1
     gives the strict primary form (25) (``primary_solve(..., compensating=False)``) for any λ.
-    ``scale_avoidance=False`` is the printed (30)."""
+    ``scale_avoidance=False`` is the printed (30). With ``robust``, J_a# and the J_a+ of N'_a are the
+    robust inverse (N'_a = I − J_a+ A J_a is unbounded when A ≠ I and J_a is nearly singular)."""
     J_b, xdot_b = _task(J_b, xdot_b, "J_b")
     J_a = _rows(J_a, J_b.shape[1], "J_a")
     k = J_a.shape[0]
     xdot_a = as_vector(xdot_a, k, "xdot_a")
     a = _gains(alpha_h, k, "alpha_h", 1.0)
-    return smooth_core(J_a, xdot_a, a, J_b, xdot_b, positive(damping, "damping", allow_zero=True), scale_avoidance)
+    return smooth_core(J_a, xdot_a, a, J_b, xdot_b, positive(damping, "damping", allow_zero=True), scale_avoidance,
+                       _robust(robust))
 
 
 def smooth_core(J_a: Array, xdot_a: Array, alpha_h: Array, J_b: Array, xdot_b: Array, damping: float,
-                scale_avoidance: bool = True) -> Array:
-    """The smooth transition (26)-(31) on validated arrays (see ``smooth_solve``)."""
+                scale_avoidance: bool = True, robust: VariableDamping | None = None,
+                report: list[dict[str, Any]] | None = None) -> Array:
+    """The smooth transition (26)-(31) on validated arrays (see ``smooth_solve``); report level 0 = J_a."""
     a = alpha_h
-    qb = _ginv(J_b, damping)[0] @ xdot_b
+    qb = level_solve(J_b, xdot_b, damping, robust, report, level=1)
     if J_a.shape[0] == 0:
         return qb
     U, s, Vt, r = _ranked_svd(J_a)  # one SVD for J_a# (damped) and J_a+ (exact projector)
-    Ja_inv = _inverse(U, s, Vt, damping, r)
-    Ja_pinv = _inverse(U, s, Vt, 0.0, r) if damping else Ja_inv
-    return qb + Ja_inv @ (a * xdot_a if scale_avoidance else xdot_a) - Ja_pinv @ (a * (J_a @ qb))
+    x_a = a * xdot_a if scale_avoidance else xdot_a
+    _note(report, 0, U, s, r, x_a - a * (J_a @ qb), robust)
+    Ja_inv = _inverse(U, s, Vt, damping, r, robust)
+    Ja_pinv = _inverse(U, s, Vt, 0.0, r, robust) if damping else Ja_inv
+    return qb + Ja_inv @ x_a - Ja_pinv @ (a * (J_a @ qb))

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from . import safety
 from ._checks import positive
 from .constraints.base import Constraint, StepContext
 from .exceptions import InvalidInputError, UnknownNameError, UnsupportedStackError
@@ -36,7 +37,7 @@ DEFAULT_DAMPING = 1e-3
 _LEAST_SQUARES = ("dls", "pwdls", "wqp", "hqp")
 #: Damping λ from which "dls" solves the normal equations (well conditioned) instead of an SVD.
 _NORMAL_EQUATIONS = 1e-3
-#: Relative singular value below which "pinv" reports "singular" and truncates (no huge velocities).
+#: Relative singular value below which "pinv" with ``robust=False`` reports "singular" and truncates.
 SINGULAR_RCOND = 1e-3
 
 
@@ -44,10 +45,15 @@ SINGULAR_RCOND = 1e-3
 class Solution:
     """Result of one ``solve``: joint velocities (rad/s), status, per-task residuals, binding constraint rows.
 
-    ``status`` is ``"ok"``, ``"singular"`` (pinv hit a singularity and truncated it), ``"infeasible"`` (a QP
-    level failed: ``info["level"]``, ``info["rows"]`` and ``info["problem"]`` say where; ``qdot`` is the
-    documented fallback) or ``"failed"``. ``residuals[name]`` is ‖J q̇ − ẋ‖ of each task (task units/s).
-    ``halted`` is True while an AvoidanceTask is below its stop distance d_b.
+    ``status`` is ``"ok"``, or for the closed forms and the paper's controllers the most severe of:
+    ``"unprotected"`` (a critical point inside d_m that q̇ does not move away: ``info["unprotected"]`` lists
+    link, obstacle, distance in m and the separation rate in m/s), ``"singular"`` (a term was damped or
+    truncated at a singularity: ``info["singular"]`` names the tasks or critical point, σ_min and the lost
+    velocity), ``"over_limits"`` (some |q̇_i| above the robot's v_max: ``info["over_limits"]``, joint → ratio) and
+    ``"scaled"`` (``scale_to_limits``: q̇ divided by ``info["scaled"]`` into the velocity limits). For the QPs
+    ``"infeasible"`` (a QP level failed: ``info["level"]``, ``info["rows"]`` and ``info["problem"]`` say where;
+    ``qdot`` is the documented fallback). ``"failed"``: no usable q̇. ``residuals[name]`` is ‖J q̇ − ẋ‖ of each
+    task (task units/s). ``halted`` is True while an AvoidanceTask is below its stop distance d_b.
     """
 
     qdot: np.ndarray
@@ -75,7 +81,8 @@ class Solution:
 
     @property
     def ok(self) -> bool:
-        return self.status in ("ok", "singular")
+        """True when q̇ is usable as it is: ``"ok"``, ``"singular"`` (damped) or ``"scaled"``."""
+        return self.status in ("ok", "singular", "scaled")
 
     def report(self, state: State | None = None, stack: Sequence[Any] | None = None) -> str:
         """A readable status: method and status, then per task its priority, weight and residual."""
@@ -90,6 +97,18 @@ class Solution:
             lines.append(f"  [{priority.get(name, '-')}] {name:<28s} residual {r:.3e}")
         if self.active:
             lines.append(f"  binding: {', '.join(self.active)}")
+        for point in self.info.get("unprotected", []):
+            lines.append(f"  UNPROTECTED {point['link']}-{point['obstacle']}: d = {point['distance']:.3f} m, "
+                         f"moving away at {point.get('rate', float('nan')):.3g} m/s")
+        for term in self.info.get("singular", []):
+            where = term.get("point") or ", ".join(term["tasks"])
+            lines.append(f"  singular {where}: σ_min = {term['sigma_min']:.2e}, lost {term['lost']:.3g}")
+        if "over_limits" in self.info:
+            worst = max(self.info["over_limits"].items(), key=lambda kv: kv[1])
+            lines.append(f"  over velocity limits: {len(self.info['over_limits'])} joints, {worst[0]} "
+                         f"at {worst[1]:.3g} x v_max")
+        if "scaled" in self.info:
+            lines.append(f"  scaled into the velocity limits: q̇ divided by {self.info['scaled']:.3g}")
         return "\n".join(lines)
 
 
@@ -113,7 +132,8 @@ def normalize_stack(stack: Sequence[Any]) -> list[list[Task]]:
 
 def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: Sequence[Constraint] = (),
           damping: float | None = None, backend: str | None = None, dt: float = 0.01,
-          qdot_previous: np.ndarray | None = None, compensating: bool = False) -> Solution:
+          qdot_previous: np.ndarray | None = None, compensating: bool = False,
+          robust: bool | cf.VariableDamping = True, scale_to_limits: bool = False) -> Solution:
     """Joint velocities for ``stack`` at ``state`` with ``method`` (see ``METHODS``).
 
     ``damping`` λ adds λ²‖q̇‖² (default 0 for the exact forms, ``DEFAULT_DAMPING`` for "dls", "pwdls",
@@ -122,9 +142,14 @@ def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: 
     set of hard constraints gives status "infeasible" with ``info["level"]`` and ``info["rows"]`` and the zero
     (or bound-clipped zero) velocity. The QP levels of "hqp" keep λ² ≥ 1e-10·‖A‖²_F to stay strictly convex,
     so with inequalities a damping of 0 is minimum-norm only to about 1e-6 relative.
+
+    Closed forms and paper controllers: ``robust=True`` (default) damps every inverse near a singularity
+    (``cf.ROBUST``, variable damping: ``cf.VariableDamping``; pass one to choose ε and λ_max), ``robust=False``
+    gives the exact forms of the paper. ``scale_to_limits=True`` divides q̇ uniformly (same direction) into the
+    robot's velocity limits (status "scaled"). See ``Solution`` for the statuses.
     """
     start = time.perf_counter()
-    normal_dls = method == "dls" and not constraints and (damping is None or (type(damping) is float
+    normal_dls = robust is False and method == "dls" and not constraints and (damping is None or (type(damping) is float
                                                                              and damping >= _NORMAL_EQUATIONS))
     if (method in QP or normal_dls) and isinstance(state, State):  # the control-loop path: the cached plan
         fast = fast_plan.solve_cached(state, stack, method, constraints, damping, backend, dt, qdot_previous,
@@ -148,10 +173,8 @@ def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: 
     info: dict[str, Any] = {}
     active: list[str] = []
     status = "ok"
-    if method in CLOSED_FORM:
-        qdot, status = _closed_form(method, levels, terms, lam, info)
-    elif method in PAPER:
-        qdot = _paper(method, levels, terms, lam, compensating)
+    if method not in QP:
+        qdot, status = _explicit(state, method, levels, terms, lam, compensating, robust, scale_to_limits, info)
     else:
         context = StepContext(dt, qdot_previous)
         rows = [c.rows(state, context) for c in _check_constraints(constraints)]
@@ -197,9 +220,13 @@ def weighted_level(level_terms: list[TaskTerms]) -> tuple[np.ndarray, np.ndarray
     return J, x
 
 
-def _dls(J: np.ndarray, x: np.ndarray, lam: float) -> np.ndarray:
-    """J^T (J J^T + λ² I)^-1 x: a Cholesky-sized solve in the smaller dimension when λ ≥ 1e-3 (the normal
-    equations are then well conditioned), the SVD form of ``dls_pinv`` otherwise."""
+def _dls(J: np.ndarray, x: np.ndarray, lam: float, robust: cf.VariableDamping | None = None,
+         report: list[dict[str, Any]] | None = None) -> np.ndarray:
+    """J^T (J J^T + λ² I)^-1 x. Robust (variable damping on top of λ, see ``cf.VariableDamping``): one SVD.
+    Exact: a Cholesky-sized solve in the smaller dimension when λ ≥ 1e-3 (the normal equations are then well
+    conditioned), the SVD form of ``dls_pinv`` otherwise."""
+    if robust is not None:
+        return cf.level_solve(J, x, lam, robust, report)
     if lam < _NORMAL_EQUATIONS:
         return cf.dls_pinv(J, lam) @ x
     m, n = J.shape
@@ -220,43 +247,65 @@ def _no_inequalities(levels: list[list[Task]], method: str) -> None:
                                             "use 'wqp' or 'hqp', or an equality AvoidanceTask")
 
 
+def _explicit(state: State, method: str, levels: list[list[Task]], terms: list[list[TaskTerms]], lam: float,
+              compensating: bool, robust: bool | cf.VariableDamping, scale_to_limits: bool,
+              info: dict[str, Any]) -> tuple[np.ndarray, str]:
+    """A closed form or paper controller, then the safety checks of ``taskqp.safety`` (status and ``info``)."""
+    policy = safety.robust_policy(robust)
+    report: list[dict[str, Any]] = []
+    if method in CLOSED_FORM:
+        qdot, names = _closed_form(method, levels, terms, lam, policy, report, info)
+    else:
+        qdot, names = _paper(method, levels, terms, lam, compensating, policy, report)
+    return safety.assess(state, qdot, levels, terms, report, names, scale_to_limits, info)
+
+
 def _closed_form(method: str, levels: list[list[Task]], terms: list[list[TaskTerms]], lam: float,
-                 info: dict[str, Any]) -> tuple[np.ndarray, str]:
+                 robust: cf.VariableDamping | None, report: list[dict[str, Any]], info: dict[str, Any]
+                 ) -> tuple[np.ndarray, list[list[str]]]:
+    """q̇ of a closed form and, per level index used in ``report``, the names of its tasks."""
     _no_inequalities(levels, method)
-    status = "ok"
+    everything = [[task.name for level in levels for task in level]]
     if method in ("pinv", "dls", "extended"):
         J, x = weighted_level([t for level in terms for t in level])
         if J.shape[0] == 0:
-            return np.zeros(J.shape[1]), status
-        if method == "pinv":
+            return np.zeros(J.shape[1]), everything
+        if method == "pinv" and robust is None:  # the exact pseudo-inverse, truncated at SINGULAR_RCOND
             s = np.linalg.svd(J, compute_uv=False)
             info["sigma_min"] = float(s[min(J.shape) - 1]) if s.size else 0.0
             singular = s.size and (s[min(J.shape) - 1] < SINGULAR_RCOND * s[0] or s[0] == 0)
             if singular:
-                status = "singular"
-            return cf.pinv(J, rcond=SINGULAR_RCOND if singular else cf.RCOND) @ x, status
-        if method == "dls":
-            return _dls(J, x, lam), status
-        return cf.extended_solve([J], [x], lam), status
+                report.append({"level": 0, "sigma_min": info["sigma_min"], "lost": float("nan")})
+            return cf.pinv(J, rcond=SINGULAR_RCOND if singular else cf.RCOND) @ x, everything
+        if method == "extended" and robust is None:
+            return cf.extended_solve([J], [x], lam), everything
+        return _dls(J, x, lam if method != "pinv" else 0.0, robust, report), everything
     if method == "pwdls":  # priority factors p = 1/weight per row (39); rows of weight 0 do not count
         flat = [t for level in terms for t in level]
         w = np.concatenate([t.weights for t in flat])
         keep = w > 0
         if not keep.any():
-            return np.zeros(flat[0].jacobian.shape[1]), status
+            return np.zeros(flat[0].jacobian.shape[1]), everything
         J_E = np.vstack([t.jacobian for t in flat])[keep]
         x_E = np.concatenate([t.velocity for t in flat])[keep]
-        return cf.pwdls_inverse(J_E, 1.0 / w[keep], lam) @ x_E, status
-    stacked = [weighted_level(level) for level in terms]
-    stacked = [(J, x) for J, x in stacked if J.shape[0]]
+        if robust is None:
+            return cf.pwdls_inverse(J_E, 1.0 / w[keep], lam) @ x_E, everything
+        return cf.pwdls_core(J_E, 1.0 / w[keep], lam, x_E, robust, report), everything
+    stacked = [(weighted_level(level), [task.name for task in tasks])
+               for level, tasks in zip(terms, levels, strict=True)]
+    stacked = [(Jx, names) for Jx, names in stacked if Jx[0].shape[0]]
     if not stacked:
-        return np.zeros(terms[0][0].jacobian.shape[1]), status
-    return cf.nullspace_solve([J for J, _ in stacked], [x for _, x in stacked], lam,
-                              compensating=(method == "nullspace")), status
+        return np.zeros(terms[0][0].jacobian.shape[1]), everything
+    Js = [Jx[0] for Jx, _ in stacked]
+    xs = [Jx[1] for Jx, _ in stacked]
+    qdot = cf.nullspace_core(Js, xs, lam, method == "nullspace", robust, report)
+    return qdot, [names for _, names in stacked]
 
 
 def _paper(method: str, levels: list[list[Task]], terms: list[list[TaskTerms]], lam: float,
-           compensating: bool) -> np.ndarray:
+           compensating: bool, robust: cf.VariableDamping | None, report: list[dict[str, Any]]
+           ) -> tuple[np.ndarray, list[list[str]]]:
+    """q̇ of a paper controller; report levels: 0/1 = [main, avoidance] for ex/ap, [avoidance, main] else."""
     _no_inequalities(levels, method)
     avoid_at = 1 if method in ("ex", "ap") else 0
     order = "[main task(s), AvoidanceTask]" if avoid_at == 1 else "[AvoidanceTask, main task(s)]"
@@ -269,16 +318,20 @@ def _paper(method: str, levels: list[list[Task]], terms: list[list[TaskTerms]], 
     if avoid.rows_per_point != 1:
         raise UnsupportedStackError(f"method {method!r} uses the 1-D avoidance task (eq. 14); the 3-D task "
                                     f"(mode='3d') can be solved with 'nullspace' or 'hqp'")
+    names = [[task.name for task in level] for level in levels]
     J, x = weighted_level(terms[1 - avoid_at])
     R, xo = avoid.jacobian, avoid.velocity
     if R.shape[0] == 0:  # no critical point within d_i: every controller reduces to J# ẋ
-        return _dls(J, x, lam) if lam else cf.pinv(J) @ x
+        main = [names[1 - avoid_at]]
+        if robust is None:
+            return (_dls(J, x, lam) if lam else cf.pinv(J) @ x), main
+        return cf.level_solve(J, x, lam, robust, report), main
     if method == "ex":  # the arrays are validated task terms: the cores, without re-validation
-        return ex_core(J, x, R, xo, avoid.alpha_h * avoid.obstacle_weights, lam)
+        return ex_core(J, x, R, xo, avoid.alpha_h * avoid.obstacle_weights, lam, robust, report), names
     if method == "ap":
-        return ap_core(J, x, R, xo, avoid.alpha_h, lam)
+        return ap_core(J, x, R, xo, avoid.alpha_h, lam, robust, report), names
     task: AvoidanceTask = levels[0][0]  # type: ignore[assignment]
     if method == "primary":  # the strict form acts on the points inside the critical distance d_m
         inside = avoid.critical.distance <= task.d_m
-        return primary_solve(R[inside], xo[inside], J, x, lam, compensating)
-    return smooth_core(R, xo, avoid.alpha_h, J, x, lam)
+        return primary_solve(R[inside], xo[inside], J, x, lam, compensating, robust, report), names
+    return smooth_core(R, xo, avoid.alpha_h, J, x, lam, True, robust, report), names

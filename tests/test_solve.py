@@ -18,12 +18,13 @@ def _stretched_planar():
 
 def test_dls_is_bounded_and_pinv_reports_the_singularity():
     _, state, ee = _stretched_planar()
-    dls = tq.solve(state, [ee], method="dls", damping=0.05)
-    assert dls.status == "ok" and np.all(np.isfinite(dls.qdot))
-    assert np.linalg.norm(dls.qdot) <= np.linalg.norm(ee.compute_velocity(state)) / (2 * 0.05) + 1e-9
-    pinv = tq.solve(state, [ee], method="pinv")
-    assert pinv.status == "singular"
-    assert np.all(np.isfinite(pinv.qdot)) and np.linalg.norm(pinv.qdot) < 10.0
+    for robust in (True, False):  # the variable damping only adds to λ: the DLS bound |x|/(2λ) holds for both
+        dls = tq.solve(state, [ee], method="dls", damping=0.05, robust=robust)
+        assert dls.status == ("singular" if robust else "ok") and np.all(np.isfinite(dls.qdot))
+        assert np.linalg.norm(dls.qdot) <= np.linalg.norm(ee.compute_velocity(state)) / (2 * 0.05) + 1e-9
+        pinv = tq.solve(state, [ee], method="pinv", robust=robust)
+        assert pinv.status == "singular" and pinv.info["singular"][0]["tasks"] == [ee.name]
+        assert np.all(np.isfinite(pinv.qdot)) and np.linalg.norm(pinv.qdot) < 10.0
 
 
 @pytest.mark.parametrize("method", tq.METHODS)

@@ -10,13 +10,20 @@ Pure functions of numpy arrays: no robot and no task objects. Conventions:
 - Null-space projectors are always the exact orthogonal projectors (built from the right singular
   vectors of the rank-truncated SVD), also when the task inverses are damped: damping regularises
   the task inverse, it does not change which motions disturb a higher-priority task.
+- Singularity-robust inverses (``robust=VariableDamping(...)``, what ``tq.solve`` uses by default): a singular
+  value σ below the threshold ε is damped with λ(σ)² = λ_max² (1 − (σ/ε)²) (the variable damping of Nakamura
+  and Hanafusa, Chiaverini), applied per singular value so that directions with σ ≥ ε stay exact; ``None``
+  keeps the exact forms of the paper. A ``report`` list, when given, receives one dict per level whose
+  requested velocity lost a part to a damped or truncated direction.
 - A 1-D Jacobian is read as one row.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from itertools import pairwise
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -31,19 +38,46 @@ RCOND = 1e-10
 
 _EPS = float(np.finfo(float).eps)
 
+#: Part of a level's requested velocity (relative to its norm) lost to weak directions before it is reported.
+LOST_TOLERANCE = 1e-6
+
 __all__ = [
     "RCOND",
+    "ROBUST",
+    "VariableDamping",
     "adaptive_dls_pinv",
     "dls_pinv",
     "extended_solve",
+    "level_solve",
+    "nullspace_core",
     "nullspace_projector",
     "nullspace_solve",
     "pinv",
+    "pwdls_core",
     "pwdls_inverse",
     "pwdls_solve",
     "smallest_singular_value",
     "task_mapping",
 ]
+
+
+@dataclass(frozen=True)
+class VariableDamping:
+    """Singularity-robust inverse: each singular value σ < ε (``sigma_threshold``, units of J) is damped with
+    ``λ(σ)² = λ_max² (1 − (σ/ε)²)`` (``damping_max`` λ_max), σ ≥ ε is inverted exactly (Nakamura-Hanafusa and
+    Chiaverini's variable damping, per singular value). With λ_max = ε the gain σ/(σ² + λ(σ)²) = σ/ε² stays
+    below 1/ε, continuous at ε and 0 at σ = 0: no inverse divides by a vanishing number."""
+
+    sigma_threshold: float = 0.05
+    damping_max: float = 0.05
+
+    def __post_init__(self) -> None:
+        positive(self.sigma_threshold, "VariableDamping.sigma_threshold")
+        positive(self.damping_max, "VariableDamping.damping_max", allow_zero=True)
+
+
+#: The default of ``tq.solve``: ε = λ_max = 0.05 (m/rad for position rows), so |J# ẋ| ≤ 20 |ẋ|.
+ROBUST = VariableDamping()
 
 
 # --------------------------------------------------------------------------- kernels (no validation)
@@ -70,10 +104,48 @@ def _rcond(damping: float, shape: tuple[int, ...]) -> float:
     return RCOND if damping == 0.0 else max(shape, default=1) * _EPS
 
 
-def _inverse(U: Array, s: Array, Vt: Array, damping: float, r: int) -> Array:
-    """``V_r diag(s_r/(s_r² + λ²)) U_r^T``: pseudo-inverse for λ = 0, DLS inverse otherwise."""
-    sr = s[:r]
-    return (Vt[:r].T * (sr / (sr * sr + damping * damping))) @ U[:, :r].T
+def _filter(s: Array, damping: float, robust: VariableDamping | None) -> Array:
+    """``σ/(σ² + λ² + λ(σ)²)`` per singular value (λ(σ) the variable damping of ``robust``, 0 when None)."""
+    denominator = s * s + damping * damping
+    if robust is not None:
+        ratio = s / robust.sigma_threshold
+        denominator = denominator + robust.damping_max ** 2 * np.maximum(1.0 - ratio * ratio, 0.0)
+    return s / denominator
+
+
+def _inverse(U: Array, s: Array, Vt: Array, damping: float, r: int, robust: VariableDamping | None = None
+             ) -> Array:
+    """``V_r diag(f(s_r)) U_r^T``: pseudo-inverse for λ = 0, DLS inverse otherwise, robust when ``robust``."""
+    return (Vt[:r].T * _filter(s[:r], damping, robust)) @ U[:, :r].T
+
+
+def _weak_part(U: Array, s: Array, r: int, x: Array, robust: VariableDamping | None) -> float:
+    """Norm of the part of ``x`` along the left singular directions that are truncated (index >= r) or damped
+    (σ < ε): the velocity the inverse cannot deliver in full (m/s, rad/s: the units of x)."""
+    weak = np.arange(s.size) >= r
+    if robust is not None:
+        weak |= s < robust.sigma_threshold
+    if not weak.any():
+        return 0.0
+    return float(np.linalg.norm(U[:, weak].T @ x))
+
+
+def _note(report: list[dict[str, Any]] | None, level: int, U: Array, s: Array, r: int, x: Array,
+          robust: VariableDamping | None) -> None:
+    """Append ``{"level", "sigma_min", "lost"}`` to ``report`` when a weak direction costs part of ``x``."""
+    if report is None or s.size == 0:
+        return
+    lost = _weak_part(U, s, r, x, robust)
+    if lost > LOST_TOLERANCE * float(np.linalg.norm(x)) + 1e-12:
+        report.append({"level": level, "sigma_min": float(s[-1]), "lost": lost})
+
+
+def level_solve(J: Array, x: Array, damping: float = 0.0, robust: VariableDamping | None = ROBUST,
+                report: list[dict[str, Any]] | None = None, level: int = 0) -> Array:
+    """``J# x`` for one validated level: robust inverse, rank at ``RCOND ‖J‖_F`` (m x n, m may exceed n)."""
+    U, s, Vt, r = _ranked_svd(J)
+    _note(report, level, U, s, r, x, robust)
+    return _inverse(U, s, Vt, damping, r, robust) @ x
 
 
 def _ranked_svd(A: Array, rcond: float = RCOND, scale: float | None = None
@@ -101,7 +173,8 @@ def _complement(V: Array) -> Array:
 
 
 def _nullspace(Js: Sequence[Array], xs: Sequence[Array], damping: float, compensating: bool,
-               rcond: float) -> Array:
+               rcond: float, robust: VariableDamping | None = None,
+               report: list[dict[str, Any]] | None = None) -> Array:
     """Recursive strict-priority solution; see :func:`nullspace_solve` (inputs already validated)."""
     n = Js[0].shape[1]
     q = np.zeros(n)
@@ -114,9 +187,14 @@ def _nullspace(Js: Sequence[Array], xs: Sequence[Array], damping: float, compens
             r = _rank(s, rcond, scale)
             # rows of (J_k N)+ re-projected into range(N): round-off cannot leak into higher levels
             V = Vt[:r] if N is None else Vt[:r] @ N
-            q += _inverse(U, s, V, damping, r) @ (x - J @ q)
+            residual = x - J @ q
+            _note(report, k, U, s, r, residual, robust)
+            q += _inverse(U, s, V, damping, r, robust) @ residual
         else:  # the printed (25): N_{k-1} J_k# ẋ_k, no compensation of the levels above
-            q += N @ (_ginv(J, damping, rcond, scale)[0] @ x)
+            U, s, Vt = _svd(J)
+            r = _rank(s, rcond, scale)
+            _note(report, k, U, s, r, x, robust)
+            q += N @ (_inverse(U, s, Vt, damping, r, robust) @ x)
             if k < last:
                 V = _ginv(J @ N, 0.0, rcond, scale)[1] @ N
         if k < last and V.shape[0]:
@@ -124,7 +202,8 @@ def _nullspace(Js: Sequence[Array], xs: Sequence[Array], damping: float, compens
     return q
 
 
-def _pwdls(J_E: Array, p: Array, damping: float, form: str) -> Array:
+def _pwdls(J_E: Array, p: Array, damping: float, form: str, robust: VariableDamping | None = None,
+           report: list[dict[str, Any]] | None = None, x: Array | None = None) -> Array:
     """PWDLS inverse (38); see :func:`pwdls_inverse` (inputs already validated)."""
     if form == "m":
         M = J_E @ J_E.T
@@ -137,7 +216,22 @@ def _pwdls(J_E: Array, p: Array, damping: float, form: str) -> Array:
         return _finite(X.T, "pwdls form='m' inverse")
     w = 1.0 / np.sqrt(p)  # W^(1/2), W = P^-1
     U, s, Vt = _svd(J_E * w[:, None])
-    return _inverse(U, s, Vt, damping, _rank(s, _rcond(damping, J_E.shape))) * w
+    r = _rank(s, _rcond(damping, J_E.shape))
+    if x is not None:
+        _note(report, 0, U, s, r, w * x, robust)
+    return _inverse(U, s, Vt, damping, r, robust) * w
+
+
+def nullspace_core(Js: Sequence[Array], xs: Sequence[Array], damping: float, compensating: bool,
+                   robust: VariableDamping | None = None, report: list[dict[str, Any]] | None = None) -> Array:
+    """:func:`nullspace_solve` on validated arrays (rank at ``RCOND``), with ``robust`` and ``report``."""
+    return _nullspace(Js, xs, damping, compensating, RCOND, robust, report)
+
+
+def pwdls_core(J_E: Array, p_rows: Array, damping: float, x_E: Array, robust: VariableDamping | None = None,
+               report: list[dict[str, Any]] | None = None) -> Array:
+    """``q̇ = J_E# ẋ_E`` of (37)-(39) (form "n") on validated arrays, with ``robust`` and ``report``."""
+    return _pwdls(J_E, p_rows, damping, "n", robust, report, x_E) @ x_E
 
 
 # --------------------------------------------------------------------------- validation
@@ -188,6 +282,12 @@ def _priority_rows(priorities: Sequence[float] | ArrayLike, Js: Sequence[Array])
     if np.any(p <= 0):
         raise InvalidInputError(f"priorities: must be > 0, received {p}")
     return np.repeat(p, [J.shape[0] for J in Js])
+
+
+def _robust(robust: VariableDamping | None) -> VariableDamping | None:
+    if robust is not None and not isinstance(robust, VariableDamping):
+        raise InvalidInputError(f"robust: expected a VariableDamping or None, received {type(robust).__name__}")
+    return robust
 
 
 def _form(form: str) -> str:
@@ -244,7 +344,8 @@ def nullspace_projector(J: ArrayLike, J_pinv: ArrayLike | None = None) -> Array:
 
 
 def nullspace_solve(jacobians: Sequence[ArrayLike], velocities: Sequence[ArrayLike],
-                    damping: float = 0.0, compensating: bool = True, rcond: float = RCOND) -> Array:
+                    damping: float = 0.0, compensating: bool = True, rcond: float = RCOND,
+                    robust: VariableDamping | None = None) -> Array:
     """Strict task priority over k levels, first level highest (5), (11), (25) generalised.
 
     Compensating (exact, the minimum-norm lexicographic solution for λ = 0)::
@@ -255,17 +356,22 @@ def nullspace_solve(jacobians: Sequence[ArrayLike], velocities: Sequence[ArrayLi
     onto the null space of ``[J_1; ...; J_k]``, updated as ``N_k = N_{k-1} - (J_k N_{k-1})+ (J_k N_{k-1})``
     from the SVD that also gives ``(J_k N_{k-1})#``. ``J#`` is the DLS inverse when ``damping`` > 0,
     else the pseudo-inverse; singular values <= ``rcond * ‖J_k‖_F`` count as zero, so rank-deficient
-    levels and rows dependent on higher levels are handled.
+    levels and rows dependent on higher levels are handled. ``robust`` adds the variable damping of
+    :class:`VariableDamping` to every level's inverse (None: the exact forms).
     """
     Js, xs = _levels(jacobians, velocities)
-    return _nullspace(Js, xs, _damping(damping), compensating, positive(rcond, "rcond", allow_zero=True))
+    return _nullspace(Js, xs, _damping(damping), compensating, positive(rcond, "rcond", allow_zero=True),
+                      _robust(robust))
 
 
 def extended_solve(jacobians: Sequence[ArrayLike], velocities: Sequence[ArrayLike],
-                   damping: float = 0.0) -> Array:
-    """Extended-Jacobian solution (32)-(35): ``q̇ = J_E# ẋ_E`` with the stacked ``J_E``, ``ẋ_E``."""
+                   damping: float = 0.0, robust: VariableDamping | None = None) -> Array:
+    """Extended-Jacobian solution (32)-(35): ``q̇ = J_E# ẋ_E`` with the stacked ``J_E``, ``ẋ_E``
+    (``robust``: variable damping, see :class:`VariableDamping`)."""
     Js, xs = _levels(jacobians, velocities)
-    return dls_pinv(np.vstack(Js), damping) @ np.concatenate(xs)
+    if robust is None:
+        return dls_pinv(np.vstack(Js), damping) @ np.concatenate(xs)
+    return level_solve(np.vstack(Js), np.concatenate(xs), _damping(damping), _robust(robust))
 
 
 def pwdls_inverse(J_E: ArrayLike, p_rows: ArrayLike, damping: float, form: str = "n") -> Array:
@@ -283,14 +389,16 @@ def pwdls_inverse(J_E: ArrayLike, p_rows: ArrayLike, damping: float, form: str =
 
 
 def pwdls_solve(jacobians: Sequence[ArrayLike], velocities: Sequence[ArrayLike],
-                priorities: Sequence[float] | ArrayLike, damping: float, form: str = "n") -> Array:
+                priorities: Sequence[float] | ArrayLike, damping: float, form: str = "n",
+                robust: VariableDamping | None = None) -> Array:
     """PWDLS (37)-(39): ``q̇ = J_E# ẋ_E``, one priority factor p_i per level (smaller = more important).
 
-    It minimises ``λ² ‖q̇‖² + Σ_i (1/p_i) ‖ẋ_i - J_i q̇‖²`` (the corrected (40)).
+    It minimises ``λ² ‖q̇‖² + Σ_i (1/p_i) ‖ẋ_i - J_i q̇‖²`` (the corrected (40)). ``robust`` (form "n"
+    only) adds the variable damping of :class:`VariableDamping` to the weighted inverse.
     """
     Js, xs = _levels(jacobians, velocities)
     p = _priority_rows(priorities, Js)
-    return _pwdls(np.vstack(Js), p, _damping(damping), _form(form)) @ np.concatenate(xs)
+    return _pwdls(np.vstack(Js), p, _damping(damping), _form(form), _robust(robust)) @ np.concatenate(xs)
 
 
 def task_mapping(jacobians: Sequence[ArrayLike], priorities: Sequence[float] | ArrayLike,

@@ -1,0 +1,120 @@
+"""What the status of a closed form or paper controller says about its q̇: damped, unprotected, too fast.
+
+``tq.solve`` runs ``assess`` after every closed form ("pinv" ... "pwdls") and paper controller ("ex", "ap",
+"primary", "smooth"). It never changes a safe q̇ and never hides an unsafe one:
+
+- ``singular``: the robust inverses (``taskqp.solvers.closed_form.VariableDamping``) damped or truncated a
+  direction that carried part of a level's requested velocity; ``info["singular"]`` names the tasks (and, for
+  the scalar ``(J_do N)#`` of (17), the critical point), σ_min and the lost velocity.
+- ``unprotected``: a critical point of an AvoidanceTask inside its critical distance d_m that q̇ moves away
+  at less than ``UNPROTECTED_FRACTION`` of its avoiding speed ẋ_o (15) (a zero row such as the base column, a
+  row in the null space of the main task, or a truncated term); ``info["unprotected"]``.
+- ``over_limits``: some |q̇_i| above the robot's velocity limit v_max,i; ``info["over_limits"]`` maps each such
+  joint to |q̇_i|/v_max,i. With ``scale_to_limits=True`` q̇ is instead divided by the largest ratio (its
+  direction kept, every joint within its limit): status ``scaled``, ``info["scaled"]`` the divisor.
+
+The most severe condition is the status (unprotected > singular > over_limits > scaled > ok); ``info`` holds
+all of them.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .exceptions import InvalidInputError
+from .solvers.closed_form import ROBUST, VariableDamping
+from .tasks.avoidance import AvoidanceTask, AvoidanceTerms
+
+if TYPE_CHECKING:
+    from .state import State
+    from .tasks.base import Task, TaskTerms
+
+#: A critical point inside d_m moving away at less than this fraction of ẋ_o (15) is reported unprotected.
+UNPROTECTED_FRACTION = 0.01
+_SEVERITY = ("ok", "scaled", "over_limits", "singular", "unprotected")
+
+__all__ = ["UNPROTECTED_FRACTION", "assess", "robust_policy", "unprotected_points"]
+
+
+def robust_policy(robust: bool | VariableDamping) -> VariableDamping | None:
+    """``solve(robust=...)``: True → the default ``ROBUST``, False → None (exact forms), or a VariableDamping."""
+    if robust is True:
+        return ROBUST
+    if robust is False:
+        return None
+    if isinstance(robust, VariableDamping):
+        return robust
+    raise InvalidInputError(f"robust: expected True, False or a VariableDamping, received {robust!r}")
+
+
+def unprotected_points(state: State, qdot: np.ndarray, levels: list[list[Task]],
+                       terms: list[list[TaskTerms]]) -> list[dict[str, Any]]:
+    """Critical points inside d_m of an AvoidanceTask of the stack that ``qdot`` moves away at less than
+    ``UNPROTECTED_FRACTION`` of their avoiding speed: link, obstacle, distance (m), rate n^T J_o q̇ (m/s)."""
+    points: list[dict[str, Any]] = []
+    for level, level_terms in zip(levels, terms, strict=True):
+        for task, t in zip(level, level_terms, strict=True):
+            cs = getattr(t, "critical", None)
+            if not isinstance(task, AvoidanceTask) or cs is None or not len(cs):
+                continue
+            inside = cs.distance < task.d_m
+            if not inside.any():
+                continue
+            rate = cs.jacobian_1d @ qdot
+            speed = task.desired_speeds(cs)
+            for i in np.flatnonzero(inside & (rate < UNPROTECTED_FRACTION * speed)):
+                points.append({"task": task.name, "link": cs.links[i], "obstacle": cs.obstacles[i],
+                               "distance": float(cs.distance[i]), "rate": float(rate[i]),
+                               "avoiding_speed": float(speed[i])})
+    return points
+
+
+def _named(report: list[dict[str, Any]], names: list[list[str]], terms: list[list[TaskTerms]]
+           ) -> list[dict[str, Any]]:
+    """The solvers' report entries (level and row indices) with task names and, per row, the critical point."""
+    avoid = next((t for level in terms for t in level if isinstance(t, AvoidanceTerms)), None)
+    out = []
+    for entry in report:
+        level = entry["level"]
+        named = {"tasks": names[level] if level < len(names) else [], "sigma_min": entry["sigma_min"],
+                 "lost": entry["lost"]}
+        row = entry.get("row")
+        if row is not None and avoid is not None and avoid.critical is not None:
+            cs = avoid.critical
+            named["point"] = f"{cs.links[row]}-{cs.obstacles[row]}"
+            named["distance"] = float(cs.distance[row])
+        out.append(named)
+    return out
+
+
+def assess(state: State, qdot: np.ndarray, levels: list[list[Task]], terms: list[list[TaskTerms]],
+           report: list[dict[str, Any]], names: list[list[str]], scale_to_limits: bool,
+           info: dict[str, Any]) -> tuple[np.ndarray, str]:
+    """Status of a closed-form q̇ (see the module docstring); fills ``info``, scales q̇ when asked."""
+    if not math.isfinite(float(qdot.sum())):
+        return qdot, "ok"  # solve() replaces a non-finite q̇ by zero with status "failed"
+    found = ["ok"]
+    if report:
+        info["singular"] = _named(report, names, terms)
+        found.append("singular")
+    unprotected = unprotected_points(state, qdot, levels, terms)
+    if unprotected:
+        info["unprotected"] = unprotected
+        found.append("unprotected")
+    v_max = state.robot.v_max
+    ratio = np.abs(qdot) / v_max
+    worst = float(ratio.max()) if ratio.size else 0.0
+    if worst > 1.0:
+        if scale_to_limits:
+            qdot = qdot / worst
+            info["scaled"] = worst
+            found.append("scaled")
+        else:
+            joints = state.robot.joint_names
+            info["over_limits"] = {joints[i] if i < len(joints) else str(i): float(ratio[i])
+                                   for i in np.flatnonzero(ratio > 1.0)}
+            found.append("over_limits")
+    return qdot, max(found, key=_SEVERITY.index)
