@@ -14,6 +14,7 @@ from .exceptions import (
 from .robot import Robot, load_robot
 from .scene import Box, Capsule, Obstacle, PointCloud, Scene, Sphere
 from .solve import METHODS, Solution, solve
+from .solvers.closed_form import VariableDamping
 from .state import CriticalPoint, CriticalSet, State
 from .tasks import (
     AvoidanceTask,
@@ -66,6 +67,7 @@ __all__ = [
     "URDFError",
     "UnknownNameError",
     "UnsupportedStackError",
+    "VariableDamping",
     "VelocityLimits",
     "load_robot",
     "solve",

@@ -36,7 +36,7 @@ if TYPE_CHECKING:
 UNPROTECTED_FRACTION = 0.01
 _SEVERITY = ("ok", "scaled", "over_limits", "singular", "unprotected")
 
-__all__ = ["UNPROTECTED_FRACTION", "assess", "robust_policy", "unprotected_points"]
+__all__ = ["UNPROTECTED_FRACTION", "assess", "robust_policy", "speed_status", "unprotected_points"]
 
 
 def robust_policy(robust: bool | VariableDamping) -> VariableDamping | None:
@@ -104,17 +104,23 @@ def assess(state: State, qdot: np.ndarray, levels: list[list[Task]], terms: list
     if unprotected:
         info["unprotected"] = unprotected
         found.append("unprotected")
-    v_max = state.robot.v_max
-    ratio = np.abs(qdot) / v_max
-    worst = float(ratio.max()) if ratio.size else 0.0
-    if worst > 1.0:
-        if scale_to_limits:
-            qdot = qdot / worst
-            info["scaled"] = worst
-            found.append("scaled")
-        else:
-            joints = state.robot.joint_names
-            info["over_limits"] = {joints[i] if i < len(joints) else str(i): float(ratio[i])
-                                   for i in np.flatnonzero(ratio > 1.0)}
-            found.append("over_limits")
+    qdot, speed = speed_status(state, qdot, scale_to_limits, info)
+    found.append(speed)
     return qdot, max(found, key=_SEVERITY.index)
+
+
+def speed_status(state: State, qdot: np.ndarray, scale_to_limits: bool, info: dict[str, Any],
+                 status: str = "ok") -> tuple[np.ndarray, str]:
+    """``qdot`` against the robot's velocity limits: unchanged and ``status`` when within them; else divided
+    by the largest |q̇_i|/v_max,i ("scaled") when ``scale_to_limits``, or flagged "over_limits" (``info``)."""
+    ratio = np.abs(qdot) / state.robot.v_max
+    worst = float(ratio.max()) if ratio.size else 0.0
+    if not worst > 1.0:
+        return qdot, status
+    if scale_to_limits:
+        info["scaled"] = worst
+        return qdot / worst, max(status, "scaled", key=_SEVERITY.index)
+    joints = state.robot.joint_names
+    info["over_limits"] = {joints[i] if i < len(joints) else str(i): float(ratio[i])
+                           for i in np.flatnonzero(ratio > 1.0)}
+    return qdot, max(status, "over_limits", key=_SEVERITY.index)

@@ -149,14 +149,17 @@ def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: 
     robot's velocity limits (status "scaled"). See ``Solution`` for the statuses.
     """
     start = time.perf_counter()
-    normal_dls = robust is False and method == "dls" and not constraints and (damping is None or (type(damping) is float
-                                                                             and damping >= _NORMAL_EQUATIONS))
+    normal_dls = robust is False and method == "dls" and not constraints and (
+        damping is None or (type(damping) is float and damping >= _NORMAL_EQUATIONS))
     if (method in QP or normal_dls) and isinstance(state, State):  # the control-loop path: the cached plan
         fast = fast_plan.solve_cached(state, stack, method, constraints, damping, backend, dt, qdot_previous,
                                       qp_bridge.workspace_cache, DEFAULT_DAMPING)
         if fast is not None:
             qdot, residuals, active, halted, info = fast
-            return Solution(qdot, "ok", residuals, active, method, halted, time.perf_counter() - start, info)
+            status = "ok"
+            if normal_dls:  # the exact "dls" of the plan: its velocity limits are checked as the general path's
+                qdot, status = safety.speed_status(state, qdot, scale_to_limits, info, status)
+            return Solution(qdot, status, residuals, active, method, halted, time.perf_counter() - start, info)
     if method not in METHODS:
         raise UnknownNameError("method", method, list(METHODS))
     if not isinstance(state, State):

@@ -121,11 +121,11 @@ def test_dls_plan_equals_general_path_and_small_damping_keeps_the_svd() -> None:
             pose = random_target(state, rng)
             ee.set_target(pose.translation if axes else pose)
             posture = tq.PostureTask(r.q_home, gain=1.0, weight=1e-2)
-            for damping in (None, 1e-3, 0.05):
-                compare(state, [[ee], [posture]], "dls", [ee, posture], damping=damping)
+            for damping in (None, 1e-3, 0.05):  # the exact form (robust=False): the robust one takes the SVD
+                compare(state, [[ee], [posture]], "dls", [ee, posture], damping=damping, robust=False)
             assert used_plan(state, "dls")
     state.__dict__.pop("_solve_plans")
-    tq.solve(state, [ee, posture], "dls", damping=1e-4)
+    tq.solve(state, [ee, posture], "dls", damping=1e-4, robust=False)
     assert not used_plan(state, "dls")
     with pytest.raises(tq.UnsupportedStackError):
         tq.solve(state, [ee, posture], "dls", constraints=[tq.JointLimits()])

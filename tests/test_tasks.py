@@ -175,15 +175,16 @@ def test_avoidance_kernel_equals_the_paper_gain_functions():
         normal = rng.normal(size=(k, 3))
         normal /= np.linalg.norm(normal, axis=1, keepdims=True)
         velocity = rng.normal(0.0, 0.3, (k, 3))
-        out = kernel.avoidance_terms(d, normal, velocity, 0.2, 0.1, 0.4, 0.3, True, 2.0, ALPHA_V_MIN_DISTANCE)
+        out = kernel.avoidance_terms(d, normal, velocity, 0.2, 0.1, 0.4, 0.3, True, 2.0, ALPHA_V_MIN_DISTANCE, 1.0)
         approach = np.maximum(np.einsum("ki,ki->k", normal, velocity), 0.0)
-        np.testing.assert_allclose(out[:, kernel.SPEED], alpha_v(d, 0.2) * 0.3 + approach, rtol=1e-14, atol=1e-15)
+        expected = np.minimum(alpha_v(d, 0.2) * 0.3, 1.0) + approach  # the ceiling max_speed = 1 m/s
+        np.testing.assert_allclose(out[:, kernel.SPEED], expected, rtol=1e-14, atol=1e-15)
         np.testing.assert_allclose(out[:, kernel.ERROR], np.maximum(0.2 - d, 0.0), atol=0)
         np.testing.assert_allclose(out[:, kernel.ALPHA_H], alpha_h(d, 0.1, 0.4), rtol=1e-14, atol=1e-15)
         np.testing.assert_allclose(out[:, kernel.OBSTACLE_WEIGHT], obstacle_weights(d, 0.4), rtol=1e-14)
         np.testing.assert_allclose(out[:, kernel.ROW_WEIGHT], 2.0 * alpha_h(d, 0.1, 0.4), rtol=1e-14, atol=1e-15)
     beyond = np.array([0.5, 0.7])  # no slack anywhere: equal weights
-    out = kernel.avoidance_terms(beyond, np.eye(3)[:2], np.zeros((2, 3)), 0.2, 0.2, 0.4, 0.3, True, 1.0, 1e-3)
+    out = kernel.avoidance_terms(beyond, np.eye(3)[:2], np.zeros((2, 3)), 0.2, 0.2, 0.4, 0.3, True, 1.0, 1e-3, 1.0)
     np.testing.assert_array_equal(out[:, kernel.OBSTACLE_WEIGHT], obstacle_weights(beyond, 0.4))
 
 

@@ -1,7 +1,8 @@
 """AvoidanceTask: one 1-D task per critical point within d_i, in the reduced operational space (eq. 14–20).
 
 Row i asks ``J_do,i q̇ = ẋ_o,i`` with ``J_do = n_o^T J_o`` (14) and the avoiding velocity
-``ẋ_o = α_v v_o`` (15–16) (plus the obstacle's approach speed along n_o when it moves). α_h (18, corrected:
+``ẋ_o = min(α_v v_o, max_speed)`` (15–16) (plus the obstacle's approach speed along n_o when it moves): α_v grows
+without bound as d → 0, the ceiling ``max_speed`` keeps the request within what an arm can do. α_h (18, corrected:
 1 at d_m, 0 at d_i) blends the avoidance in or out, the weights (20) share it among several obstacles, and below
 ``d_b`` the end-effector task should halt. ``mode="3d"`` gives the full critical-point task (9–11): three rows
 ``J_o q̇ = ẋ_o n_o`` per critical point, for comparison. ``inequality=True`` turns the rows into
@@ -45,20 +46,23 @@ class AvoidanceTask(Task):
 
     d_m: critical distance (m) below which the robot is pushed away; d_i: influence distance (m) beyond which
     a critical point is ignored; v_o: nominal avoiding speed (m/s); d_b: stop distance (m) below which the main
-    task halts (None: never).
+    task halts (None: never); max_speed: ceiling of the avoiding speed α_v v_o (m/s, default 1.0: α_v v_o
+    reaches it at d ≈ d_m/2 with v_o = 0.3 m/s, twice the 0.5 m/s of ISO 10218's reduced speed).
     """
 
     unit = "m"
 
     def __init__(self, d_m: float = 0.2, d_i: float = 0.4, v_o: float = 0.3, d_b: float | None = None,
                  weight: float = 1.0, mode: str = "1d", inequality: bool = False,
-                 obstacle_velocity: bool = True, d_h: float | None = None, name: str = "avoidance") -> None:
+                 obstacle_velocity: bool = True, d_h: float | None = None, name: str = "avoidance",
+                 max_speed: float = 1.0) -> None:
         super().__init__(name, 0.0, weight)
         self.d_m = positive(d_m, f"{name}.d_m")
         self.d_i = positive(d_i, f"{name}.d_i")
         if self.d_i <= self.d_m:
             raise InvalidInputError(f"{name}: the influence distance d_i ({d_i} m) must exceed d_m ({d_m} m)")
         self.v_o = positive(v_o, f"{name}.v_o", allow_zero=True)
+        self.max_speed = positive(max_speed, f"{name}.max_speed")
         self.d_b = None if d_b is None else positive(d_b, f"{name}.d_b", allow_zero=True)
         if mode not in ("1d", "3d"):
             raise InvalidInputError(f"{name}: mode must be '1d' (eq. 14) or '3d' (eq. 9-11), received {mode!r}")
@@ -76,13 +80,14 @@ class AvoidanceTask(Task):
         return state.critical_set(self.d_i)
 
     def desired_speeds(self, cs: CriticalSet) -> np.ndarray:
-        """ẋ_o,i = α_v v_o (15–16) plus the obstacle's speed towards the robot along n_o (m/s)."""
+        """ẋ_o,i = min(α_v v_o, max_speed) (15–16) plus the obstacle's speed towards the robot along n_o (m/s)."""
         return self._terms(cs)[:, SPEED]
 
     def _terms(self, cs: CriticalSet) -> np.ndarray:
         """Per critical point: speed, error, α_h, weight of (20), row weight (``_avoidance_kernel``)."""
         return avoidance_terms(cs.distance, cs.normal, cs.obstacle_velocity, self.d_m, self.d_h, self.d_i, self.v_o,
-                               bool(self.obstacle_velocity), float(self.weight), ALPHA_V_MIN_DISTANCE)
+                               bool(self.obstacle_velocity), float(self.weight), ALPHA_V_MIN_DISTANCE,
+                               float(self.max_speed))
 
     def compute_error(self, state: State) -> np.ndarray:
         """Penetration of the critical distance, max(d_m − d, 0) per critical point (m)."""

@@ -1,0 +1,164 @@
+"""Never silently unsafe (closed forms and paper controllers): robust inverses at singularities, statuses that
+say what was damped, unprotected or too fast, and the uniform scaling into the velocity limits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import taskqp as tq
+from taskqp.solve import CLOSED_FORM, PAPER
+from taskqp.solvers.closed_form import ROBUST
+
+EXPLICIT = CLOSED_FORM + PAPER
+D_S, D_M, D_I = 0.03, 0.1, 0.3  # m: the distances the random obstacles are placed around
+
+
+def _stack(method: str, main: list[tq.Task], avoid: tq.AvoidanceTask) -> list:
+    return [main, avoid] if method in ("ex", "ap") else [avoid, main]
+
+
+def _base_column_state() -> tuple[tq.State, tq.FrameTask, tq.AvoidanceTask]:
+    """lwr with one sphere inside d_m of lwr_link_1 (the base column: joint 1 turns it about its own axis, so
+    no joint moves its closest point along the normal) and a tool moving at 0.1 m/s."""
+    robot = tq.load_robot("lwr")
+    state = tq.State(robot, robot.q_home, tq.Scene([tq.Sphere(0.05, [0.137, 0.091, 0.15], name="ball")]))
+    ee = tq.FrameTask("ee", gain=10.0)
+    ee.set_target(state.frame_pose("ee"), velocity=np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    return state, ee, tq.AvoidanceTask(d_m=D_M, d_i=D_I)
+
+
+def test_base_column_point_is_damped_and_reported_unprotected():
+    """ex with ‖J_do N‖ at round-off: the exact (17) divides by it (|q̇| ~ 1e17 rad/s, flagged "over_limits");
+    the robust default keeps q̇ at the tool's own J# ẋ and says the point is unprotected and the term damped."""
+    state, ee, avoid = _base_column_state()
+    v_max = state.robot.v_max
+    for method in EXPLICIT:
+        sol = tq.solve(state, _stack(method, ee, avoid), method=method)
+        assert np.all(np.abs(sol.qdot) <= v_max), (method, sol.qdot)
+        assert sol.status == "unprotected", (method, sol.status)
+        links = {p["link"] for p in sol.info["unprotected"]}
+        assert links == {"lwr_link_1"}, (method, sol.info["unprotected"])
+        assert sol.info["singular"], method
+        assert "UNPROTECTED lwr_link_1-ball" in sol.report()
+    exact = tq.solve(state, [ee, avoid], method="ex", robust=False)
+    assert np.abs(exact.qdot).max() > 1e6 * v_max.max()  # the reproducer of the exact form
+    assert exact.status == "over_limits" and "lwr_joint_1" in exact.info["over_limits"]
+
+
+def _link_point(state: tq.State, shape: object, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+    """A random point on a robot capsule's axis (world frame, m) and the capsule's radius (m)."""
+    placement = state.data.oMi[shape.joint]
+    t = rng.uniform()
+    local = (1 - t) * shape.a_local + t * shape.b_local
+    return placement.act(local), shape.radius
+
+
+def _random_obstacles(state: tq.State, rng: np.random.Generator, count: int) -> list[tq.Obstacle]:
+    """Spheres, capsules and boxes whose surface lies inside, at or beyond d_s, d_m and d_i of a random link."""
+    obstacles: list[tq.Obstacle] = []
+    links = [s for s in state.robot.links if s.primitive]
+    for i in range(count):
+        centre, radius = _link_point(state, links[rng.integers(len(links))], rng)
+        gap = rng.choice([-0.02, 0.0, D_S, rng.uniform(D_S, D_M), D_M, rng.uniform(D_M, D_I), D_I + 0.05])
+        direction = rng.normal(size=3)
+        if state.robot.name.startswith("planar"):
+            direction[2] = 0.0
+        direction /= np.linalg.norm(direction)
+        kind = i % 3
+        size = rng.uniform(0.03, 0.12)
+        if kind == 0:
+            obstacles.append(tq.Sphere(size, centre + (radius + size + gap) * direction, name=f"o{i}"))
+        elif kind == 1:  # a capsule across the direction to the link
+            axis = np.cross(direction, rng.normal(size=3))
+            rotation = pin.Quaternion.FromTwoVectors(np.array([0.0, 0.0, 1.0]), axis / np.linalg.norm(axis))
+            obstacles.append(tq.Capsule(size, rng.uniform(0.05, 0.3), centre + (radius + size + gap) * direction,
+                                        rotation=rotation.matrix(), name=f"o{i}"))
+        else:  # an axis-aligned cube: its centre at half an edge beyond the gap
+            obstacles.append(tq.Box([2 * size] * 3, centre + (radius + size + gap) * direction, name=f"o{i}"))
+    return obstacles
+
+
+def _tasks(robot: tq.Robot, state: tq.State, rng: np.random.Generator) -> list[tq.Task]:
+    tasks: list[tq.Task] = []
+    for frame in robot.end_effectors:
+        axes = "xy" if robot.name.startswith("planar") else "xyz"
+        task = tq.PositionTask(frame, axes=axes, gain=5.0, name=f"position:{frame}")
+        offset = rng.uniform(-0.15, 0.15, 3)
+        task.set_target(state.frame_position(frame) + offset)
+        tasks.append(task)
+    return tasks
+
+
+@pytest.mark.parametrize("robot_name", ["planar3", "planar4", "planar5", "lwr", "dual_lwr"])
+def test_no_unflagged_extreme_velocity_over_random_states(robot_name):
+    """Random states and 0-10 obstacles (spheres, capsules, boxes; inside, at and beyond d_s, d_m, d_i; base
+    links included): every closed form and paper controller returns a finite q̇; status "ok" only within the
+    velocity limits (so never 10x above them); the one-level robust inverses keep |q̇| <= |ẋ|/ε (gain at most
+    1/ε, ε = λ_max); with ``scale_to_limits`` every joint within its limit, same direction, status "scaled"."""
+    robot = tq.load_robot(robot_name)
+    rng = np.random.default_rng(sum(map(ord, robot_name)))
+    avoid = tq.AvoidanceTask(d_m=D_M, d_i=D_I)
+    v_max = robot.v_max
+    eps = ROBUST.sigma_threshold
+    for _ in range(12):
+        q = robot.random_configuration(rng, margin=0.1)
+        state = tq.State(robot, q)
+        scene = tq.Scene(_random_obstacles(state, rng, int(rng.integers(0, 11))))
+        state = tq.State(robot, q, scene)
+        main = _tasks(robot, state, rng)
+        x = np.concatenate([t.evaluate(state).velocity for t in [*main, avoid]])  # row weights <= 1: |x_w| <= |x|
+        for method in EXPLICIT:
+            stack = _stack(method, main, avoid)
+            sol = tq.solve(state, stack, method=method)
+            assert np.all(np.isfinite(sol.qdot)), (method, sol.status)
+            ratio = float(np.max(np.abs(sol.qdot) / v_max))
+            if method in ("pinv", "dls", "extended", "pwdls"):
+                assert np.linalg.norm(sol.qdot) <= np.linalg.norm(x) / eps * (1 + 1e-9), method
+            if sol.status == "ok":
+                assert ratio <= 1.0, (method, ratio, sol.info)
+            scaled = tq.solve(state, stack, method=method, scale_to_limits=True)
+            assert np.all(np.abs(scaled.qdot) <= v_max * (1 + 1e-12)), method
+            if ratio > 1.0:
+                assert scaled.status != "ok" and scaled.info["scaled"] == pytest.approx(ratio)
+                np.testing.assert_allclose(scaled.qdot * ratio, sol.qdot, rtol=1e-9, atol=1e-12)
+            exact = tq.solve(state, stack, method=method, robust=False)
+            assert np.all(np.isfinite(exact.qdot)) or exact.status == "failed", method
+            if exact.status == "ok":
+                assert np.all(np.abs(exact.qdot) <= v_max), (method, exact.info)
+
+
+def test_scale_to_limits_keeps_the_direction():
+    state = _base_column_state()[0]
+    fast = tq.FrameTask("ee", gain=10.0)
+    fast.set_target(state.frame_pose("ee"), velocity=np.array([3.0, 0.0, 0.0, 0.0, 0.0, 0.0]))  # 3 m/s
+    raw = tq.solve(state, [fast], method="pinv")
+    assert raw.status == "over_limits"
+    scaled = tq.solve(state, [fast], method="pinv", scale_to_limits=True)
+    ratio = np.max(np.abs(raw.qdot) / state.robot.v_max)
+    assert scaled.status == "scaled" and scaled.info["scaled"] == pytest.approx(ratio)
+    np.testing.assert_allclose(scaled.qdot * ratio, raw.qdot, rtol=1e-12)
+    assert np.max(np.abs(scaled.qdot) / state.robot.v_max) == pytest.approx(1.0)
+    assert "scaled into the velocity limits" in scaled.report()
+
+
+def test_avoiding_speed_has_a_ceiling():
+    """α_v (16) grows without bound as d → 0; the task asks at most max_speed (m/s)."""
+    state, _, _ = _base_column_state()
+    state.scene["ball"].position = [0.1, 0.07, 0.15]  # the ball touching / inside the column
+    state.update(state.q)
+    for ceiling in (0.5, 1.0):
+        avoid = tq.AvoidanceTask(d_m=D_M, d_i=D_I, max_speed=ceiling)
+        speeds = avoid.evaluate(state).velocity
+        assert speeds.max() == pytest.approx(ceiling)
+    with pytest.raises(tq.InvalidInputError, match="max_speed"):
+        tq.AvoidanceTask(max_speed=0.0)
+
+
+def test_robust_option_is_validated():
+    state, ee, _ = _base_column_state()
+    with pytest.raises(tq.InvalidInputError, match="robust"):
+        tq.solve(state, [ee], method="dls", robust="yes")
+    with pytest.raises(tq.InvalidInputError, match="sigma_threshold"):
+        tq.VariableDamping(sigma_threshold=0.0)
