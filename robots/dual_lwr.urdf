@@ -11,7 +11,8 @@
      j1 0.11, j2 = j3 0.31 (shoulder), j4 = j5 0.71 (elbow),
      j6 = j7 1.1 (wrist), tool 1.178.
      Limits: +-170 deg (joints 1, 3, 5, 7), +-120 deg (2, 4, 6);
-     velocity 1.92, 1.92, 2.23, 2.23, 3.56, 3.14, 3.14 rad/s.
+     velocity 1.92, 1.92, 2.23, 2.23, 3.56, 3.14, 3.14 rad/s;
+     acceleration 12, 12, 14, 14, 22, 20, 20 rad/s^2 (not a URDF field; taskqp's robot.a_max).
      Collision (7 shapes, one per moving link): cylinders on links 1 (z 0.11..0.31),
      3 (upper arm), 5 (forearm) of radius 0.065 m and 7 (flange, radius 0.05 m);
      spheres of radius 0.065 m on the knuckle links 2, 4, 6 (shoulder, elbow, wrist centres).

@@ -25,7 +25,7 @@ Conventions shared by all files
 Planar arms (planarN): base link ``base`` at the origin, revolute joints ``joint1..jointN`` about +z,
 links ``link1..linkN``; link i extends along its local x by L_i (joint i+1 sits at x = L_i in link i),
 a fixed joint ``ee_joint`` places the tool link ``ee`` at the end of the last link.  One cylinder of
-radius 0.04 m per link, from its joint to the next.  Limits: +-170 deg, 2.0 rad/s, 10 N m.
+radius 0.04 m per link, from its joint to the next.  Limits: +-170 deg, 2.0 rad/s, 10 rad/s², 10 N m.
 
 LWR (KUKA LWR4-like, 7 DOF), standard DH: d1 = 0.31, d3 = 0.40, d5 = 0.39, d7 = 0.078 m,
 alpha = (+90, -90, -90, +90, +90, -90, 0) deg, so at q = 0 the arm points straight up (+z) and the
@@ -41,6 +41,12 @@ sit along it does not change the kinematics); links 2, 4, 6 are the knuckles car
 so each sphere + cylinder pair forms a capsule-like cover of the arm: 4 cylinders + 3 spheres = 7 shapes.
 Limits: +-170 deg (joints 1, 3, 5, 7), +-120 deg (2, 4, 6); velocity limits of the real arm
 (1.92, 1.92, 2.23, 2.23, 3.56, 3.14, 3.14) rad/s; effort (176, 176, 100, 100, 100, 38, 38) N m.
+Acceleration limits (12, 12, 14, 14, 22, 20, 20) rad/s²: assumed, KUKA publishes none for the LWR4; each joint
+reaches its velocity limit in about 0.16 s, and they are within the values published for arms of this class
+(the Franka Panda's are 7.5-20 rad/s²).
+
+URDF has no acceleration field: the limits are stated here (``ACCELERATION_LIMITS``), written into each file's
+comment, and ``taskqp.load_robot`` sets ``robot.a_max`` from ``acceleration_limits(name)``.
 
 Dual LWR: a static torso link ``base`` at the origin with two upright LWRs mounted by fixed joints
 ``left_mount`` at (0, +0.3, 0) and ``right_mount`` at (0, -0.3, 0) (left = +y, looking along +x).
@@ -76,6 +82,7 @@ PLANAR_RADIUS = 0.04  # m, collision cylinder radius
 PLANAR_LINK_MASS = 1.0  # kg
 PLANAR_Q_LIMIT = 170.0 * DEG  # rad, symmetric
 PLANAR_V_LIMIT = 2.0  # rad/s
+PLANAR_A_LIMIT = 10.0  # rad/s², reaches the velocity limit in 0.2 s
 PLANAR_EFFORT = 10.0  # N m
 
 LWR_D1, LWR_D3, LWR_D5, LWR_D7 = 0.31, 0.40, 0.39, 0.078  # m, DH offsets
@@ -83,6 +90,7 @@ LWR_BASE_HEIGHT = 0.11  # m, height of joint 1 above the mounting plate (fixed b
 LWR_AXES = ((0, 0, 1), (0, -1, 0), (0, 0, 1), (0, 1, 0), (0, 0, 1), (0, -1, 0), (0, 0, 1))
 LWR_Q_LIMITS = tuple(d * DEG for d in (170.0, 120.0, 170.0, 120.0, 170.0, 120.0, 170.0))  # rad, +-
 LWR_V_LIMITS = (1.92, 1.92, 2.23, 2.23, 3.56, 3.14, 3.14)  # rad/s
+LWR_A_LIMITS = (12.0, 12.0, 14.0, 14.0, 22.0, 20.0, 20.0)  # rad/s², assumed (see the module docstring)
 LWR_EFFORTS = (176.0, 176.0, 100.0, 100.0, 100.0, 38.0, 38.0)  # N m
 LWR_RADIUS = 0.065  # m, cylinders of links 1, 3, 5 and spheres of links 2, 4, 6
 LWR_FLANGE_RADIUS = 0.05  # m, cylinder of link 7
@@ -94,6 +102,20 @@ TORSO_MASS = 10.0  # kg
 TOOL_MASS = 1e-3  # kg, token inertia of the fixed tool links
 
 ROBOTS = ("planar3", "planar4", "planar5", "lwr", "dual_lwr")
+
+#: Joint acceleration limits (rad/s²) per robot, in joint order.
+ACCELERATION_LIMITS: dict[str, tuple[float, ...]] = {
+    **{name: (PLANAR_A_LIMIT,) * len(lengths) for name, lengths in PLANAR_LENGTHS.items()},
+    "lwr": LWR_A_LIMITS,
+    "dual_lwr": LWR_A_LIMITS + LWR_A_LIMITS,
+}
+
+
+def acceleration_limits(name: str) -> tuple[float, ...]:
+    """The joint acceleration limits (rad/s²) of the bundled robot ``name``, in joint order."""
+    if name not in ACCELERATION_LIMITS:
+        raise KeyError(f"unknown robot {name!r}; valid names: {', '.join(ROBOTS)}")
+    return ACCELERATION_LIMITS[name]
 
 # colours of the visual elements (rgba)
 COLOR_LINK = "0.95 0.55 0.1 1"
@@ -277,7 +299,8 @@ def planar(name: str, lengths: tuple[float, ...]) -> Robot:
 {name}: {n}-DOF planar arm in the xy plane, base link "base" at the origin.
 Revolute joints joint1..joint{n} about +z, links link1..link{n}; link i extends along its local x by L_i:
 {table} m (reach {_z(*lengths)} m).  Fixed joint ee_joint puts tool link "ee" at the tip.
-Limits: +-170 deg = +-{_num(PLANAR_Q_LIMIT)} rad, {_num(PLANAR_V_LIMIT)} rad/s.
+Limits: +-170 deg = +-{_num(PLANAR_Q_LIMIT)} rad, {_num(PLANAR_V_LIMIT)} rad/s, {_num(PLANAR_A_LIMIT)} rad/s^2
+(acceleration: not a URDF field; taskqp's robot.a_max).
 Collision: one cylinder (radius {_num(PLANAR_RADIUS)} m) per link, {n} shapes.
 """
     robot = Robot(name, comment)
@@ -334,7 +357,8 @@ z = d1 + d3 + d5 + d7; joint axes at q = 0: z, -y, z, +y, z, -y, z.  Joint origi
 j1 {_num(LWR_BASE_HEIGHT)}, j2 = j3 {_z(LWR_D1)} (shoulder), j4 = j5 {_z(LWR_D1, LWR_D3)} (elbow),
 j6 = j7 {_z(LWR_D1, LWR_D3, LWR_D5)} (wrist), tool {_z(LWR_D1, LWR_D3, LWR_D5, LWR_D7)}.
 Limits: +-170 deg (joints 1, 3, 5, 7), +-120 deg (2, 4, 6);
-velocity {", ".join(_num(v) for v in LWR_V_LIMITS)} rad/s.
+velocity {", ".join(_num(v) for v in LWR_V_LIMITS)} rad/s;
+acceleration {", ".join(_num(a) for a in LWR_A_LIMITS)} rad/s^2 (not a URDF field; taskqp's robot.a_max).
 Collision (7 shapes, one per moving link): cylinders on links 1 (z {_num(LWR_BASE_HEIGHT)}..{_num(LWR_D1)}),
 3 (upper arm), 5 (forearm) of radius {_num(LWR_RADIUS)} m and 7 (flange, radius {_num(LWR_FLANGE_RADIUS)} m);
 spheres of radius {_num(LWR_RADIUS)} m on the knuckle links 2, 4, 6 (shoulder, elbow, wrist centres).

@@ -3,7 +3,8 @@
      planar3: 3-DOF planar arm in the xy plane, base link "base" at the origin.
      Revolute joints joint1..joint3 about +z, links link1..link3; link i extends along its local x by L_i:
      L1 = 0.5, L2 = 0.5, L3 = 0.5 m (reach 1.5 m).  Fixed joint ee_joint puts tool link "ee" at the tip.
-     Limits: +-170 deg = +-2.9670597283903604 rad, 2 rad/s.
+     Limits: +-170 deg = +-2.9670597283903604 rad, 2 rad/s, 10 rad/s^2
+     (acceleration: not a URDF field; taskqp's robot.a_max).
      Collision: one cylinder (radius 0.04 m) per link, 3 shapes.
 -->
 <robot name="planar3">

@@ -3,7 +3,8 @@
      planar5: 5-DOF planar arm in the xy plane, base link "base" at the origin.
      Revolute joints joint1..joint5 about +z, links link1..link5; link i extends along its local x by L_i:
      L1 = 0.35, L2 = 0.35, L3 = 0.35, L4 = 0.35, L5 = 0.35 m (reach 1.75 m).  Fixed joint ee_joint puts tool link "ee" at the tip.
-     Limits: +-170 deg = +-2.9670597283903604 rad, 2 rad/s.
+     Limits: +-170 deg = +-2.9670597283903604 rad, 2 rad/s, 10 rad/s^2
+     (acceleration: not a URDF field; taskqp's robot.a_max).
      Collision: one cylinder (radius 0.04 m) per link, 5 shapes.
 -->
 <robot name="planar5">

@@ -160,22 +160,44 @@ def critical_rows(table: np.ndarray, joints: np.ndarray, support: np.ndarray, J:
 
 @numba.njit(cache=True)
 def damper_rows(table: np.ndarray, joints: np.ndarray, support: np.ndarray, J: np.ndarray, d_s: float, d_i: float,
-                xi: float, G: np.ndarray, lower: np.ndarray, rows: np.ndarray) -> int:
-    """Velocity-damper rows ``n^T J_o q̇ ≥ −ξ (d − d_s)/(d_i − d_s) + n^T v_obstacle`` (m/s) for the pairs with
-    d < d_i, written into the first K rows of ``G`` / ``lower`` (their table rows into ``rows``); the other rows
-    are relaxed (0, −inf), as are the rows of points no joint moves. Returns K."""
+                xi: float, G: np.ndarray, lower: np.ndarray, rows: np.ndarray, qdot_previous: np.ndarray,
+                a_max: np.ndarray, reaction_time: float, margins: np.ndarray) -> int:
+    """Velocity-damper rows ``n^T J_o q̇ ≥ −ξ (d − d_s − m)/(d_i − d_s) + n^T v_obstacle`` (m/s) for the pairs with
+    d < d_i + m, written into the first K rows of ``G`` / ``lower`` (their table rows into ``rows``, their margins
+    m into ``margins``); the other rows are relaxed (0, −inf), as are the rows of points no joint moves
+    (|n^T J_o| < 1e-9). Returns K.
+
+    The margin m (m) is 0 when ``reaction_time`` <= 0, else the separation that the approach speed eats before
+    the arm has stopped (ISO/TS 15066 speed and separation monitoring): with the obstacle's approach speed
+    v_h = max(n^T v_obstacle, 0), the robot point's v_r = max(−n^T J_o q̇_previous, 0) (m/s), its largest
+    deceleration along n a_r = Σ_c |n^T J_o|_c a_max,c (m/s²) and stopping time T_s = v_r / a_r,
+    ``m = v_h (T_r + T_s) + v_r T_r + v_r² / (2 a_r)``, T_r = ``reaction_time`` (s)."""
     nv = J.shape[1]
     k = 0
+    speed_scaled = reaction_time > 0.0
     for r in range(table.shape[0]):
-        if not table[r, 0] < d_i:
+        if not speed_scaled and not table[r, 0] < d_i:
             continue
         s = 0.0
         _rate_row(table[r], joints[r, 0], joints[r, 1], support, J, G[k])
         for c in range(nv):
             s += G[k, c] * G[k, c]
         approach = table[r, 1] * table[r, 10] + table[r, 2] * table[r, 11] + table[r, 3] * table[r, 12]
-        lower[k] = -math.inf if s < 1e-18 else -xi * (table[r, 0] - d_s) / (d_i - d_s) + approach
+        margin = 0.0
+        if speed_scaled:
+            v_r = 0.0
+            a_r = 0.0
+            for c in range(nv):
+                v_r -= G[k, c] * qdot_previous[c]
+                a_r += abs(G[k, c]) * a_max[c]
+            v_r = max(v_r, 0.0)
+            stop = v_r / a_r if a_r > 0.0 else 0.0
+            margin = max(approach, 0.0) * (reaction_time + stop) + v_r * reaction_time + 0.5 * v_r * stop
+            if not table[r, 0] < d_i + margin:
+                continue
+        lower[k] = -math.inf if s < 1e-18 else -xi * (table[r, 0] - d_s - margin) / (d_i - d_s) + approach
         rows[k] = r
+        margins[k] = margin
         k += 1
     for i in range(k, G.shape[0]):
         lower[i] = -math.inf

@@ -18,6 +18,7 @@ import pinocchio as pin
 
 from ._checks import as_vector
 from .exceptions import InvalidInputError, UnknownNameError, URDFError
+from .robots.generate import acceleration_limits
 
 
 @dataclass(frozen=True)
@@ -62,14 +63,23 @@ def load_robot(name: str) -> Robot:
     spec = BUNDLED[name]
     robot = Robot.from_urdf(_bundled_dir() / spec["file"], name=name)
     robot.q_home = robot.clip(np.array(spec["q_home"], dtype=float))
+    robot.a_max = np.array(acceleration_limits(name))  # stated in robots/generate.py (URDF has no such field)
     return robot
+
+
+#: Time (s) in which a joint of a user URDF is assumed to reach its velocity limit: its default acceleration
+#: limit is v_max / DEFAULT_ACCELERATION_TIME (URDF has no acceleration field); set ``robot.a_max`` to override.
+DEFAULT_ACCELERATION_TIME = 0.2
+#: Default acceleration limit (rad/s² or m/s²) of a joint without a velocity limit.
+DEFAULT_ACCELERATION = 10.0
 
 
 class Robot:
     """A kinematic chain (pinocchio ``Model``) with its collision ``GeometryModel``, limits and tool frames.
 
     Attributes: ``nq``, ``nv``, ``joint_names``, ``q_min``/``q_max`` (rad or m), ``v_max`` (rad/s or m/s),
-    ``q_home``, ``end_effectors`` (tool frame names), ``links`` (the collision shapes as capsules).
+    ``a_max`` (rad/s² or m/s²), ``q_home``, ``end_effectors`` (tool frame names), ``links`` (the collision shapes
+    as capsules).
     """
 
     def __init__(self, model: pin.Model, collision_model: pin.GeometryModel, name: str = "robot",
@@ -143,6 +153,29 @@ class Robot:
             shapes.append(LinkShape(link, index, int(obj.parentJoint), np.array(a), np.array(b), radius,
                                     primitive))
         return shapes
+
+    @property
+    def a_max(self) -> np.ndarray:
+        """Joint acceleration limits (rad/s², m/s² for prismatic joints), nv values. Bundled robots: stated in
+        robots/generate.py. Other URDFs: ``v_max / DEFAULT_ACCELERATION_TIME`` (``DEFAULT_ACCELERATION`` where
+        v_max is infinite) until set; the setter takes a scalar or nv finite values > 0."""
+        a = self.__dict__.get("_a_max")
+        if a is None:
+            a = np.where(np.isfinite(self.v_max), self.v_max / DEFAULT_ACCELERATION_TIME, DEFAULT_ACCELERATION)
+            a.flags.writeable = False
+            self._a_max = a
+        return a
+
+    @a_max.setter
+    def a_max(self, value: float | np.ndarray) -> None:
+        arr = np.asarray(value, dtype=float)
+        a = as_vector(np.full(self.nv, float(arr)) if arr.ndim == 0 else arr, self.nv,
+                      f"a_max for robot {self.name!r} (nv={self.nv}, rad/s^2)")
+        if np.any(a <= 0):
+            raise InvalidInputError(f"a_max for robot {self.name!r}: every limit must be > 0 rad/s^2, received {a}")
+        a = a.copy()
+        a.flags.writeable = False
+        self._a_max = a
 
     # -- names and checks --------------------------------------------------------------------------------
     def frame_id(self, name: str) -> int:

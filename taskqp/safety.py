@@ -9,9 +9,11 @@
 - ``unprotected``: a critical point of an AvoidanceTask inside its critical distance d_m that q̇ moves away
   at less than ``UNPROTECTED_FRACTION`` of its avoiding speed ẋ_o (15) (a zero row such as the base column, a
   row in the null space of the main task, or a truncated term); ``info["unprotected"]``.
-- ``over_limits``: some |q̇_i| above the robot's velocity limit v_max,i; ``info["over_limits"]`` maps each such
-  joint to |q̇_i|/v_max,i. With ``scale_to_limits=True`` q̇ is instead divided by the largest ratio (its
-  direction kept, every joint within its limit): status ``scaled``, ``info["scaled"]`` the divisor.
+- ``over_limits``: some |q̇_i| above ``OVER_LIMITS_FACTOR`` × the robot's velocity limit v_max,i (a command no
+  velocity-controlled arm can follow); ``info["over_limits"]`` maps every joint above v_max,i (1×, also when
+  the status stays "ok") to |q̇_i|/v_max,i. With ``scale_to_limits=True`` a q̇ above the limits is instead
+  divided by the largest ratio (its direction kept, every joint within its limit): status ``scaled``,
+  ``info["scaled"]`` the divisor.
 
 The most severe condition is the status (unprotected > singular > over_limits > scaled > ok); ``info`` holds
 all of them.
@@ -34,9 +36,12 @@ if TYPE_CHECKING:
 
 #: A critical point inside d_m moving away at less than this fraction of ẋ_o (15) is reported unprotected.
 UNPROTECTED_FRACTION = 0.01
+#: |q̇_i| above this multiple of v_max,i gives status "over_limits" (info["over_limits"] lists from 1×).
+OVER_LIMITS_FACTOR = 10.0
 _SEVERITY = ("ok", "scaled", "over_limits", "singular", "unprotected")
 
-__all__ = ["UNPROTECTED_FRACTION", "assess", "robust_policy", "speed_status", "unprotected_points"]
+__all__ = ["OVER_LIMITS_FACTOR", "UNPROTECTED_FRACTION", "assess", "robust_policy", "speed_status",
+           "unprotected_points"]
 
 
 def robust_policy(robust: bool | VariableDamping) -> VariableDamping | None:
@@ -112,7 +117,8 @@ def assess(state: State, qdot: np.ndarray, levels: list[list[Task]], terms: list
 def speed_status(state: State, qdot: np.ndarray, scale_to_limits: bool, info: dict[str, Any],
                  status: str = "ok") -> tuple[np.ndarray, str]:
     """``qdot`` against the robot's velocity limits: unchanged and ``status`` when within them; else divided
-    by the largest |q̇_i|/v_max,i ("scaled") when ``scale_to_limits``, or flagged "over_limits" (``info``)."""
+    by the largest |q̇_i|/v_max,i ("scaled") when ``scale_to_limits``, or listed in ``info["over_limits"]``,
+    with status "over_limits" above ``OVER_LIMITS_FACTOR`` × v_max."""
     ratio = np.abs(qdot) / state.robot.v_max
     worst = float(ratio.max()) if ratio.size else 0.0
     if not worst > 1.0:
@@ -123,4 +129,4 @@ def speed_status(state: State, qdot: np.ndarray, scale_to_limits: bool, info: di
     joints = state.robot.joint_names
     info["over_limits"] = {joints[i] if i < len(joints) else str(i): float(ratio[i])
                            for i in np.flatnonzero(ratio > 1.0)}
-    return qdot, max(status, "over_limits", key=_SEVERITY.index)
+    return qdot, max(status, "over_limits", key=_SEVERITY.index) if worst > OVER_LIMITS_FACTOR else status

@@ -49,7 +49,8 @@ class Solution:
     ``"unprotected"`` (a critical point inside d_m that q̇ does not move away: ``info["unprotected"]`` lists
     link, obstacle, distance in m and the separation rate in m/s), ``"singular"`` (a term was damped or
     truncated at a singularity: ``info["singular"]`` names the tasks or critical point, σ_min and the lost
-    velocity), ``"over_limits"`` (some |q̇_i| above the robot's v_max: ``info["over_limits"]``, joint → ratio) and
+    velocity), ``"over_limits"`` (some |q̇_i| above 10 × the robot's v_max; ``info["over_limits"]`` lists, joint →
+    ratio, every joint above 1 × v_max) and
     ``"scaled"`` (``scale_to_limits``: q̇ divided by ``info["scaled"]`` into the velocity limits). For the QPs
     ``"infeasible"`` (a QP level failed: ``info["level"]``, ``info["rows"]`` and ``info["problem"]`` say where;
     ``qdot`` is the documented fallback). ``"failed"``: no usable q̇. ``residuals[name]`` is ‖J q̇ − ẋ‖ of each

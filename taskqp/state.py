@@ -220,18 +220,26 @@ class State:
         self._cache[influence] = result
         return result
 
-    def _damper_rows(self, d_s: float, d_i: float, xi: float, size: int
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str], list[str]]:
+    def _damper_rows(self, d_s: float, d_i: float, xi: float, size: int, qdot_previous: np.ndarray | None = None,
+                     a_max: np.ndarray | None = None, reaction_time: float = 0.0
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str], list[str], np.ndarray, np.ndarray]:
         """The velocity dampers of the pairs within ``d_i`` (m) straight from the pair table (eq. 14 rows):
-        (G (size x nv), lower (size,), the K active rows' pair indices, and the pair link and obstacle names
-        they index); rows K..size−1 relaxed. ``size`` must be at least ``pair_count()``. See
-        ``CollisionConstraint``."""
-        G = np.empty((size, self.robot.nv))
+        (G (size x nv), lower (size,), the K active rows' pair indices, the pair link and obstacle names they
+        index, the K rows' distances (m) and speed margins (m)); rows K..size−1 relaxed. ``size`` must be at
+        least ``pair_count()``. ``reaction_time`` > 0 (s) grows d_s and d_i per pair with its approach speed and
+        the braking distance from ``qdot_previous`` (rad/s) and ``a_max`` (rad/s²). See ``CollisionConstraint``."""
+        nv = self.robot.nv
+        G = np.empty((size, nv))
         lower = np.empty(size)
         rows = np.empty(self._table.shape[0], dtype=np.int64)
+        margins = np.empty(self._table.shape[0])
+        previous = np.zeros(nv) if qdot_previous is None else qdot_previous
+        accel = np.full(nv, 1e30) if a_max is None else a_max  # no limit: no braking distance
         k = kernels.damper_rows(self._table, self._table_joints, self._support, self.data.J, float(d_s), float(d_i),
-                                float(xi), G, lower, rows)
-        return G, lower, rows[:k], self._pair_links, self._pair_obstacles
+                                float(xi), G, lower, rows, previous, accel, float(reaction_time), margins)
+        rows = rows[:k]
+        return (G, lower, rows, self._pair_links, self._pair_obstacles, self._table[rows, kernels.DISTANCE],
+                margins[:k])
 
     def critical_points(self, influence: float = np.inf) -> Sequence[CriticalPoint]:
         """One critical point per (robot link, obstacle) pair closer than ``influence`` (m): a list-like

@@ -102,7 +102,7 @@ def test_wqp_equals_dls_for_one_task(name: str, damping: float, weight: float) -
     for seed in range(4):
         state = random_state(name, seed)
         task = tool_task(state, TOOLS[name], np.random.default_rng(100 + seed), weight=weight)
-        dls = tq.solve(state, [task], method="dls", damping=damping)
+        dls = tq.solve(state, [task], method="dls", damping=damping, robust=False)
         closed = tq.solve(state, [[task]], method="wqp", damping=damping)
         qp = tq.solve(state, [[task]], method="wqp", damping=damping, dt=LOOSE_DT,
                       constraints=loose_constraints(state.robot.nv))
@@ -138,7 +138,7 @@ def test_pwdls_with_inverse_weights_equals_wqp(name: str, damping: float) -> Non
     for seed in range(4):
         state = random_state(name, seed)
         tasks = weighted_stack(name, state, np.random.default_rng(200 + seed))
-        pw = tq.solve(state, [tasks], method="pwdls", damping=damping)
+        pw = tq.solve(state, [tasks], method="pwdls", damping=damping, robust=False)
         closed = tq.solve(state, [tasks], method="wqp", damping=damping)
         qp = tq.solve(state, [tasks], method="wqp", damping=damping, dt=LOOSE_DT,
                       constraints=loose_constraints(state.robot.nv))
@@ -240,7 +240,7 @@ def test_hqp_equals_compensating_nullspace(case: str) -> None:
         Js = _level_jacobians(state, stack)
         for k in deficient:
             assert _is_rank_deficient(Js, k), f"{case}: level {k} was meant to be rank deficient"
-        ns = tq.solve(state, stack, method="nullspace", damping=0.0)
+        ns = tq.solve(state, stack, method="nullspace", damping=0.0, robust=False)
         hqp = tq.solve(state, stack, method="hqp", damping=1e-9)
         hqp_qp = tq.solve(state, stack, method="hqp", damping=1e-9, dt=LOOSE_DT,
                           constraints=loose_constraints(state.robot.nv))
@@ -296,8 +296,8 @@ def test_hqp_equals_ex_with_one_critical_point(name: str, distance: float, side:
     avoid = tq.AvoidanceTask(d_m=d_m, d_i=d_i, v_o=0.3)
     terms = avoid.evaluate(state)
     assert terms.alpha_h[0] == 1.0 and terms.obstacle_weights[0] == 1.0 and terms.weights[0] == 1.0
-    ex = tq.solve(state, [ee, avoid], method="ex")
-    ns = tq.solve(state, [ee, avoid], method="nullspace", damping=0.0)
+    ex = tq.solve(state, [ee, avoid], method="ex", robust=False)
+    ns = tq.solve(state, [ee, avoid], method="nullspace", damping=0.0, robust=False)
     hqp = tq.solve(state, [ee, avoid], method="hqp", damping=1e-9)
     hqp_qp = tq.solve(state, [ee, avoid], method="hqp", damping=1e-9, dt=LOOSE_DT,
                       constraints=loose_constraints(state.robot.nv))
@@ -333,7 +333,7 @@ def test_hqp_equals_compensating_primary(name: str) -> None:
         rng = np.random.default_rng(400 + seed)
         ee = tq.PositionTask("ee", gain=5.0, axes=pose_rows(name))
         ee.set_target(state.frame_position("ee") + rng.uniform(-0.3, 0.3, 3))
-        primary = tq.solve(state, [avoid, ee], method="primary", compensating=True)
+        primary = tq.solve(state, [avoid, ee], method="primary", compensating=True, robust=False)
         hqp = tq.solve(state, [avoid, ee], method="hqp", damping=1e-9)
         hqp_qp = tq.solve(state, [avoid, ee], method="hqp", damping=1e-9, dt=LOOSE_DT,
                           constraints=loose_constraints(state.robot.nv))
@@ -341,7 +341,7 @@ def test_hqp_equals_compensating_primary(name: str) -> None:
         assert_close(hqp_qp.qdot, primary.qdot, _qp_floor_tolerance(state, [avoid, ee]),
                      f"{name} seed {seed}: QP hqp vs compensating primary")
         assert hqp.residuals[avoid.name] < 1e-6
-        printed = tq.solve(state, [avoid, ee], method="primary", compensating=False)
+        printed = tq.solve(state, [avoid, ee], method="primary", compensating=False, robust=False)
         assert np.max(np.abs(printed.qdot - primary.qdot)) > 1e-4  # the printed (25) is another solution
 
 
@@ -430,7 +430,7 @@ def test_property_qp_equals_dls_when_limits_are_loose(name: str, seed: int, damp
     task.set_target(pin.SE3(pin.exp3(rng.uniform(-reach, reach, 3)) @ pose.rotation,
                             pose.translation + rng.uniform(-reach, reach, 3)))
     dt = 1e-3
-    dls = tq.solve(state, [task], method="dls", damping=damping)
+    dls = tq.solve(state, [task], method="dls", damping=damping, robust=False)
     lb, ub = bounds(state, dt)
     assume(np.all(dls.qdot > lb) and np.all(dls.qdot < ub))  # loose: the unconstrained optimum is inside
     sol = tq.solve(state, [[task]] if method == "wqp" else [task], method=method, damping=damping, dt=dt,
@@ -455,7 +455,7 @@ def test_property_qp_respects_the_limits_and_is_optimal(name: str, seed: int, ga
     assert sol.status == "ok", sol.info
     lb, ub = bounds(state, dt)
     assert np.all(sol.qdot >= lb - 1e-9 * np.abs(lb)) and np.all(sol.qdot <= ub + 1e-9 * np.abs(ub))
-    dls = tq.solve(state, [task], method="dls", damping=0.01)
+    dls = tq.solve(state, [task], method="dls", damping=0.01, robust=False)
     if np.all(dls.qdot >= lb) and np.all(dls.qdot <= ub):
         assert_close(sol.qdot, dls.qdot, 1e-7, f"{method} vs dls")
     else:  # the limits bind: the QP gives up tracking, never feasibility

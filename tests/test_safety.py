@@ -8,6 +8,7 @@ import pinocchio as pin
 import pytest
 
 import taskqp as tq
+from taskqp.safety import OVER_LIMITS_FACTOR
 from taskqp.solve import CLOSED_FORM, PAPER
 from taskqp.solvers.closed_form import ROBUST
 
@@ -94,9 +95,10 @@ def _tasks(robot: tq.Robot, state: tq.State, rng: np.random.Generator) -> list[t
 @pytest.mark.parametrize("robot_name", ["planar3", "planar4", "planar5", "lwr", "dual_lwr"])
 def test_no_unflagged_extreme_velocity_over_random_states(robot_name):
     """Random states and 0-10 obstacles (spheres, capsules, boxes; inside, at and beyond d_s, d_m, d_i; base
-    links included): every closed form and paper controller returns a finite q̇; status "ok" only within the
-    velocity limits (so never 10x above them); the one-level robust inverses keep |q̇| <= |ẋ|/ε (gain at most
-    1/ε, ε = λ_max); with ``scale_to_limits`` every joint within its limit, same direction, status "scaled"."""
+    links included): every closed form and paper controller returns a finite q̇; status "ok" never above 10x
+    the velocity limits, and every joint above 1x is listed in info["over_limits"]; the one-level robust
+    inverses keep |q̇| <= |ẋ|/ε (gain at most 1/ε as λ_max >= ε); with ``scale_to_limits`` every joint within
+    its limit, same direction, status "scaled"."""
     robot = tq.load_robot(robot_name)
     rng = np.random.default_rng(sum(map(ord, robot_name)))
     avoid = tq.AvoidanceTask(d_m=D_M, d_i=D_I)
@@ -117,7 +119,8 @@ def test_no_unflagged_extreme_velocity_over_random_states(robot_name):
             if method in ("pinv", "dls", "extended", "pwdls"):
                 assert np.linalg.norm(sol.qdot) <= np.linalg.norm(x) / eps * (1 + 1e-9), method
             if sol.status == "ok":
-                assert ratio <= 1.0, (method, ratio, sol.info)
+                assert ratio <= OVER_LIMITS_FACTOR, (method, ratio, sol.info)
+            assert (ratio > 1.0) == ("over_limits" in sol.info), method
             scaled = tq.solve(state, stack, method=method, scale_to_limits=True)
             assert np.all(np.abs(scaled.qdot) <= v_max * (1 + 1e-12)), method
             if ratio > 1.0:
@@ -126,7 +129,7 @@ def test_no_unflagged_extreme_velocity_over_random_states(robot_name):
             exact = tq.solve(state, stack, method=method, robust=False)
             assert np.all(np.isfinite(exact.qdot)) or exact.status == "failed", method
             if exact.status == "ok":
-                assert np.all(np.abs(exact.qdot) <= v_max), (method, exact.info)
+                assert np.all(np.abs(exact.qdot) <= OVER_LIMITS_FACTOR * v_max), (method, exact.info)
 
 
 def test_scale_to_limits_keeps_the_direction():
@@ -134,7 +137,7 @@ def test_scale_to_limits_keeps_the_direction():
     fast = tq.FrameTask("ee", gain=10.0)
     fast.set_target(state.frame_pose("ee"), velocity=np.array([3.0, 0.0, 0.0, 0.0, 0.0, 0.0]))  # 3 m/s
     raw = tq.solve(state, [fast], method="pinv")
-    assert raw.status == "over_limits"
+    assert raw.status == "ok" and raw.info["over_limits"]  # above 1x, below 10x v_max: listed only
     scaled = tq.solve(state, [fast], method="pinv", scale_to_limits=True)
     ratio = np.max(np.abs(raw.qdot) / state.robot.v_max)
     assert scaled.status == "scaled" and scaled.info["scaled"] == pytest.approx(ratio)

@@ -15,22 +15,24 @@ if TYPE_CHECKING:
 
 
 class AccelerationLimits(Constraint):
-    """``q̇_prev − a_max dt ≤ q̇ ≤ q̇_prev + a_max dt`` with ``a_max`` (rad/s², scalar or per joint)."""
+    """``q̇_prev − a_max dt ≤ q̇ ≤ q̇_prev + a_max dt`` with ``a_max`` (rad/s², scalar or per joint; default None:
+    the robot's ``robot.a_max``). Without a previous q̇ (the first step) it is taken as 0 (the arm at rest)."""
 
     name = "acceleration_limits"
 
-    def __init__(self, a_max: float | np.ndarray) -> None:
-        self.a_max = np.atleast_1d(as_vector(np.atleast_1d(np.asarray(a_max, float)), None,
-                                             "AccelerationLimits.a_max"))
-        if np.any(self.a_max <= 0):
+    def __init__(self, a_max: float | np.ndarray | None = None) -> None:
+        self.a_max = None if a_max is None else np.atleast_1d(as_vector(
+            np.atleast_1d(np.asarray(a_max, float)), None, "AccelerationLimits.a_max"))
+        if self.a_max is not None and np.any(self.a_max <= 0):
             raise InvalidInputError(f"AccelerationLimits.a_max must be > 0 rad/s^2, received {self.a_max}")
 
     def rows(self, state: State, context: StepContext) -> ConstraintRows:
         nv = state.robot.nv
-        a = np.broadcast_to(self.a_max, (nv,)) if self.a_max.size in (1, nv) else None
-        if a is None:
+        limit = state.robot.a_max if self.a_max is None else self.a_max
+        if limit.size not in (1, nv):
             raise InvalidInputError(f"AccelerationLimits.a_max: expected 1 or {nv} values, "
-                                    f"received {self.a_max.size}")
+                                    f"received {limit.size}")
+        a = np.broadcast_to(limit, (nv,))
         previous = np.zeros(nv) if context.qdot_previous is None else context.qdot_previous
         step = a * context.dt
         return bounds_only(previous - step, previous + step)

@@ -3,7 +3,15 @@
 ``n^T J_o q̇ ≥ −ξ (d − d_s)/(d_i − d_s) + n^T v_obstacle``: the distance may shrink no faster than a rate that
 vanishes at the safety distance d_s, so d ≥ d_s is kept (Faverjon–Tournassoud). Moving obstacles enter with
 their velocity; self-collision pairs (``State(..., self_collision=True)``) with the other link's motion.
-Rows of points that no joint can move (zero n^T J_o, e.g. on a fixed base link) are relaxed as well.
+Rows of points that no joint can move (|n^T J_o| < 1e-9 m/rad, e.g. the base column, which joint 1 turns about
+its own axis) are relaxed as well; when such a point is inside d_s it is listed in ``ConstraintRows.unprotected``
+(and ``last_unprotected``): link, obstacle, distance (m), so that a solver reports status "unprotected".
+
+``reaction_time`` T_r > 0 (s) makes the protection speed-aware (the paper's d_b, ISO/TS 15066 speed and
+separation monitoring): each pair's d_s and d_i grow by ``v_h (T_r + T_s) + v_r T_r + v_r²/(2 a_r)``, with the
+obstacle's approach speed v_h (m/s), the robot point's approach speed v_r from the previous q̇ (m/s), the point's
+largest deceleration a_r = Σ|n^T J_o|_c a_max,c from the joint acceleration limits (rad/s², default
+``robot.a_max``) and its stopping time T_s = v_r/a_r (s); see ``taskqp._pair_kernels.damper_rows``.
 The number of rows is fixed (``max_rows``, default: every candidate pair): pairs beyond d_i are relaxed rows
 (−inf lower bound), so a solver kept alive across steps sees the same problem size and warm-starts.
 """
@@ -11,11 +19,11 @@ The number of rows is fixed (``max_rows``, default: every candidate pair): pairs
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .._checks import LazyList, positive
+from .._checks import LazyList, as_vector, positive
 from ..exceptions import InvalidInputError
 from .base import Constraint, ConstraintRows, StepContext, unbounded
 
@@ -24,31 +32,50 @@ if TYPE_CHECKING:
 
 
 class CollisionConstraint(Constraint):
-    """Hard collision avoidance: d_s safety distance (m), d_i influence (m), ξ the approach-rate gain (m/s)."""
+    """Hard collision avoidance: d_s safety distance (m), d_i influence (m), ξ the approach-rate gain (m/s);
+    ``reaction_time`` (s, 0 = off) grows d_s and d_i with the approach speed and the braking distance, with the
+    joint acceleration limits ``a_max`` (rad/s², scalar or per joint; default: the robot's ``a_max``)."""
 
     name = "collision"
 
-    def __init__(self, d_s: float = 0.05, d_i: float = 0.3, xi: float = 0.5, max_rows: int | None = None) -> None:
+    def __init__(self, d_s: float = 0.05, d_i: float = 0.3, xi: float = 0.5, max_rows: int | None = None,
+                 reaction_time: float = 0.0, a_max: float | np.ndarray | None = None) -> None:
         self.d_s = positive(d_s, "CollisionConstraint.d_s", allow_zero=True)
         self.d_i = positive(d_i, "CollisionConstraint.d_i")
         if self.d_i <= self.d_s:
             raise InvalidInputError(f"CollisionConstraint: d_i ({d_i} m) must exceed d_s ({d_s} m)")
         self.xi = positive(xi, "CollisionConstraint.xi")
         self.max_rows = max_rows
+        self.reaction_time = positive(reaction_time, "CollisionConstraint.reaction_time", allow_zero=True)
+        self.a_max = None if a_max is None else _acceleration(a_max)
+        #: The points of the last ``damper`` call that lie inside d_s (plus their margin) on relaxed rows.
+        self.last_unprotected: list[dict[str, Any]] = []
         self._names: dict[tuple[str, str], str] = {}
         self._inactive: list[str] = []
 
     def rows(self, state: State, context: StepContext) -> ConstraintRows:
-        G, lower, upper, names = self.damper(state)
-        return ConstraintRows(G, lower, upper, names)
+        G, lower, upper, names = self.damper(state, context)
+        return ConstraintRows(G, lower, upper, names, unprotected=self.last_unprotected)
 
-    def damper(self, state: State) -> tuple[np.ndarray, np.ndarray, np.ndarray, Sequence[str]]:
+    def damper(self, state: State, context: StepContext | None = None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Sequence[str]]:
         """(G, lower, upper, names) of this step: one damper row per pair within d_i, then relaxed rows up to
-        ``max_rows`` (default every candidate pair). Rows of points no joint moves are relaxed."""
+        ``max_rows`` (default every candidate pair). Rows of points no joint moves are relaxed and, inside d_s,
+        listed in ``last_unprotected``. The speed margins use ``context.qdot_previous`` (none: v_r = 0)."""
         pairs = state.pair_count()
         size = max(pairs, self.max_rows or 0)
-        G, lower, rows, links, obstacles = state._damper_rows(self.d_s, self.d_i, self.xi, size)
+        previous = None if context is None else context.qdot_previous
+        a_max = None
+        if self.reaction_time > 0.0:
+            a_max = _per_joint(state.robot.a_max if self.a_max is None else self.a_max, state.robot.nv)
+        G, lower, rows, links, obstacles, distance, margin = state._damper_rows(
+            self.d_s, self.d_i, self.xi, size, previous, a_max, self.reaction_time)
         k = rows.shape[0]
+        relaxed = np.isneginf(lower[:k])
+        self.last_unprotected = [] if not relaxed.any() else [
+            {"link": links[rows[i]], "obstacle": obstacles[rows[i]], "distance": float(distance[i]),
+             "margin": float(margin[i])}
+            for i in np.flatnonzero(relaxed & (distance < self.d_s + margin))]
         if self.max_rows is not None and max(k, self.max_rows) < size:  # fewer rows than candidate pairs asked
             size = max(k, self.max_rows)
             G, lower = G[:size], lower[:size]
@@ -67,3 +94,19 @@ class CollisionConstraint(Constraint):
         while len(self._inactive) < inactive:
             self._inactive.append(f"collision:inactive[{len(self._inactive)}]")
         return names + self._inactive[:inactive]
+
+
+def _acceleration(a_max: float | np.ndarray) -> np.ndarray:
+    """Joint acceleration limits (rad/s²) as a finite positive vector (a scalar gives one entry)."""
+    a = as_vector(np.atleast_1d(np.asarray(a_max, dtype=float)), None, "CollisionConstraint.a_max")
+    if np.any(a <= 0):
+        raise InvalidInputError(f"CollisionConstraint.a_max must be > 0 rad/s^2, received {a}")
+    return a
+
+
+def _per_joint(a_max: np.ndarray, nv: int) -> np.ndarray:
+    if a_max.size == 1:
+        return np.full(nv, float(a_max[0]))
+    if a_max.size != nv:
+        raise InvalidInputError(f"CollisionConstraint.a_max: expected 1 or {nv} values, received {a_max.size}")
+    return np.ascontiguousarray(a_max, dtype=float)

@@ -65,10 +65,10 @@ __all__ = [
 class VariableDamping:
     """Singularity-robust inverse: each singular value σ < ε (``sigma_threshold``, units of J) is damped with
     ``λ(σ)² = λ_max² (1 − (σ/ε)²)`` (``damping_max`` λ_max), σ ≥ ε is inverted exactly (Nakamura-Hanafusa and
-    Chiaverini's variable damping, per singular value). With λ_max = ε the gain σ/(σ² + λ(σ)²) = σ/ε² stays
-    below 1/ε, continuous at ε and 0 at σ = 0: no inverse divides by a vanishing number."""
+    Chiaverini's variable damping, per singular value). The gain σ/(σ² + λ(σ)²) is continuous at ε, 0 at σ = 0
+    and, whenever λ_max ≥ ε, never above 1/ε: no inverse divides by a vanishing number."""
 
-    sigma_threshold: float = 0.05
+    sigma_threshold: float = 0.01
     damping_max: float = 0.05
 
     def __post_init__(self) -> None:
@@ -76,7 +76,9 @@ class VariableDamping:
         positive(self.damping_max, "VariableDamping.damping_max", allow_zero=True)
 
 
-#: The default of ``tq.solve``: ε = λ_max = 0.05 (m/rad for position rows), so |J# ẋ| ≤ 20 |ẋ|.
+#: The default of ``tq.solve``: ε = 0.01 (m/rad for position rows), λ_max = 0.05, so |J# ẋ| ≤ 100 |ẋ| per level;
+#: directions with σ ≥ 0.01 are exact (the paper's scenarios keep their outcomes), those below are damped hard
+#: (σ = ε/2 keeps a gain of 2.6 instead of 200).
 ROBUST = VariableDamping()
 
 
