@@ -107,7 +107,8 @@ def test_wqp_equals_dls_for_one_task(name: str, damping: float, weight: float) -
         qp = tq.solve(state, [[task]], method="wqp", damping=damping, dt=LOOSE_DT,
                       constraints=loose_constraints(state.robot.nv))
         assert closed.info["path"] == "closed_form" and qp.info["path"] == "qp"
-        assert dls.status == closed.status == qp.status == "ok"
+        assert closed.status == qp.status == "ok"
+        assert dls.status in ("ok", "over_limits")  # the exact DLS flags a q̇ above 10x v_max at near-singular q
         assert qp.active == []
         assert np.linalg.norm(dls.qdot) > 1e-3  # a real motion, not 0 = 0
         assert_close(closed.qdot, dls.qdot, 1e-8, f"{name} closed-form wqp vs dls")

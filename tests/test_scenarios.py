@@ -100,8 +100,8 @@ def test_planar3_reduced_reaches_the_1d_velocity_not_the_2d_one():
     avoid_1d = tq.AvoidanceTask(d_m=d_m, d_i=d + 0.06, v_o=scenario.v_o)
     avoid_2d = tq.AvoidanceTask(d_m=d_m, d_i=d + 0.06, v_o=scenario.v_o, mode="3d")
     assert len(state.critical_set(d + 0.06)) == 1
-    one = tq.solve(state, [ee, avoid_1d], method="nullspace")
-    two = tq.solve(state, [ee, avoid_2d], method="nullspace")
+    one = tq.solve(state, [ee, avoid_1d], method="nullspace", robust=False)  # the exact (11)
+    two = tq.solve(state, [ee, avoid_2d], method="nullspace", robust=False)
     assert one.residuals["position:ee"] < 1e-9 and two.residuals["position:ee"] < 1e-9
     wanted = avoid_1d.evaluate(state).velocity[0]
     assert wanted > 0.01
