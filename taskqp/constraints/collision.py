@@ -64,10 +64,12 @@ class CollisionConstraint(Constraint):
         listed in ``last_unprotected``. The speed margins use ``context.qdot_previous`` (none: v_r = 0)."""
         pairs = state.pair_count()
         size = max(pairs, self.max_rows or 0)
-        previous = None if context is None else context.qdot_previous
-        a_max = None
+        previous, a_max = None, None
         if self.reaction_time > 0.0:
-            a_max = _per_joint(state.robot.a_max if self.a_max is None else self.a_max, state.robot.nv)
+            nv = state.robot.nv
+            a_max = _per_joint(state.robot.a_max if self.a_max is None else self.a_max, nv)
+            if context is not None and context.qdot_previous is not None:
+                previous = np.ascontiguousarray(as_vector(context.qdot_previous, nv, "qdot_previous (rad/s)"))
         G, lower, rows, links, obstacles, distance, margin = state._damper_rows(
             self.d_s, self.d_i, self.xi, size, previous, a_max, self.reaction_time)
         k = rows.shape[0]
