@@ -122,3 +122,18 @@ def test_acceleration_limits_default_to_the_robot():
     rows = tq.AccelerationLimits().rows(state, StepContext(0.01, previous))
     np.testing.assert_allclose(rows.ub - previous, robot.a_max * 0.01)
     np.testing.assert_allclose(previous - rows.lb, robot.a_max * 0.01)
+
+
+def test_avoidance_stop_distance_grows_with_the_approach_speed():
+    """d_b = 0.1 m, a ball 0.15 m from the forearm approaching at 1 m/s: with T_r = 0.1 s the stop distance of
+    the pair is 0.2 m and the main task halts; without it, or with the ball moving away, it does not."""
+    robot = tq.load_robot("lwr")
+    state = tq.State(robot, robot.q_home)
+    elbow, wrist = state.data.oMi[4].translation, state.data.oMi[6].translation
+    normal = np.cross(wrist - elbow, [0.0, 1.0, 0.0])
+    normal /= np.linalg.norm(normal)
+    centre = 0.5 * (elbow + wrist) + (0.065 + 0.05 + 0.15) * normal
+    for velocity, halts in ((-normal, True), (normal, False)):
+        moving = _lwr_with(list(centre), list(velocity))
+        assert not tq.AvoidanceTask(d_b=0.1).halts(moving)
+        assert tq.AvoidanceTask(d_b=0.1, reaction_time=0.1).halts(moving) is halts

@@ -47,7 +47,9 @@ class AvoidanceTask(Task):
     d_m: critical distance (m) below which the robot is pushed away; d_i: influence distance (m) beyond which
     a critical point is ignored; v_o: nominal avoiding speed (m/s); d_b: stop distance (m) below which the main
     task halts (None: never); max_speed: ceiling of the avoiding speed α_v v_o (m/s, default 1.0: α_v v_o
-    reaches it at d ≈ d_m/2 with v_o = 0.3 m/s, twice the 0.5 m/s of ISO 10218's reduced speed).
+    reaches it at d ≈ d_m/2 with v_o = 0.3 m/s, twice the 0.5 m/s of ISO 10218's reduced speed);
+    reaction_time: T_r (s, 0 = off) by which the stop distance grows with each pair's approach speed, d_b + v_h T_r
+    (v_h the obstacle's speed towards the robot point, m/s), so that a fast obstacle halts the main task earlier.
     """
 
     unit = "m"
@@ -55,7 +57,7 @@ class AvoidanceTask(Task):
     def __init__(self, d_m: float = 0.2, d_i: float = 0.4, v_o: float = 0.3, d_b: float | None = None,
                  weight: float = 1.0, mode: str = "1d", inequality: bool = False,
                  obstacle_velocity: bool = True, d_h: float | None = None, name: str = "avoidance",
-                 max_speed: float = 1.0) -> None:
+                 max_speed: float = 1.0, reaction_time: float = 0.0) -> None:
         super().__init__(name, 0.0, weight)
         self.d_m = positive(d_m, f"{name}.d_m")
         self.d_i = positive(d_i, f"{name}.d_i")
@@ -63,6 +65,7 @@ class AvoidanceTask(Task):
             raise InvalidInputError(f"{name}: the influence distance d_i ({d_i} m) must exceed d_m ({d_m} m)")
         self.v_o = positive(v_o, f"{name}.v_o", allow_zero=True)
         self.max_speed = positive(max_speed, f"{name}.max_speed")
+        self.reaction_time = positive(reaction_time, f"{name}.reaction_time", allow_zero=True)
         self.d_b = None if d_b is None else positive(d_b, f"{name}.d_b", allow_zero=True)
         if mode not in ("1d", "3d"):
             raise InvalidInputError(f"{name}: mode must be '1d' (eq. 14) or '3d' (eq. 9-11), received {mode!r}")
@@ -119,8 +122,15 @@ class AvoidanceTask(Task):
         return AvoidanceTerms(J, xdot, error, weights, names, cs, gains, terms[:, OBSTACLE_WEIGHT], per)
 
     def halts(self, state: State) -> bool:
-        """True while some link is closer than the stop distance d_b (the main task should stop)."""
-        return self.d_b is not None and state.min_distance()[0] < self.d_b
+        """True while some link is closer than the stop distance d_b (the main task should stop); with
+        ``reaction_time`` T_r > 0 the stop distance of each pair is d_b + max(n_o^T v_obstacle, 0) T_r."""
+        if self.d_b is None:
+            return False
+        if self.reaction_time == 0.0:
+            return state.min_distance()[0] < self.d_b
+        cs = state.critical_set(np.inf)  # every pair: a fast obstacle may still be beyond d_i
+        approach = np.maximum(np.einsum("ij,ij->i", cs.normal, cs.obstacle_velocity), 0.0)
+        return bool(np.any(cs.distance < self.d_b + approach * self.reaction_time))
 
     def status(self, state: State) -> str:
         d, link, obstacle = state.min_distance()
