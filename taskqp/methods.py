@@ -207,16 +207,14 @@ def ex_core(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, damping: f
     f64 = np.float64
     eps, lam_max = (0.0, 0.0) if robust is None else (robust.sigma_threshold, robust.damping_max)
     diagnosis = np.empty((R.shape[0] + 1, 2))
-    q = _ex_compiled(np.ascontiguousarray(J, f64), np.ascontiguousarray(xdot, f64), np.ascontiguousarray(R, f64),
-                     np.ascontiguousarray(xo, f64), np.ascontiguousarray(scale, f64), float(damping), RCOND,
-                     eps, lam_max, diagnosis)
-    if report is not None:
-        if diagnosis[0, 1] > LOST_TOLERANCE * float(np.linalg.norm(xdot)) + 1e-12:
-            report.append({"level": 0, "row": None, "sigma_min": float(diagnosis[0, 0]),
-                           "lost": float(diagnosis[0, 1])})
-        for i in np.flatnonzero(diagnosis[1:, 1] > 1e-12):
-            report.append({"level": 1, "row": int(i), "sigma_min": float(diagnosis[i + 1, 0]),
-                           "lost": float(diagnosis[i + 1, 1])})
+    q, weak = _ex_compiled(np.ascontiguousarray(J, f64), np.ascontiguousarray(xdot, f64),
+                           np.ascontiguousarray(R, f64), np.ascontiguousarray(xo, f64),
+                           np.ascontiguousarray(scale, f64), float(damping), RCOND, eps, lam_max, LOST_TOLERANCE,
+                           diagnosis)
+    if report is not None and weak:
+        for i in np.flatnonzero(diagnosis[:, 1]):
+            report.append({"level": 0 if i == 0 else 1, "row": None if i == 0 else int(i - 1),
+                           "sigma_min": float(diagnosis[i, 0]), "lost": float(diagnosis[i, 1])})
     return q
 
 
@@ -232,12 +230,13 @@ def _robust_gain(s: float, lam2: float, eps: float, lam_max: float) -> float:
 
 @numba.njit(cache=True)
 def _ex_compiled(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, damping: float, rcond: float,
-                 eps: float, lam_max: float, diagnosis: Array) -> Array:
+                 eps: float, lam_max: float, lost_tolerance: float, diagnosis: Array) -> tuple[Array, bool]:
     """EX (17)-(20) in one compiled call: J# and N = I − V_r V_rᵀ (5) from one SVD (rank: s > rcond ‖J‖_F, as
     ``_ginv``), then q̇ = J# ẋ + Σ_i scale_i (J_do,i N)# (ẋ_o,i − J_do,i J# ẋ) with the scalar
     (J_do,i N)# = (J_do,i N)ᵀ f(σ)/σ, σ = ‖J_do,i N‖, f the robust filter (``_robust_gain``; ε = 0: 1/σ), 0 where
     σ ≤ rcond ‖J_do,i‖. ``diagnosis`` (k + 1, 2): row 0 σ_min of J and the norm of ẋ along J's weak directions
-    (truncated or σ < ε); row 1 + i ‖J_do,i N‖ and |scale_i (ẋ_o,i − J_do,i J# ẋ)| when that row is weak, else 0."""
+    (truncated or σ < ε) when above ``lost_tolerance`` ‖ẋ‖, else 0; row 1 + i ‖J_do,i N‖ and
+    |scale_i (ẋ_o,i − J_do,i J# ẋ)| when that row is weak, else 0. Returns q̇ and whether any entry is nonzero."""
     m, n = J.shape
     if m:
         U, s, Vt = np.linalg.svd(J, full_matrices=False)
@@ -260,15 +259,20 @@ def _ex_compiled(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, dampi
             weak += t * t
         if i < r:
             c[i] = t * _robust_gain(s[i], lam2, eps, lam_max)
+    norm_x = 0.0
+    for a in range(m):
+        norm_x += xdot[a] * xdot[a]
     diagnosis[0, 0] = s[s.shape[0] - 1] if s.shape[0] else 0.0
-    diagnosis[0, 1] = math.sqrt(weak)
+    lost = math.sqrt(weak)
+    diagnosis[0, 1] = lost if lost > lost_tolerance * math.sqrt(norm_x) + 1e-12 else 0.0
+    any_weak = diagnosis[0, 1] > 0.0
     q = np.zeros(n)
     for j in range(n):
         for i in range(r):
             q[j] += Vt[i, j] * c[i]
     k = R.shape[0]
     if k == 0:
-        return q
+        return q, any_weak
     q0 = q.copy()
     rn = np.empty(n)
     for row in range(k):
@@ -292,13 +296,14 @@ def _ex_compiled(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, dampi
         wanted = scale[row] * err
         weak_row = not sq > rcond * rcond * ref or sigma < eps
         diagnosis[row + 1, 0] = sigma
-        diagnosis[row + 1, 1] = abs(wanted) if weak_row else 0.0
+        diagnosis[row + 1, 1] = abs(wanted) if weak_row and abs(wanted) > 1e-12 else 0.0
+        any_weak = any_weak or diagnosis[row + 1, 1] > 0.0
         if not sq > rcond * rcond * ref:
             continue
         g = wanted * _robust_gain(sigma, lam2, eps, lam_max) / sigma
         for j in range(n):
             q[j] += rn[j] * g
-    return q
+    return q, any_weak
 
 
 def ap_solve(J: ArrayLike, xdot: ArrayLike, J_do_list: Sequence[ArrayLike],

@@ -22,10 +22,12 @@ all of them.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ._checks import LazyList
 from .exceptions import InvalidInputError
 from .solvers.closed_form import ROBUST, VariableDamping
 from .tasks.avoidance import AvoidanceTask, AvoidanceTerms
@@ -56,10 +58,12 @@ def robust_policy(robust: bool | VariableDamping) -> VariableDamping | None:
 
 
 def unprotected_points(state: State, qdot: np.ndarray, levels: list[list[Task]],
-                       terms: list[list[TaskTerms]]) -> list[dict[str, Any]]:
+                       terms: list[list[TaskTerms]]) -> Sequence[dict[str, Any]]:
     """Critical points inside d_m of an AvoidanceTask of the stack that ``qdot`` moves away at less than
-    ``UNPROTECTED_FRACTION`` of their avoiding speed: link, obstacle, distance (m), rate n^T J_o q̇ (m/s)."""
-    points: list[dict[str, Any]] = []
+    ``UNPROTECTED_FRACTION`` of their avoiding speed: link, obstacle, distance (m), rate n^T J_o q̇ (m/s),
+    avoiding speed (m/s). A list-like sequence whose dicts are made on first access."""
+    found: list[tuple[str, Any, np.ndarray, np.ndarray, np.ndarray]] = []
+    count = 0
     for level, level_terms in zip(levels, terms, strict=True):
         for task, t in zip(level, level_terms, strict=True):
             cs = getattr(t, "critical", None)
@@ -69,17 +73,31 @@ def unprotected_points(state: State, qdot: np.ndarray, levels: list[list[Task]],
             if not inside.any():
                 continue
             rate = cs.jacobian_1d @ qdot
-            speed = task.desired_speeds(cs)
-            for i in np.flatnonzero(inside & (rate < UNPROTECTED_FRACTION * speed)):
-                points.append({"task": task.name, "link": cs.links[i], "obstacle": cs.obstacles[i],
-                               "distance": float(cs.distance[i]), "rate": float(rate[i]),
-                               "avoiding_speed": float(speed[i])})
-    return points
+            speed = t.velocity if t.rows_per_point == 1 else task.desired_speeds(cs)  # type: ignore[attr-defined]
+            flagged = np.flatnonzero(inside & (rate < UNPROTECTED_FRACTION * speed))
+            if flagged.size:
+                found.append((task.name, cs, flagged, rate, speed))
+                count += flagged.size
+    if not count:
+        return []
+
+    def points() -> list[dict[str, Any]]:
+        return [{"task": name, "link": cs.links[i], "obstacle": cs.obstacles[i], "distance": float(cs.distance[i]),
+                 "rate": float(rate[i]), "avoiding_speed": float(speed[i])}
+                for name, cs, flagged, rate, speed in found for i in flagged]
+
+    return LazyList(points, count)
 
 
 def _named(report: list[dict[str, Any]], names: list[list[str]], terms: list[list[TaskTerms]]
-           ) -> list[dict[str, Any]]:
-    """The solvers' report entries (level and row indices) with task names and, per row, the critical point."""
+           ) -> Sequence[dict[str, Any]]:
+    """The solvers' report entries (level and row indices) with task names and, per row, the critical point
+    (made on first access)."""
+    return LazyList(lambda: _name_entries(report, names, terms), len(report))
+
+
+def _name_entries(report: list[dict[str, Any]], names: list[list[str]], terms: list[list[TaskTerms]]
+                  ) -> list[dict[str, Any]]:
     avoid = next((t for level in terms for t in level if isinstance(t, AvoidanceTerms)), None)
     out = []
     for entry in report:
