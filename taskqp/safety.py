@@ -25,6 +25,7 @@ import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
+import numba
 import numpy as np
 
 from ._checks import LazyList
@@ -69,12 +70,9 @@ def unprotected_points(state: State, qdot: np.ndarray, levels: list[list[Task]],
             cs = getattr(t, "critical", None)
             if not isinstance(task, AvoidanceTask) or cs is None or not len(cs):
                 continue
-            inside = cs.distance < task.d_m
-            if not inside.any():
-                continue
-            rate = cs.jacobian_1d @ qdot
             speed = t.velocity if t.rows_per_point == 1 else task.desired_speeds(cs)  # type: ignore[attr-defined]
-            flagged = np.flatnonzero(inside & (rate < UNPROTECTED_FRACTION * speed))
+            rate = np.empty(len(cs))
+            flagged = _slow_points(cs.distance, task.d_m, cs.jacobian_1d, qdot, speed, UNPROTECTED_FRACTION, rate)
             if flagged.size:
                 found.append((task.name, cs, flagged, rate, speed))
                 count += flagged.size
@@ -87,6 +85,35 @@ def unprotected_points(state: State, qdot: np.ndarray, levels: list[list[Task]],
                 for name, cs, flagged, rate, speed in found for i in flagged]
 
     return LazyList(points, count)
+
+
+@numba.njit(cache=True)
+def _slow_points(distance: np.ndarray, d_m: float, rows: np.ndarray, qdot: np.ndarray, speed: np.ndarray,
+                 fraction: float, rate: np.ndarray) -> np.ndarray:
+    """Indices of the points with d < d_m whose rate n^T J_o q̇ (written into ``rate`` for them, m/s) is below
+    ``fraction`` × their avoiding speed; one compiled pass."""
+    flagged = np.empty(distance.shape[0], dtype=np.int64)
+    count = 0
+    for i in range(distance.shape[0]):
+        if not distance[i] < d_m:
+            continue
+        r = 0.0
+        for c in range(qdot.shape[0]):
+            r += rows[i, c] * qdot[c]
+        rate[i] = r
+        if r < fraction * speed[i]:
+            flagged[count] = i
+            count += 1
+    return flagged[:count]
+
+
+@numba.njit(cache=True)
+def _worst_ratio(qdot: np.ndarray, v_max: np.ndarray) -> float:
+    """max_i |q̇_i| / v_max,i (0 for an empty q̇)."""
+    worst = 0.0
+    for i in range(qdot.shape[0]):
+        worst = max(worst, abs(qdot[i]) / v_max[i])
+    return worst
 
 
 def _named(report: list[dict[str, Any]], names: list[list[str]], terms: list[list[TaskTerms]]
@@ -137,10 +164,10 @@ def speed_status(state: State, qdot: np.ndarray, scale_to_limits: bool, info: di
     """``qdot`` against the robot's velocity limits: unchanged and ``status`` when within them; else divided
     by the largest |q̇_i|/v_max,i ("scaled") when ``scale_to_limits``, or listed in ``info["over_limits"]``,
     with status "over_limits" above ``OVER_LIMITS_FACTOR`` × v_max."""
-    ratio = np.abs(qdot) / state.robot.v_max
-    worst = float(ratio.max()) if ratio.size else 0.0
+    worst = _worst_ratio(qdot, state.robot.v_max)
     if not worst > 1.0:
         return qdot, status
+    ratio = np.abs(qdot) / state.robot.v_max
     if scale_to_limits:
         info["scaled"] = worst
         return qdot / worst, max(status, "scaled", key=_SEVERITY.index)
