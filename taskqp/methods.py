@@ -212,9 +212,10 @@ def ex_core(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, damping: f
                            np.ascontiguousarray(scale, f64), float(damping), RCOND, eps, lam_max, LOST_TOLERANCE,
                            diagnosis)
     if report is not None and weak:
-        for i in np.flatnonzero(diagnosis[:, 1]):
-            report.append({"level": 0 if i == 0 else 1, "row": None if i == 0 else int(i - 1),
-                           "sigma_min": float(diagnosis[i, 0]), "lost": float(diagnosis[i, 1])})
+        for i, (sigma, lost) in enumerate(diagnosis.tolist()):
+            if lost:
+                report.append({"level": 0 if i == 0 else 1, "row": None if i == 0 else i - 1,
+                               "sigma_min": sigma, "lost": lost})
     return q
 
 
