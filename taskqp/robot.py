@@ -19,6 +19,7 @@ import pinocchio as pin
 from ._checks import as_vector, positive
 from .exceptions import InvalidInputError, ShapeError, UnknownNameError, URDFError
 from .geometry.pair_kernels import all_finite
+from .robots.generate import acceleration_limits
 
 
 @dataclass(frozen=True)
@@ -63,14 +64,23 @@ def load_robot(name: str) -> Robot:
     spec = BUNDLED[name]
     robot = Robot.from_urdf(_bundled_dir() / spec["file"], name=name)
     robot.q_home = robot.clip(np.array(spec["q_home"], dtype=float))
+    robot.a_max = np.array(acceleration_limits(name))  # stated in robots/generate.py (URDF has no such field)
     return robot
+
+
+#: Time (s) in which a joint of a user URDF is assumed to reach its velocity limit: its default acceleration
+#: limit is v_max / DEFAULT_ACCELERATION_TIME (URDF has no acceleration field); set ``robot.a_max`` to override.
+DEFAULT_ACCELERATION_TIME = 0.2
+#: Default acceleration limit (rad/s² or m/s²) of a joint without a velocity limit.
+DEFAULT_ACCELERATION = 10.0
 
 
 class Robot:
     """A kinematic chain (pinocchio ``Model``) with its collision ``GeometryModel``, limits and tool frames.
 
     Attributes: ``nq``, ``nv``, ``joint_names``, ``q_min``/``q_max`` (rad or m), ``v_max`` (rad/s or m/s),
-    ``q_home``, ``end_effectors`` (tool frame names), ``links`` (the collision shapes as capsules).
+    ``a_max`` (rad/s² or m/s²), ``q_home``, ``end_effectors`` (tool frame names), ``links`` (the collision shapes
+    as capsules).
 
     The limits and ``q_home`` are validated properties returning read-only arrays: assign a new vector to
     change them (``set_position_limits`` moves both position bounds at once). Every change increments
@@ -222,6 +232,33 @@ class Robot:
             shapes.append(LinkShape(link, index, int(obj.parentJoint), np.array(a), np.array(b), radius,
                                     primitive))
         return shapes
+
+    @property
+    def a_max(self) -> np.ndarray:
+        """Joint acceleration limits (rad/s², m/s² for prismatic joints), nv values. Bundled robots: stated in
+        robots/generate.py. Other URDFs: ``v_max / DEFAULT_ACCELERATION_TIME`` (``DEFAULT_ACCELERATION`` where
+        v_max is infinite) until set; the setter takes a scalar or nv finite values > 0."""
+        a = self.__dict__.get("_a_max")
+        if a is not None:
+            return a
+        cached = self.__dict__.get("_a_max_default")  # derived from v_max: recomputed when the limits change
+        if cached is None or cached[0] != self._version:
+            a = np.where(np.isfinite(self.v_max), self.v_max / DEFAULT_ACCELERATION_TIME, DEFAULT_ACCELERATION)
+            a.flags.writeable = False
+            cached = self._a_max_default = (self._version, a)
+        return cached[1]
+
+    @a_max.setter
+    def a_max(self, value: float | np.ndarray) -> None:
+        arr = np.asarray(value, dtype=float)
+        a = as_vector(np.full(self.nv, float(arr)) if arr.ndim == 0 else arr, self.nv,
+                      f"a_max for robot {self.name!r} (nv={self.nv}, rad/s^2)")
+        if np.any(a <= 0):
+            raise InvalidInputError(f"a_max for robot {self.name!r}: every limit must be > 0 rad/s^2, received {a}")
+        a = a.copy()
+        a.flags.writeable = False
+        self._a_max = a
+        self._limits_changed()
 
     # -- names and checks --------------------------------------------------------------------------------
     def frame_id(self, name: str) -> int:

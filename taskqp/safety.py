@@ -1,0 +1,177 @@
+"""What the status of a closed form or paper controller says about its q̇: damped, unprotected, too fast.
+
+``tq.solve`` runs ``assess`` after every closed form ("pinv" ... "pwdls") and paper controller ("ex", "ap",
+"primary", "smooth"). It never changes a safe q̇ and never hides an unsafe one:
+
+- ``singular``: the robust inverses (``taskqp.solvers.closed_form.VariableDamping``) damped or truncated a
+  direction that carried part of a level's requested velocity; ``info["singular"]`` names the tasks (and, for
+  the scalar ``(J_do N)#`` of (17), the critical point), σ_min and the lost velocity.
+- ``unprotected``: a critical point of an AvoidanceTask inside its critical distance d_m that q̇ moves away
+  at less than ``UNPROTECTED_FRACTION`` of its avoiding speed ẋ_o (15) (a zero row such as the base column, a
+  row in the null space of the main task, or a truncated term); ``info["unprotected"]``.
+- ``over_limits``: some |q̇_i| above ``OVER_LIMITS_FACTOR`` × the robot's velocity limit v_max,i (a command no
+  velocity-controlled arm can follow); ``info["over_limits"]`` maps every joint above v_max,i (1×, also when
+  the status stays "ok") to |q̇_i|/v_max,i. With ``scale_to_limits=True`` a q̇ above the limits is instead
+  divided by the largest ratio (its direction kept, every joint within its limit): status ``scaled``,
+  ``info["scaled"]`` the divisor.
+
+The most severe condition is the status (unprotected > singular > over_limits > scaled > ok); ``info`` holds
+all of them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numba
+import numpy as np
+
+from ._checks import LazyList
+from .exceptions import InvalidInputError
+from .solvers.closed_form import ROBUST, VariableDamping
+from .tasks.avoidance import AvoidanceTask, AvoidanceTerms
+
+if TYPE_CHECKING:
+    from .state import State
+    from .tasks.base import Task, TaskTerms
+
+#: A critical point inside d_m moving away at less than this fraction of ẋ_o (15) is reported unprotected.
+UNPROTECTED_FRACTION = 0.01
+#: |q̇_i| above this multiple of v_max,i gives status "over_limits" (info["over_limits"] lists from 1×).
+OVER_LIMITS_FACTOR = 10.0
+_SEVERITY = ("ok", "scaled", "over_limits", "singular", "unprotected")
+
+__all__ = ["OVER_LIMITS_FACTOR", "UNPROTECTED_FRACTION", "assess", "robust_policy", "speed_status",
+           "unprotected_points"]
+
+
+def robust_policy(robust: bool | VariableDamping) -> VariableDamping | None:
+    """``solve(robust=...)``: True → the default ``ROBUST``, False → None (exact forms), or a VariableDamping."""
+    if robust is True:
+        return ROBUST
+    if robust is False:
+        return None
+    if isinstance(robust, VariableDamping):
+        return robust
+    raise InvalidInputError(f"robust: expected True, False or a VariableDamping, received {robust!r}")
+
+
+def unprotected_points(state: State, qdot: np.ndarray, levels: list[list[Task]],
+                       terms: list[list[TaskTerms]]) -> Sequence[dict[str, Any]]:
+    """Critical points inside d_m of an AvoidanceTask of the stack that ``qdot`` moves away at less than
+    ``UNPROTECTED_FRACTION`` of their avoiding speed: link, obstacle, distance (m), rate n^T J_o q̇ (m/s),
+    avoiding speed (m/s). A list-like sequence whose dicts are made on first access."""
+    found: list[tuple[str, Any, np.ndarray, np.ndarray, np.ndarray]] = []
+    count = 0
+    for level, level_terms in zip(levels, terms, strict=True):
+        for task, t in zip(level, level_terms, strict=True):
+            cs = getattr(t, "critical", None)
+            if not isinstance(task, AvoidanceTask) or cs is None or not len(cs):
+                continue
+            speed = t.velocity if t.rows_per_point == 1 else task.desired_speeds(cs)  # type: ignore[attr-defined]
+            rate = np.empty(len(cs))
+            flagged = _slow_points(cs.distance, task.d_m, cs.jacobian_1d, qdot, speed, UNPROTECTED_FRACTION, rate)
+            if flagged.size:
+                found.append((task.name, cs, flagged, rate, speed))
+                count += flagged.size
+    if not count:
+        return []
+
+    def points() -> list[dict[str, Any]]:
+        return [{"task": name, "link": cs.links[i], "obstacle": cs.obstacles[i], "distance": float(cs.distance[i]),
+                 "rate": float(rate[i]), "avoiding_speed": float(speed[i])}
+                for name, cs, flagged, rate, speed in found for i in flagged]
+
+    return LazyList(points, count)
+
+
+@numba.njit(cache=True)
+def _slow_points(distance: np.ndarray, d_m: float, rows: np.ndarray, qdot: np.ndarray, speed: np.ndarray,
+                 fraction: float, rate: np.ndarray) -> np.ndarray:
+    """Indices of the points with d < d_m whose rate n^T J_o q̇ (written into ``rate`` for them, m/s) is below
+    ``fraction`` × their avoiding speed; one compiled pass."""
+    flagged = np.empty(distance.shape[0], dtype=np.int64)
+    count = 0
+    for i in range(distance.shape[0]):
+        if not distance[i] < d_m:
+            continue
+        r = 0.0
+        for c in range(qdot.shape[0]):
+            r += rows[i, c] * qdot[c]
+        rate[i] = r
+        if r < fraction * speed[i]:
+            flagged[count] = i
+            count += 1
+    return flagged[:count]
+
+
+@numba.njit(cache=True)
+def _worst_ratio(qdot: np.ndarray, v_max: np.ndarray) -> float:
+    """max_i |q̇_i| / v_max,i (0 for an empty q̇)."""
+    worst = 0.0
+    for i in range(qdot.shape[0]):
+        worst = max(worst, abs(qdot[i]) / v_max[i])
+    return worst
+
+
+def _named(report: list[dict[str, Any]], names: list[list[str]], terms: list[list[TaskTerms]]
+           ) -> Sequence[dict[str, Any]]:
+    """The solvers' report entries (level and row indices) with task names and, per row, the critical point
+    (made on first access)."""
+    return LazyList(lambda: _name_entries(report, names, terms), len(report))
+
+
+def _name_entries(report: list[dict[str, Any]], names: list[list[str]], terms: list[list[TaskTerms]]
+                  ) -> list[dict[str, Any]]:
+    avoid = next((t for level in terms for t in level if isinstance(t, AvoidanceTerms)), None)
+    out = []
+    for entry in report:
+        level = entry["level"]
+        named = {"tasks": names[level] if level < len(names) else [], "sigma_min": entry["sigma_min"],
+                 "lost": entry["lost"]}
+        row = entry.get("row")
+        if row is not None and avoid is not None and avoid.critical is not None:
+            cs = avoid.critical
+            named["point"] = f"{cs.links[row]}-{cs.obstacles[row]}"
+            named["distance"] = float(cs.distance[row])
+        out.append(named)
+    return out
+
+
+def assess(state: State, qdot: np.ndarray, levels: list[list[Task]], terms: list[list[TaskTerms]],
+           report: list[dict[str, Any]], names: list[list[str]], scale_to_limits: bool,
+           info: dict[str, Any]) -> tuple[np.ndarray, str]:
+    """Status of a closed-form q̇ (see the module docstring); fills ``info``, scales q̇ when asked."""
+    if not math.isfinite(float(qdot.sum())):
+        return qdot, "ok"  # solve() replaces a non-finite q̇ by zero with status "failed"
+    found = ["ok"]
+    if report:
+        info["singular"] = _named(report, names, terms)
+        found.append("singular")
+    unprotected = unprotected_points(state, qdot, levels, terms)
+    if unprotected:
+        info["unprotected"] = unprotected
+        found.append("unprotected")
+    qdot, speed = speed_status(state, qdot, scale_to_limits, info)
+    found.append(speed)
+    return qdot, max(found, key=_SEVERITY.index)
+
+
+def speed_status(state: State, qdot: np.ndarray, scale_to_limits: bool, info: dict[str, Any],
+                 status: str = "ok") -> tuple[np.ndarray, str]:
+    """``qdot`` against the robot's velocity limits: unchanged and ``status`` when within them; else divided
+    by the largest |q̇_i|/v_max,i ("scaled") when ``scale_to_limits``, or listed in ``info["over_limits"]``,
+    with status "over_limits" above ``OVER_LIMITS_FACTOR`` × v_max."""
+    worst = _worst_ratio(qdot, state.robot.v_max)
+    if not worst > 1.0:
+        return qdot, status
+    ratio = np.abs(qdot) / state.robot.v_max
+    if scale_to_limits:
+        info["scaled"] = worst
+        return qdot / worst, max(status, "scaled", key=_SEVERITY.index)
+    joints = state.robot.joint_names
+    info["over_limits"] = {joints[i] if i < len(joints) else str(i): float(ratio[i])
+                           for i in np.flatnonzero(ratio > 1.0)}
+    return qdot, max(status, "over_limits", key=_SEVERITY.index) if worst > OVER_LIMITS_FACTOR else status
