@@ -1,30 +1,51 @@
-# make demo: create .venv, install taskqp, run the main demo.  make test: same plus test extras, ruff, pytest.
+# make demo: create .venv, install taskqp with its viz extra, compile the kernels, run the main demo.
+# make test: the same set-up plus the test, bench and docs extras, then ruff, the docs build and pytest.
+# Installs are constrained to requirements.lock (the versions `make test` last passed with; `make lock`
+# rewrites it from .venv); `make demo LOCK=` installs the newest versions pyproject.toml allows instead.
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 PYTEST_ARGS ?=
+LOCK   ?= requirements.lock
+PIP    := $(BIN)/python -m pip install -q $(if $(LOCK),-c $(LOCK))
+TEST_EXTRAS := test,bench,viz,docs
 
-.PHONY: demo test bench lint clean
+.PHONY: demo compile test bench lint typecheck docs lock clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 
-$(VENV)/.installed: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install -q -e .
+$(VENV)/.installed: pyproject.toml $(LOCK) | $(BIN)/python
+	$(PIP) -e ".[viz]"
 	touch $@
 
-$(VENV)/.installed-test: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install -q -e ".[test,bench]"
+$(VENV)/.installed-test: pyproject.toml $(LOCK) | $(BIN)/python
+	$(PIP) -e ".[$(TEST_EXTRAS)]"
 	touch $@ $(VENV)/.installed
 
-demo: $(VENV)/.installed
+compile: $(VENV)/.installed
+	$(BIN)/taskqp compile
+
+demo: compile
 	$(BIN)/taskqp demo
 	@echo "plots, animation and table written to $(CURDIR)/out/"
 
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check .
+	$(BIN)/mkdocs build --strict --quiet --site-dir site
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+typecheck: $(VENV)/.installed-test
+	$(BIN)/mypy
+
+docs: $(VENV)/.installed-test
+	$(BIN)/mkdocs build --strict --site-dir site
+	@echo "documentation written to $(CURDIR)/site/index.html"
+
+lock: $(VENV)/.installed-test
+	@echo "# versions \`make test\` passed with; rewritten by \`make lock\` (pyproject.toml keeps the ranges)" > $(LOCK)
+	$(BIN)/python -m pip freeze --exclude-editable --all | grep -v -E '^(pip|taskqp)==' >> $(LOCK)
 
 bench: $(VENV)/.installed-test
 	$(BIN)/taskqp bench
@@ -33,4 +54,4 @@ lint: $(VENV)/.installed-test
 	$(BIN)/ruff check .
 
 clean:
-	rm -rf $(VENV) out build dist *.egg-info
+	rm -rf $(VENV) out site build dist *.egg-info

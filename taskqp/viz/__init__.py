@@ -1,4 +1,11 @@
-"""Visualisation: a live meshcat view, standalone HTML animations, and headless-chromium helpers."""
+"""Visualisation: a live meshcat view, standalone HTML animations, and headless-chromium helpers.
+
+Needs the ``viz`` extra (meshcat, matplotlib): ``pip install 'taskqp[viz]'``.
+"""
+
+from .._extras import require
+
+require("taskqp.viz (Meshcat views, animations and plots)", "viz", "meshcat", "matplotlib")
 
 from .animation import record_animation, subsample_indices
 from .browser import launch_chromium, screenshot
