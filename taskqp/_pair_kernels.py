@@ -19,8 +19,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
+
+from ._jit import kernel
 
 TABLE_COLUMNS = 13
 DISTANCE, NORMAL, POINT_ROBOT, POINT_OBSTACLE, VELOCITY = 0, slice(1, 4), slice(4, 7), slice(7, 10), slice(10, 13)
@@ -28,7 +29,7 @@ DISTANCE, NORMAL, POINT_ROBOT, POINT_OBSTACLE, VELOCITY = 0, slice(1, 4), slice(
 CAPSULE_COLUMNS = 8
 
 
-@numba.njit(cache=True)
+@kernel
 def _to_world(placement: np.ndarray, local: np.ndarray, start: int) -> tuple[float, float, float]:
     """R p + t for the local point local[start:start + 3] and a 12-number placement row."""
     x, y, z = local[start], local[start + 1], local[start + 2]
@@ -37,7 +38,7 @@ def _to_world(placement: np.ndarray, local: np.ndarray, start: int) -> tuple[flo
             placement[2] * x + placement[5] * y + placement[8] * z + placement[11])
 
 
-@numba.njit(cache=True)
+@kernel
 def pair_table(placements: np.ndarray, capsules: np.ndarray, capsule_joint: np.ndarray, points: np.ndarray,
                groups: np.ndarray, table: np.ndarray) -> None:
     """Fill ``table`` (L·G rows, capsule-major) with every capsule–group pair (distances in m).
@@ -82,7 +83,7 @@ def pair_table(placements: np.ndarray, capsules: np.ndarray, capsule_joint: np.n
                 row[10 + i] = points[best, 4 + i]
 
 
-@numba.njit(cache=True)
+@kernel
 def _perpendicular(ux: float, uy: float, uz: float, row: np.ndarray) -> None:
     """row[1:4] = a unit vector perpendicular to the axis u (z when u is zero: a spherical shape)."""
     length = math.sqrt(ux * ux + uy * uy + uz * uz)
@@ -95,7 +96,7 @@ def _perpendicular(ux: float, uy: float, uz: float, row: np.ndarray) -> None:
     row[1], row[2], row[3] = cx / n, cy / n, cz / n
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _rate_row(row: np.ndarray, own: int, other: int, support: np.ndarray, J: np.ndarray, out: np.ndarray) -> None:
     """out = n^T J_o = n^T J_v + (p × n)^T J_ω over the joints that move the robot point, minus the same for the
     other point of a self-collision pair (eq. 14; row: a pair-table row)."""
@@ -117,7 +118,7 @@ ROW_INDEX = TABLE_COLUMNS
 JACOBIAN_START = TABLE_COLUMNS + 1
 
 
-@numba.njit(cache=True)
+@kernel
 def critical_rows(table: np.ndarray, joints: np.ndarray, support: np.ndarray, J: np.ndarray,
                   influence: float) -> np.ndarray:
     """One block row per pair with distance < ``influence`` (m): its table row, its row index, J_o (3 x nv,
@@ -158,7 +159,7 @@ def critical_rows(table: np.ndarray, joints: np.ndarray, support: np.ndarray, J:
     return block
 
 
-@numba.njit(cache=True)
+@kernel
 def damper_rows(table: np.ndarray, joints: np.ndarray, support: np.ndarray, J: np.ndarray, d_s: float, d_i: float,
                 xi: float, G: np.ndarray, lower: np.ndarray, rows: np.ndarray) -> int:
     """Velocity-damper rows ``n^T J_o q̇ ≥ −ξ (d − d_s)/(d_i − d_s) + n^T v_obstacle`` (m/s) for the pairs with
@@ -184,7 +185,7 @@ def damper_rows(table: np.ndarray, joints: np.ndarray, support: np.ndarray, J: n
     return k
 
 
-@numba.njit(cache=True)
+@kernel
 def all_finite(values: np.ndarray) -> bool:
     """True when no entry is NaN or infinite (one pass, no temporary arrays)."""
     for v in values:  # noqa: SIM110 (a generator is not compiled as a loop)

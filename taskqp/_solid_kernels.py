@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from ._jit import kernel
 from ._pair_kernels import _perpendicular, _to_world
 
 #: Columns of a solid obstacle: kind (CAPSULE or BOX), centre (3), rotation column-major (9), then for a
@@ -30,7 +30,7 @@ _GOLDEN = 0.5 * (math.sqrt(5.0) - 1.0)
 _SEARCH_STEPS = 80  # 0.618^80 ≈ 2e-17: the axis parameter to machine precision
 
 
-@numba.njit(cache=True)
+@kernel
 def _world_axis(placement: np.ndarray, capsule: np.ndarray, a: np.ndarray, u: np.ndarray) -> None:
     """A robot capsule's axis in the world: a = first end, u = second end − first end (m)."""
     a[0], a[1], a[2] = _to_world(placement, capsule, 0)
@@ -38,7 +38,7 @@ def _world_axis(placement: np.ndarray, capsule: np.ndarray, a: np.ndarray, u: np
     u[0], u[1], u[2] = bx - a[0], by - a[1], bz - a[2]
 
 
-@numba.njit(cache=True)
+@kernel
 def _segment_parameters(a1: np.ndarray, u1: np.ndarray, a2: np.ndarray, u2: np.ndarray) -> tuple[float, float]:
     """(s, t) in [0, 1]² minimising |a1 + s u1 − (a2 + t u2)| (either segment may be a point)."""
     ww = u1[0] * u1[0] + u1[1] * u1[1] + u1[2] * u1[2]
@@ -66,7 +66,7 @@ def _segment_parameters(a1: np.ndarray, u1: np.ndarray, a2: np.ndarray, u2: np.n
     return s, t
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _box_local(p: np.ndarray, solid: np.ndarray) -> tuple[float, float, float]:
     """Rᵀ (p − c): world point p in the frame of the box ``solid`` (R column-major in solid[4:13])."""
     dx, dy, dz = p[0] - solid[1], p[1] - solid[2], p[2] - solid[3]
@@ -74,7 +74,7 @@ def _box_local(p: np.ndarray, solid: np.ndarray) -> tuple[float, float, float]:
             solid[10] * dx + solid[11] * dy + solid[12] * dz)
 
 
-@numba.njit(cache=True)
+@kernel
 def _box_signed_distance(p: np.ndarray, solid: np.ndarray) -> float:
     """Signed distance (m) from world point p to the box ``solid`` (negative inside); no allocation, for the
     line search."""
@@ -86,7 +86,7 @@ def _box_signed_distance(p: np.ndarray, solid: np.ndarray) -> float:
     return max(gx, gy, gz)
 
 
-@numba.njit(cache=True)
+@kernel
 def _box_distance(p: np.ndarray, solid: np.ndarray, closest: np.ndarray, normal: np.ndarray) -> float:
     """Signed distance (m) from world point p to the box ``solid``; its closest surface point and the unit
     normal from the box towards p (outward through the nearest face when p is inside)."""
@@ -116,7 +116,7 @@ def _box_distance(p: np.ndarray, solid: np.ndarray, closest: np.ndarray, normal:
     return dist
 
 
-@numba.njit(cache=True)
+@kernel
 def _capsule_box(a: np.ndarray, u: np.ndarray, solid: np.ndarray, point: np.ndarray, closest: np.ndarray,
                  normal: np.ndarray) -> float:
     """Signed distance from the segment a + t u, t ∈ [0, 1], to a box: the minimum over t (convex) by
@@ -155,7 +155,7 @@ def _capsule_box(a: np.ndarray, u: np.ndarray, solid: np.ndarray, point: np.ndar
     return _box_distance(point, solid, closest, normal)
 
 
-@numba.njit(cache=True)
+@kernel
 def _capsule_row(a1: np.ndarray, u1: np.ndarray, r1: float, a2: np.ndarray, u2: np.ndarray, r2: float,
                  row: np.ndarray) -> None:
     """Table row of two capsules (axis a + t u, radius r): the first is the robot's."""
@@ -184,7 +184,7 @@ def _capsule_row(a1: np.ndarray, u1: np.ndarray, r1: float, a2: np.ndarray, u2: 
         row[4 + i] = row[7 + i] + d * row[1 + i]
 
 
-@numba.njit(cache=True)
+@kernel
 def solid_table(placements: np.ndarray, capsules: np.ndarray, capsule_joint: np.ndarray, solids: np.ndarray,
                 table: np.ndarray) -> None:
     """Fill ``table`` (L·S rows, capsule-major) with every robot capsule – solid obstacle pair (m, m/s).
@@ -223,7 +223,7 @@ def solid_table(placements: np.ndarray, capsules: np.ndarray, capsule_joint: np.
                 row[10 + i] = solid[16 + i]
 
 
-@numba.njit(cache=True)
+@kernel
 def self_table(placements: np.ndarray, capsules: np.ndarray, capsule_joint: np.ndarray, pairs: np.ndarray,
                table: np.ndarray) -> None:
     """Fill ``table`` with one row per pair of robot capsules (``pairs`` (P, 2) capsule indices): the first

@@ -1,6 +1,8 @@
-"""The ``taskqp`` command: ``demo``, ``compare``, ``bench`` and ``scenarios``.
+"""The ``taskqp`` command: ``demo``, ``compare``, ``bench``, ``scenarios`` and ``compile``.
 
-Exit codes: 0 on success, 2 on a usage error (unknown scenario or method, malformed number), 1 on failure.
+Exit codes: 0 on success, 2 on a usage error (unknown scenario or method, malformed number, unwritable output
+folder; printed after the subcommand's usage line), 1 on failure. When stderr is not a terminal, runs print
+plain progress lines (percent, ETA) instead of a progress bar.
 """
 
 from __future__ import annotations
@@ -9,20 +11,24 @@ import argparse
 import json
 import math
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from . import __version__
 from .exceptions import TaskqpError
 from .scenarios import SCENARIOS, get_scenario
 from .sim import SimLog
 
 DEFAULT_SCENARIO = "planar5-line"
+MAX_DURATION = 600.0  # s of simulated time: a longer run is a typo (1 ms steps: 600,000 steps)
 
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="taskqp", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"taskqp {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def scenario_args(p: argparse.ArgumentParser) -> None:
@@ -30,8 +36,8 @@ def _parser() -> argparse.ArgumentParser:
                        help=f"scenario name (default {DEFAULT_SCENARIO}); one of: {', '.join(SCENARIOS)}")
         p.add_argument("--methods", default=None,
                        help="comma-separated methods to run (default: every method of the scenario)")
-        p.add_argument("--duration", type=_positive_float, default=None,
-                       help="simulated time in s (default: the scenario's full run)")
+        p.add_argument("--duration", type=_duration, default=None,
+                       help=f"simulated time in s, at most {MAX_DURATION:.0f} (default: the scenario's full run)")
 
     demo = sub.add_parser("demo", help="run a scenario with every method: table, plots (PNG), animation (HTML)")
     scenario_args(demo)
@@ -53,6 +59,11 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--steps", type=_positive_int, default=None, help="timed steps per case")
 
     sub.add_parser("scenarios", help="list the scenarios with their methods")
+    compile_ = sub.add_parser("compile", help="compile the numba kernels ahead of time (once per install), in parallel")
+    compile_.add_argument("--processes", type=_positive_int, default=None,
+                          help="compiling processes (default: one per core, at most one per kernel group)")
+    for command in sub.choices.values():
+        command.set_defaults(usage=command.format_usage)  # printed above a usage error found after parsing
     return parser
 
 
@@ -63,6 +74,13 @@ def _positive_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number, received {text!r}") from None
     if not math.isfinite(value) or value <= 0:
         raise argparse.ArgumentTypeError(f"expected a positive number, received {text!r}")
+    return value
+
+
+def _duration(text: str) -> float:
+    value = _positive_float(text)
+    if value > MAX_DURATION:
+        raise argparse.ArgumentTypeError(f"expected a duration in (0, {MAX_DURATION:.0f}] s, received {text!r}")
     return value
 
 
@@ -94,10 +112,59 @@ def _select(args: argparse.Namespace) -> tuple[Any, list[str]]:
     return scenario, methods
 
 
+def _check_out(out: Path) -> Path:
+    """Create the output folder and make sure it takes files, before any simulation runs."""
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: exists and is not a folder; give a folder (it is created if missing)")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise UsageError(f"--out {out}: cannot write there ({exc.strerror or exc}); give a writable folder") from None
+    return out
+
+
+class ProgressLines:
+    """``on_step`` callback printing "label: 40% (1200/3001 steps), 2.1 s, ETA 3.2 s" lines to ``stream`` at
+    every ``every`` percent and at least every ``interval`` s (for logs and CI, where a bar does not show)."""
+
+    def __init__(self, label: str, total: int, stream: Any = None, every: int = 25, interval: float = 15.0) -> None:
+        self.label, self.total, self.every, self.interval = label, max(1, total), every, interval
+        self.stream = stream if stream is not None else sys.stderr
+        self.done = 0
+        self.started = self.last = time.perf_counter()
+        self.next_percent = every
+
+    def __call__(self, *_: Any) -> None:
+        self.done += 1
+        percent = 100 * self.done // self.total
+        now = time.perf_counter()
+        if percent >= self.next_percent or now - self.last >= self.interval:
+            elapsed = now - self.started
+            eta = elapsed * (self.total - self.done) / self.done
+            print(f"{self.label}: {percent}% ({self.done}/{self.total} steps), {elapsed:.1f} s, ETA {eta:.1f} s",
+                  file=self.stream, flush=True)
+            self.last = now
+            while self.next_percent <= percent:
+                self.next_percent += self.every
+
+
 def run_methods(scenario: Any, methods: Sequence[str], duration: float | None = None,
                 progress: bool | None = None) -> dict[str, SimLog]:
-    """Simulate every method of ``methods`` on ``scenario``."""
-    return {m: scenario.run(m, progress=progress, duration=duration) for m in methods}
+    """Simulate every method of ``methods`` on ``scenario``: a progress bar on a terminal (stderr), progress
+    lines otherwise; ``progress=False`` shows neither."""
+    logs = {}
+    for m in methods:
+        if progress is False:
+            logs[m] = scenario.run(m, progress=False, duration=duration)
+        elif sys.stderr.isatty():
+            logs[m] = scenario.run(m, progress=True, duration=duration)
+        else:
+            total = round((duration if duration is not None else scenario.duration) / scenario.dt) + 1
+            logs[m] = scenario.run(m, progress=False, on_step=ProgressLines(f"{scenario.name} {m}", total),
+                                   duration=duration)
+    return logs
 
 
 def comparison(scenario: Any, logs: dict[str, SimLog]) -> dict[str, Any]:
@@ -106,17 +173,34 @@ def comparison(scenario: Any, logs: dict[str, SimLog]) -> dict[str, Any]:
             "methods": {m: log.metrics() for m, log in logs.items()}}
 
 
-def format_table(result: dict[str, Any]) -> str:
-    """The comparison as a markdown table with units."""
+def format_table(result: dict[str, Any], goal_applies: bool = True) -> str:
+    """The comparison as a markdown table with units; "n/a" where a column does not apply (no obstacle; no
+    common goal when ``goal_applies`` is False: tasks that conflict by design)."""
     head = ("| method | min distance [m] | max tracking error [m] | RMS tracking error [m] | max joint speed "
             "[rad/s] | max joint accel [rad/s²] | reached goal | stuck | median step [µs] |")
     rows = [head, "|" + "---|" * 9]
     for method, m in result["methods"].items():
-        dmin = "—" if m["min_distance"] is None else f"{m['min_distance']:.4f}"
+        dmin = "n/a" if m["min_distance"] is None else f"{m['min_distance']:.4f}"
+        reached, stuck = (("yes" if m["reached_goal"] else "no"), ("yes" if m["stuck"] else "no")) if goal_applies \
+            else ("n/a", "n/a")
         rows.append(f"| {method} | {dmin} | {m['max_tracking_error']:.2e} | {m['rms_tracking_error']:.2e} | "
-                    f"{m['max_joint_speed']:.3g} | {m['max_joint_accel']:.3g} | {'yes' if m['reached_goal'] else 'no'}"
-                    f" | {'yes' if m['stuck'] else 'no'} | {m['step_us_median']:.0f} |")
+                    f"{m['max_joint_speed']:.3g} | {m['max_joint_accel']:.3g} | {reached} | {stuck} | "
+                    f"{m['step_us_median']:.0f} |")
     return "\n".join(rows)
+
+
+def _goal_applies(scenario: Any) -> bool:
+    """False for a scenario whose tasks conflict by design (planar4-priorities: six rows on four joints), where
+    "reached goal" and "stuck" mean nothing; its claim is the ordering of the residuals."""
+    return not hasattr(scenario, "priorities")
+
+
+def _table(scenario: Any, result: dict[str, Any]) -> str:
+    table = format_table(result, goal_applies=_goal_applies(scenario))
+    if not _goal_applies(scenario):
+        table += ("\nreached goal, stuck: n/a, the tasks conflict by design (more task rows than joints); "
+                  "the tasks' residuals rank by priority instead")
+    return table
 
 
 def format_params(scenario: Any) -> str:
@@ -137,30 +221,37 @@ def _jsonable(value: Any) -> Any:
 def write_outputs(scenario: Any, logs: dict[str, SimLog], out: Path, plots: bool = True,
                   html: bool = True) -> list[Path]:
     """Per method the three-panel and arm-motion figures, the comparison figure, the scenario's extra figures
-    and the meshcat animation of its showcase method; returns the files written."""
+    (all skipped when ``plots`` is False) and the meshcat animation of its showcase method (when ``html``);
+    returns the files written."""
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    if plots:
+        written.extend(_write_plots(scenario, logs, out))
+    if html:
+        written.append(record(scenario, logs, out))
+    return written
+
+
+def _write_plots(scenario: Any, logs: dict[str, SimLog], out: Path) -> list[Path]:
     from .viz import plots
 
-    out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     robot, scene = scenario.setup()
     line = (scenario.p1, scenario.p2) if hasattr(scenario, "p1") else None
-    if plots:
-        for method, log in logs.items():
-            written.append(plots.plot_three_panel(log, out / f"{scenario.name}_{method}_three_panel.png",
-                                              d_m=scenario.d_m, d_s=getattr(scenario, "d_s", None)))
-            written.append(plots.plot_arm_motion(robot, log, list(scene), out / f"{scenario.name}_{method}_arm.png",
-                                             line=line, plane=scenario.plane))
-        written.append(plots.plot_method_comparison(logs, out / f"{scenario.name}_comparison.png", d_m=scenario.d_m))
-        if hasattr(scenario, "extra_figures"):
-            written.extend(scenario.extra_figures(logs, out))
-        if hasattr(scenario, "priorities"):
-            sets = [scenario.priorities(m) for m in scenario.methods]
-            q0 = scenario.start_configuration(robot)
-            written.append(plots.plot_priority_ellipses(robot, q0, list(scenario.frames), sets,
-                                                        out / f"{scenario.name}_ellipses.png", a=scenario.a,
-                                                        damping=scenario.damping))
-    if html:
-        written.append(record(scenario, logs, out))
+    for method, log in logs.items():
+        written.append(plots.plot_three_panel(log, out / f"{scenario.name}_{method}_three_panel.png",
+                                          d_m=scenario.d_m, d_s=getattr(scenario, "d_s", None)))
+        written.append(plots.plot_arm_motion(robot, log, list(scene), out / f"{scenario.name}_{method}_arm.png",
+                                         line=line, plane=scenario.plane))
+    written.append(plots.plot_method_comparison(logs, out / f"{scenario.name}_comparison.png", d_m=scenario.d_m))
+    if hasattr(scenario, "extra_figures"):
+        written.extend(scenario.extra_figures(logs, out))
+    if hasattr(scenario, "priorities"):
+        sets = [scenario.priorities(m) for m in scenario.methods]
+        q0 = scenario.start_configuration(robot)
+        written.append(plots.plot_priority_ellipses(robot, q0, list(scenario.frames), sets,
+                                                    out / f"{scenario.name}_ellipses.png", a=scenario.a,
+                                                    damping=scenario.damping))
     return written
 
 
@@ -177,10 +268,11 @@ def record(scenario: Any, logs: dict[str, SimLog], out: Path) -> Path:
 
 def _demo(args: argparse.Namespace) -> int:
     scenario, methods = _select(args)
+    _check_out(args.out)
     print(f"scenario {scenario.name}: {scenario.description}")
-    print("parameters:\n" + format_params(scenario))
+    print("parameters:\n" + format_params(scenario), flush=True)
     logs = run_methods(scenario, methods, args.duration)
-    print(format_table(comparison(scenario, logs)))
+    print(_table(scenario, comparison(scenario, logs)))
     written = write_outputs(scenario, logs, args.out, plots=not args.no_plots, html=not args.no_html)
     for path in written:
         print(f"wrote {path}")
@@ -223,14 +315,14 @@ def _live(scenario: Any, logs: dict[str, SimLog]) -> None:
 
 def _compare(args: argparse.Namespace) -> int:
     scenario, methods = _select(args)
-    logs = run_methods(scenario, methods, args.duration, progress=False if args.json else None)
+    logs = run_methods(scenario, methods, args.duration)
     result = comparison(scenario, logs)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
         print(f"scenario {scenario.name}: {scenario.description}")
         print("parameters:\n" + format_params(scenario))
-        print(format_table(result))
+        print(_table(scenario, result))
     return 0
 
 
@@ -253,12 +345,21 @@ def _scenarios(_: argparse.Namespace) -> int:
     return 0
 
 
+def _compile(args: argparse.Namespace) -> int:
+    from .compile import compile_kernels
+
+    report = compile_kernels(args.processes, announce=lambda line: print(line, flush=True))
+    print(report.summary(), flush=True)
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    handlers = {"demo": _demo, "compare": _compare, "bench": _bench, "scenarios": _scenarios}
+    handlers = {"demo": _demo, "compare": _compare, "bench": _bench, "scenarios": _scenarios, "compile": _compile}
     try:
         return handlers[args.command](args)
     except UsageError as exc:
+        print(args.usage().rstrip(), file=sys.stderr)
         print(f"taskqp {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -15,11 +15,11 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._checks import as_matrix, as_vector, positive
+from ._jit import kernel
 from .exceptions import InvalidInputError, ShapeError
 from .solvers.closed_form import RCOND, _complement, _ginv, _inverse, _matrix, _nullspace, _ranked_svd
 
@@ -176,7 +176,7 @@ def ex_core(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, damping: f
                         np.ascontiguousarray(xo, f64), np.ascontiguousarray(scale, f64), float(damping), RCOND)
 
 
-@numba.njit(cache=True)
+@kernel
 def _ex_compiled(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, damping: float, rcond: float) -> Array:
     """EX (17)-(20) in one compiled call: J# and N = I − V_r V_rᵀ (5) from one SVD (rank: s > rcond ‖J‖_F, as
     ``_ginv``), then q̇ = J# ẋ + Σ_i scale_i (J_do,i N)# (ẋ_o,i − J_do,i J# ẋ) with

@@ -24,6 +24,7 @@ OPTIONS = {
     "compare": ["scenario", "--methods", "--duration", "--json"],
     "bench": ["--quick", "--json", "--steps"],
     "scenarios": [],
+    "compile": ["--processes"],
 }
 
 
@@ -116,6 +117,7 @@ def test_unknown_names_list_the_valid_ones(argv, valid, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert "unknown" in err
+    assert err.startswith(f"usage: taskqp {argv[0]}"), "a usage error after parsing prints the usage line too"
     for name in valid:
         assert name in err
 
@@ -130,6 +132,11 @@ def test_unknown_names_list_the_valid_ones(argv, valid, capsys):
     ["bench", "--steps", "0"],
     ["compare", "--no-such-option"],
     ["no-such-command"],
+    ["demo", "planar5-line", "--duration", "1e9"],
+    ["compare", "planar5-line", "--duration", "inf"],
+    ["scenarios", "extra-argument"],
+    ["compile", "--processes", "0"],
+    ["compile", "--processes", "two"],
 ])
 def test_malformed_input_gives_usage_and_exit_2(argv, capsys):
     with pytest.raises(SystemExit) as exc:
@@ -202,3 +209,55 @@ def test_real_exit_codes_through_python_m(tmp_path):
     assert all(name in unknown.stderr for name in SCENARIOS)
     bad = run("compare", "--duration", "abc")
     assert bad.returncode == 2 and "usage:" in bad.stderr
+
+
+def test_no_plots_writes_no_png(tmp_path, capsys):
+    assert main(["demo", "planar5-line", "--duration", "0.05", "--methods", "ex", "--no-plots",
+                 "--out", str(tmp_path)]) == 0
+    written = sorted(p.name for p in tmp_path.iterdir())
+    assert written == ["planar5-line_ex.html"], written
+
+
+@pytest.mark.parametrize("kind", ["file", "unwritable"])
+def test_bad_out_is_refused_before_the_simulation(kind, tmp_path, capsys):
+    if kind == "file":
+        out = tmp_path / "taken"
+        out.write_text("a file, not a folder")
+    else:
+        out = Path("/proc/taskqp-nope")  # /proc takes no new folders, not even for root
+    assert main(["demo", "planar5-line", "--methods", "ex", "--out", str(out)]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.startswith("usage: taskqp demo") and f"--out {out}" in captured.err
+    assert "| ex |" not in captured.out, "the simulation ran before the output folder was checked"
+
+
+def test_progress_lines_when_stderr_is_not_a_terminal(capsys):
+    assert main(["compare", "planar5-line", "--duration", "0.2", "--methods", "dls", "--json"]) == 0
+    captured = capsys.readouterr()
+    lines = [line for line in captured.err.splitlines() if line.startswith("planar5-line dls: ")]
+    assert lines and all("ETA" in line and "steps)" in line for line in lines), captured.err
+    assert "100% (201/201 steps)" in lines[-1]
+    assert _strict_json(captured.out)["scenario"] == "planar5-line", "progress lines must stay off stdout"
+
+
+def test_not_applicable_cells_for_conflicting_tasks_and_no_obstacle(capsys):
+    assert main(["compare", "planar4-priorities", "--duration", "0.1", "--methods", "p111"]) == 0
+    out = capsys.readouterr().out
+    row = next(line for line in out.splitlines() if line.startswith("| p111 |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == "n/a", "planar4-priorities has no obstacle"
+    assert cells[6:8] == ["n/a", "n/a"], "its tasks conflict by design: no goal to reach or get stuck before"
+    assert "conflict by design" in out
+
+
+def test_version_through_python_m_taskqp(tmp_path):
+    import taskqp
+
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
+    run = subprocess.run([sys.executable, "-m", "taskqp", "--version"], capture_output=True, text=True, env=env,
+                         cwd=tmp_path, timeout=120)
+    assert run.returncode == 0 and run.stdout.strip() == f"taskqp {taskqp.__version__}"
+    bad = subprocess.run([sys.executable, "-m", "taskqp", "demo", "--duration", "abc"], capture_output=True,
+                         text=True, env=env, cwd=tmp_path, timeout=120)
+    assert bad.returncode == 2 and "usage: taskqp demo" in bad.stderr

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from .._jit import kernel
 from ..tasks._frame_kernel import frame_error
 
 _WIDEN = 1e-12  # as taskqp.solvers.hqp._WIDEN
@@ -36,7 +36,7 @@ P_CLOSED, P_QP, P_FIXED = 0, 1, 2
 
 
 # -- task rows -------------------------------------------------------------------------------------------------
-@numba.njit(cache=True)
+@kernel
 def _velocity(err: np.ndarray, ff: np.ndarray, gain: np.ndarray, max_fb: float, vel: np.ndarray, e0: int) -> None:
     """vel[e0:e0+m] = ẋ_d + K e with ‖K e‖ capped at ``max_fb`` (inf: no cap), as ``Task._velocity``."""
     m = gain.shape[0]
@@ -54,7 +54,7 @@ def _velocity(err: np.ndarray, ff: np.ndarray, gain: np.ndarray, max_fb: float, 
             vel[e0 + i] = ff[i] + gain[i] * err[e0 + i]
 
 
-@numba.njit(cache=True)
+@kernel
 def frame_rows(J6: np.ndarray, rows: np.ndarray, placement: np.ndarray, target: np.ndarray, Rd: np.ndarray,
                needs_rotation: bool, ff6: np.ndarray, gain: np.ndarray, max_fb: float, weight: float, Jr: np.ndarray,
                w: np.ndarray, err: np.ndarray, vel: np.ndarray, r0: int) -> None:
@@ -75,7 +75,7 @@ def frame_rows(J6: np.ndarray, rows: np.ndarray, placement: np.ndarray, target: 
     _velocity(err, ff, gain, max_fb, vel, r0)
 
 
-@numba.njit(cache=True)
+@kernel
 def vector_rows(e: np.ndarray, ff: np.ndarray, gain: np.ndarray, max_fb: float, weight: float, w: np.ndarray,
                 err: np.ndarray, vel: np.ndarray, r0: int) -> None:
     """Rows of a task whose Jacobian is constant (posture, joints): e copied, ẋ = ẋ_d + K e, weights."""
@@ -86,7 +86,7 @@ def vector_rows(e: np.ndarray, ff: np.ndarray, gain: np.ndarray, max_fb: float, 
 
 
 # -- constraint rows -------------------------------------------------------------------------------------------
-@numba.njit(cache=True)
+@kernel
 def hard_bounds(lb0: np.ndarray, ub0: np.ndarray, joint_limits: bool, scale: float, q: np.ndarray,
                 q_min: np.ndarray, q_max: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> bool:
     """Intersect the bounds ``lb0 ≤ q̇ ≤ ub0`` with the JointLimits bounds ``min(s (q_min − q), 0) ≤ q̇ ≤
@@ -103,7 +103,7 @@ def hard_bounds(lb0: np.ndarray, ub0: np.ndarray, joint_limits: bool, scale: flo
     return ok
 
 
-@numba.njit(cache=True)
+@kernel
 def rows_finite(G: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> bool:
     """No NaN or inf in G and no NaN in the row bounds (the general path raises otherwise)."""
     s = 0.0
@@ -116,7 +116,7 @@ def rows_finite(G: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> bool:
 
 
 # -- linear algebra --------------------------------------------------------------------------------------------
-@numba.njit(cache=True)
+@kernel
 def _cholesky_solve(H: np.ndarray, b: np.ndarray, x: np.ndarray) -> bool:
     """x = H⁻¹ b for symmetric positive definite H (n x n, leading block of the buffers); False otherwise."""
     n = b.shape[0]
@@ -147,7 +147,7 @@ def _cholesky_solve(H: np.ndarray, b: np.ndarray, x: np.ndarray) -> bool:
     return True
 
 
-@numba.njit(cache=True)
+@kernel
 def _feasible(x: np.ndarray, lb: np.ndarray, ub: np.ndarray, has_box: bool, C: np.ndarray, lo: np.ndarray,
               hi: np.ndarray) -> bool:
     """lb ≤ x ≤ ub (when ``has_box``) and lo ≤ C x ≤ hi, exactly (no tolerance); False on NaN."""
@@ -166,7 +166,7 @@ def _feasible(x: np.ndarray, lb: np.ndarray, ub: np.ndarray, has_box: bool, C: n
 
 
 # -- "wqp" -----------------------------------------------------------------------------------------------------
-@numba.njit(cache=True)
+@kernel
 def wqp_solve(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, unit: np.ndarray, lam2: float, lb: np.ndarray,
               ub: np.ndarray, has_box: bool, G: np.ndarray, lower: np.ndarray, upper: np.ndarray, H: np.ndarray,
               f: np.ndarray, x: np.ndarray) -> int:
@@ -207,7 +207,7 @@ def wqp_solve(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, unit: np.ndarray, 
     return NEED_QP
 
 
-@numba.njit(cache=True)
+@kernel
 def residual_norms(Jr: np.ndarray, vel: np.ndarray, starts: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
     """out[k] = ‖J x − ẋ‖ over the rows starts[k]:starts[k+1] (unweighted)."""
     for k in range(out.shape[0]):
@@ -221,7 +221,7 @@ def residual_norms(Jr: np.ndarray, vel: np.ndarray, starts: np.ndarray, x: np.nd
 
 
 # -- "hqp" -----------------------------------------------------------------------------------------------------
-@numba.njit(cache=True)
+@kernel
 def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, lam2: float, rank_tol: float,
             lb: np.ndarray, ub: np.ndarray, has_hard: bool, has_box: bool, G: np.ndarray, lower: np.ndarray,
             upper: np.ndarray, Gi: np.ndarray, lower_i: np.ndarray, upper_i: np.ndarray, istarts: np.ndarray,
@@ -443,7 +443,7 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
     return K
 
 
-@numba.njit(cache=True)
+@kernel
 def _hqp_relax(Gi: np.ndarray, lower_i: np.ndarray, upper_i: np.ndarray, i0: int, i1: int, x: np.ndarray,
                RG: np.ndarray, Rlo: np.ndarray, Rhi: np.ndarray, meta: np.ndarray) -> None:
     """Keep a solved level's inequality rows for the levels below, relaxed by their optimal slack:
@@ -460,7 +460,7 @@ def _hqp_relax(Gi: np.ndarray, lower_i: np.ndarray, upper_i: np.ndarray, i0: int
     meta[M_NREL] = nrel
 
 
-@numba.njit(cache=True)
+@kernel
 def _hqp_shift(x: np.ndarray, Z: np.ndarray, z: np.ndarray, zid: bool) -> None:
     """x += Z z (Z the identity when ``zid``)."""
     r = z.shape[0]
@@ -475,7 +475,7 @@ def _hqp_shift(x: np.ndarray, Z: np.ndarray, z: np.ndarray, zid: bool) -> None:
         x[i] += s
 
 
-@numba.njit(cache=True)
+@kernel
 def _hqp_lock(Z: np.ndarray, Vt: np.ndarray, meta: np.ndarray, rank: int) -> None:
     """Z ← Z V_n with V_n = Vt[rank:]ᵀ: lock the level's row space (Z the identity when meta says so)."""
     r = meta[M_R]
@@ -489,7 +489,7 @@ def _hqp_lock(Z: np.ndarray, Vt: np.ndarray, meta: np.ndarray, rank: int) -> Non
     meta[M_ZID] = 0
 
 
-@numba.njit(cache=True)
+@kernel
 def _hqp_accept(x: np.ndarray, Z: np.ndarray, Vt: np.ndarray, meta: np.ndarray, zs: np.ndarray, last: bool) -> None:
     """After a level's QP: x += Z z, and lock the level's directions unless it is the last."""
     r = meta[M_R]

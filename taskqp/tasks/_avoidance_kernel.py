@@ -7,14 +7,15 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
+
+from .._jit import kernel
 
 #: Columns of ``avoidance_terms``' result.
 SPEED, ERROR, ALPHA_H, OBSTACLE_WEIGHT, ROW_WEIGHT = range(5)
 
 
-@numba.njit(cache=True)
+@kernel
 def avoidance_terms(distance: np.ndarray, normal: np.ndarray, obstacle_velocity: np.ndarray, d_m: float,
                     d_h: float, d_i: float, v_o: float, with_obstacle_speed: bool, weight: float,
                     min_distance_ratio: float) -> np.ndarray:

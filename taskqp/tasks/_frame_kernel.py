@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from .._jit import kernel
 
-@numba.njit(cache=True)
+
+@kernel
 def frame_error(placement: np.ndarray, target: np.ndarray, Rd: np.ndarray, with_rotation: bool,
                 out: np.ndarray) -> None:
     """out[:3] = p_d − p (m); out[3:] = log3(R_d Rᵀ) (rad) when ``with_rotation``, else left as is."""
@@ -19,7 +20,7 @@ def frame_error(placement: np.ndarray, target: np.ndarray, Rd: np.ndarray, with_
         rotation_log(Rd, placement, out, 3)
 
 
-@numba.njit(cache=True)
+@kernel
 def rotation_log(Rd: np.ndarray, placement: np.ndarray, out: np.ndarray, o0: int) -> None:
     """out[o0:o0+3] = log3(R_d Rᵀ) (rad, world axes), R the rotation of a 12-number placement row (column-major
     rotation, then translation). Through the unit quaternion (Shepperd's branch choice), so the angle comes from

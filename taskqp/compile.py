@@ -1,0 +1,110 @@
+"""``taskqp compile`` (or ``python -m taskqp.compile``): compile every kernel ahead of time, in parallel.
+
+The kernels compile on first use and numba caches them on disk (taskqp/_jit.py). Compiling them means calling
+them with the argument types the library really passes, so this module runs small real problems through the
+public API instead of listing signatures: a list that other modules' changes would silently outdate. The
+problems are split into groups that share few kernels, one process per group, up to one per core, since a
+numba compile is single-threaded; each process writes its kernels to the shared cache.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from multiprocessing import get_context
+
+
+@dataclass
+class CompileReport:
+    """What ``compile_kernels`` did: wall time (s), kernel specialisations compiled (0: all were cached)."""
+
+    seconds: float
+    kernels: int
+    processes: int
+    groups: dict[str, tuple[float, int]]
+
+    def summary(self) -> str:
+        if self.kernels == 0:
+            return f"taskqp: kernels already compiled (loaded from the cache in {self.seconds:.1f} s)"
+        return (f"taskqp: compiled {self.kernels} kernel specialisations in {self.seconds:.1f} s "
+                f"({self.processes} processes in parallel); later runs load them from the cache")
+
+
+def _hierarchy() -> None:
+    """The README's quick start (lwr, ``hqp`` with limits and collision rows) and the demo's ``hqp`` run."""
+    import taskqp as tq
+    from taskqp.scenarios import get_scenario
+
+    robot = tq.load_robot("lwr")
+    scene = tq.Scene([tq.Sphere(radius=0.1, position=[0.2, 0.45, 0.66], name="ball")])
+    state = tq.State(robot, robot.q_home, scene)
+    ee = tq.FrameTask("ee", gain=10.0)
+    target = state.frame_pose("ee")
+    target.translation[1] += 0.1
+    ee.set_target(target)
+    stack = [ee, tq.AvoidanceTask(d_m=0.2, d_i=0.4, v_o=0.3), tq.PostureTask(robot.q_home, gain=1.0)]
+    limits = [tq.JointLimits(), tq.VelocityLimits(), tq.CollisionConstraint(d_s=0.05, d_i=0.3)]
+    tq.solve(state, stack, method="hqp", constraints=limits)
+    get_scenario("planar5-line").run("hqp", progress=False, duration=0.02)
+
+
+def _weighted_and_closed_forms() -> None:
+    """The demo's other methods (closed forms, the paper's controllers, ``wqp``) and every obstacle shape."""
+    import numpy as np
+
+    import taskqp as tq
+    from taskqp.scenarios import get_scenario
+
+    scenario = get_scenario("planar5-line")
+    for method in scenario.methods:
+        if method != "hqp":
+            scenario.run(method, progress=False, duration=0.02)
+    robot = tq.load_robot("lwr")
+    scene = tq.Scene([tq.Sphere(radius=0.1, position=[0.4, 0.3, 0.6], name="ball"),
+                      tq.Capsule(radius=0.05, length=0.3, position=[0.3, -0.4, 0.5], name="bar"),
+                      tq.Box(size=[0.2, 0.2, 0.1], position=[0.5, 0.0, 0.2], name="table"),
+                      tq.PointCloud(np.array([[0.4, 0.4, 0.9], [0.45, 0.4, 0.9]]), name="cloud")])
+    state = tq.State(robot, robot.q_home, scene)
+    ee = tq.FrameTask("ee", gain=10.0)
+    ee.set_target(state.frame_pose("ee"))
+    limits = [tq.JointLimits(), tq.VelocityLimits(), tq.CollisionConstraint(d_s=0.05, d_i=0.3)]
+    tq.solve(state, [[ee, tq.PostureTask(robot.q_home)]], method="wqp", constraints=limits)
+
+
+GROUPS: dict[str, Callable[[], None]] = {"hierarchy": _hierarchy, "weighted and closed forms": _weighted_and_closed_forms}
+
+
+def _run_group(name: str) -> tuple[float, int]:
+    from . import _jit
+
+    _jit.set_announce(False)
+    GROUPS[name]()
+    return _jit.compile_seconds(), _jit.compiled_kernels()
+
+
+def compile_kernels(processes: int | None = None, announce: Callable[[str], None] | None = None) -> CompileReport:
+    """Compile (or load from the cache) every kernel the library and the demo use; ``processes`` defaults to the
+    number of cores, at most one per group."""
+    processes = max(1, min(processes or os.cpu_count() or 1, len(GROUPS)))
+    started = time.perf_counter()
+    if announce is not None:
+        announce(f"taskqp: compiling taskqp's kernels, once per install ({processes} processes; about 30 s on 2 "
+                 "cores, a second when they are cached) ...")
+    with ProcessPoolExecutor(max_workers=processes, mp_context=get_context("spawn")) as pool:
+        results = dict(zip(GROUPS, pool.map(_run_group, GROUPS), strict=True))
+    seconds = time.perf_counter() - started
+    return CompileReport(seconds, sum(k for _, k in results.values()), processes, results)
+
+
+def main() -> int:
+    report = compile_kernels(announce=lambda line: print(line, flush=True))
+    print(report.summary(), flush=True)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
