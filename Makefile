@@ -7,6 +7,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 PYTEST_ARGS ?=
 LOCK   ?= requirements.lock
+export NO_MKDOCS_2_WARNING := 1
 PIP    := $(BIN)/python -m pip install -q $(if $(LOCK),-c $(LOCK))
 TEST_EXTRAS := test,bench,viz,docs
 
