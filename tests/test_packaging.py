@@ -7,6 +7,7 @@ import subprocess
 import sys
 import sysconfig
 import venv
+import zipfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -17,6 +18,11 @@ def test_wheel_install_loads_every_bundled_robot(tmp_path):
     subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "--no-build-isolation", "-q",
                     "-w", str(wheels)], check=True, cwd=tmp_path)
     wheel = next(wheels.glob("taskqp-*.whl"))
+    names = zipfile.ZipFile(wheel).namelist()
+    licences = [n for n in names if n.endswith(".dist-info/licenses/LICENSE")]
+    assert licences, f"the wheel carries no LICENSE: {names}"
+    assert "BSD 3-Clause" in zipfile.ZipFile(wheel).read(licences[0]).decode()
+    assert "taskqp/py.typed" in names, "the wheel does not mark the package as typed"
     scratch = tmp_path / "venv"
     venv.create(scratch, with_pip=False)
     python = scratch / "bin" / "python"
