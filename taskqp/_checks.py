@@ -79,7 +79,7 @@ class LazyList(Sequence):
             self._make = None
         return self._items
 
-    def __getitem__(self, index):  # type: ignore[no-untyped-def]
+    def __getitem__(self, index: Any) -> Any:
         return self._list()[index]
 
     def __len__(self) -> int:

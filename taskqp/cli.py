@@ -8,6 +8,7 @@ plain progress lines (percent, ETA) instead of a progress bar.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import math
 import sys
@@ -332,7 +333,7 @@ def _bench(args: argparse.Namespace) -> int:
         raise UsageError("taskqp bench needs the source checkout (benchmarks/ beside taskqp/); "
                          "run it from a clone of the repository")
     sys.path.insert(0, str(root))
-    from benchmarks.run import main as bench_main  # type: ignore[import-not-found]
+    bench_main = importlib.import_module("benchmarks.run").main
 
     argv = (["--quick"] if args.quick else []) + (["--json"] if args.json else [])
     argv += ["--steps", str(args.steps)] if args.steps else []

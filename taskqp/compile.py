@@ -75,7 +75,8 @@ def _weighted_and_closed_forms() -> None:
     tq.solve(state, [[ee, tq.PostureTask(robot.q_home)]], method="wqp", constraints=limits)
 
 
-GROUPS: dict[str, Callable[[], None]] = {"hierarchy": _hierarchy, "weighted and closed forms": _weighted_and_closed_forms}
+GROUPS: dict[str, Callable[[], None]] = {"hierarchy": _hierarchy,
+                                         "weighted and closed forms": _weighted_and_closed_forms}
 
 
 def _run_group(name: str) -> tuple[float, int]:

@@ -129,8 +129,8 @@ def simulate(robot: Robot, scene: Scene, q0: np.ndarray, stack: Sequence[Any], e
     state = State(robot, q, scene)
     names = scene.names
     rows = ee_task._rows[ee_task._rows < 3]
-    log = {k: [] for k in ("t", "q", "qdot", "ee", "target", "err", "dmin", "link", "obs", "status", "active",
-                           "solve", "step", "halted")}
+    log: dict[str, list[Any]] = {k: [] for k in ("t", "q", "qdot", "ee", "target", "err", "dmin", "link", "obs",
+                                                 "status", "active", "solve", "step", "halted")}
     obstacle_log: dict[str, list[np.ndarray]] = {n: [] for n in names}
     tasks = [t for item in stack for t in (item if isinstance(item, list | tuple) else [item])]
     residual_log: dict[str, list[float]] = {t.name: [] for t in tasks}
