@@ -8,14 +8,14 @@ BIN    := $(VENV)/bin
 PYTEST_ARGS ?=
 LOCK   ?= requirements.lock
 export NO_MKDOCS_2_WARNING := 1
-PIP    := $(BIN)/python -m pip install -q $(if $(LOCK),-c $(LOCK))
+# --no-compile: no .pyc for every installed module up front (Python writes those it imports, on first import)
+PIP    := $(BIN)/python -m pip install -q --no-compile $(if $(LOCK),-c $(LOCK))
 TEST_EXTRAS := test,bench,viz,docs
 
 .PHONY: demo compile test bench lint typecheck docs lock clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip
 
 $(VENV)/.installed: pyproject.toml $(LOCK) | $(BIN)/python
 	$(PIP) -e ".[viz]"
