@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from ._jit import kernel
+from .._jit import kernel
 
 TABLE_COLUMNS = 13
 DISTANCE, NORMAL, POINT_ROBOT, POINT_OBSTACLE, VELOCITY = 0, slice(1, 4), slice(4, 7), slice(7, 10), slice(10, 13)
