@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from . import __version__
+from ._extras import require
 from .exceptions import TaskqpError
 from .scenarios import SCENARIOS, get_scenario
 from .sim import SimLog
@@ -270,6 +271,8 @@ def record(scenario: Any, logs: dict[str, SimLog], out: Path) -> Path:
 def _demo(args: argparse.Namespace) -> int:
     scenario, methods = _select(args)
     _check_out(args.out)
+    if not (args.no_plots and args.no_html) or args.screenshot or args.live:
+        require("taskqp demo's figures, animation and live view", "viz", "meshcat", "matplotlib")
     print(f"scenario {scenario.name}: {scenario.description}")
     print("parameters:\n" + format_params(scenario), flush=True)
     logs = run_methods(scenario, methods, args.duration)
