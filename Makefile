@@ -1,30 +1,53 @@
-# make demo: create .venv, install taskqp, run the main demo.  make test: same plus test extras, ruff, pytest.
+# make demo: create .venv, install taskqp with its viz extra, compile the kernels, run the main demo.
+# make test: the same set-up plus the test, bench and docs extras, then ruff, the docs build and pytest.
+# Installs are constrained to requirements.lock (the versions `make test` last passed with; `make lock`
+# rewrites it from .venv); `make demo LOCK=` installs the newest versions pyproject.toml allows instead.
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 PYTEST_ARGS ?=
+LOCK   ?= requirements.lock
+export NO_MKDOCS_2_WARNING := 1
+# --no-compile: no .pyc for every installed module up front (Python writes those it imports, on first import)
+PIP    := $(BIN)/python -m pip install -q --no-compile $(if $(LOCK),-c $(LOCK))
+TEST_EXTRAS := test,bench,viz,docs
 
-.PHONY: demo test bench lint clean
+.PHONY: demo compile test bench lint typecheck docs lock clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip
 
-$(VENV)/.installed: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install -q -e .
+$(VENV)/.installed: pyproject.toml $(LOCK) | $(BIN)/python
+	$(PIP) -e ".[viz]"
 	touch $@
 
-$(VENV)/.installed-test: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install -q -e ".[test,bench]"
+$(VENV)/.installed-test: pyproject.toml $(LOCK) | $(BIN)/python
+	$(PIP) -e ".[$(TEST_EXTRAS)]"
 	touch $@ $(VENV)/.installed
 
-demo: $(VENV)/.installed
+compile: $(VENV)/.installed
+	$(BIN)/taskqp compile
+
+demo: compile
 	$(BIN)/taskqp demo
 	@echo "plots, animation and table written to $(CURDIR)/out/"
 
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check .
+	$(BIN)/mkdocs build --strict --quiet --site-dir site
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+typecheck: $(VENV)/.installed-test
+	$(BIN)/mypy
+
+docs: $(VENV)/.installed-test
+	$(BIN)/mkdocs build --strict --site-dir site
+	@echo "documentation written to $(CURDIR)/site/index.html"
+
+lock: $(VENV)/.installed-test
+	@echo "# versions \`make test\` passed with; rewritten by \`make lock\` (pyproject.toml keeps the ranges)" > $(LOCK)
+	$(BIN)/python -m pip freeze --exclude-editable --all | grep -v -E '^(pip|taskqp)==' >> $(LOCK)
+
 
 # make bench: a separate environment (.venv-bench: taskqp + mink + pink + placo, versions in
 # benchmarks/constraints-bench.txt), so that placo's pinned pinocchio never replaces the one .venv tests with.
@@ -47,4 +70,4 @@ lint: $(VENV)/.installed-test
 	$(BIN)/ruff check .
 
 clean:
-	rm -rf $(VENV) out build dist *.egg-info
+	rm -rf $(VENV) $(BENCH_VENV) out site build dist *.egg-info

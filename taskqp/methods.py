@@ -19,11 +19,11 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._checks import as_matrix, as_vector, positive
+from ._jit import kernel
 from .exceptions import InvalidInputError, ShapeError
 from .solvers.closed_form import (
     LOST_TOLERANCE,
@@ -219,7 +219,7 @@ def ex_core(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, damping: f
     return q
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _robust_gain(s: float, lam2: float, eps: float, lam_max: float) -> float:
     """σ/(σ² + λ² + λ(σ)²), λ(σ)² = λ_max² (1 − (σ/ε)²) below ε (``VariableDamping``; ε = 0: exact)."""
     d = s * s + lam2
@@ -229,7 +229,7 @@ def _robust_gain(s: float, lam2: float, eps: float, lam_max: float) -> float:
     return s / d
 
 
-@numba.njit(cache=True)
+@kernel
 def _ex_compiled(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, damping: float, rcond: float,
                  eps: float, lam_max: float, lost_tolerance: float, diagnosis: Array) -> tuple[Array, bool]:
     """EX (17)-(20) in one compiled call: J# and N = I − V_r V_rᵀ (5) from one SVD (rank: s > rcond ‖J‖_F, as

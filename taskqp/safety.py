@@ -25,10 +25,10 @@ import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
-import numba
 import numpy as np
 
 from ._checks import LazyList
+from ._jit import kernel
 from .exceptions import InvalidInputError
 from .solvers.closed_form import ROBUST, VariableDamping
 from .tasks.avoidance import AvoidanceTask, AvoidanceTerms
@@ -87,7 +87,7 @@ def unprotected_points(state: State, qdot: np.ndarray, levels: list[list[Task]],
     return LazyList(points, count)
 
 
-@numba.njit(cache=True)
+@kernel
 def _slow_points(distance: np.ndarray, d_m: float, rows: np.ndarray, qdot: np.ndarray, speed: np.ndarray,
                  fraction: float, rate: np.ndarray) -> np.ndarray:
     """Indices of the points with d < d_m whose rate n^T J_o q̇ (written into ``rate`` for them, m/s) is below
@@ -107,7 +107,7 @@ def _slow_points(distance: np.ndarray, d_m: float, rows: np.ndarray, qdot: np.nd
     return flagged[:count]
 
 
-@numba.njit(cache=True)
+@kernel
 def _worst_ratio(qdot: np.ndarray, v_max: np.ndarray) -> float:
     """max_i |q̇_i| / v_max,i (0 for an empty q̇)."""
     worst = 0.0

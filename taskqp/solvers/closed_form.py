@@ -26,11 +26,11 @@ from dataclasses import dataclass
 from itertools import pairwise
 from typing import Any
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._checks import as_matrix, as_vector, positive
+from .._jit import kernel
 from ..exceptions import InvalidInputError, ShapeError
 
 Array = NDArray[np.float64]
@@ -144,7 +144,7 @@ def _note(report: list[dict[str, Any]] | None, level: int, U: Array, s: Array, r
         report.append({"level": level, "sigma_min": float(s[-1]), "lost": lost})
 
 
-@numba.njit(cache=True)
+@kernel
 def _certified_dls(J: Array, x: Array, lam2: float, eps2: float, q: Array) -> bool:
     """When every singular value of J exceeds ε (``eps2`` = ε²), write the DLS solution ``J^T (J J^T + λ² I)^-1 x``
     into ``q`` and return True; else return False (q undefined). The test is a Cholesky factorisation of the
