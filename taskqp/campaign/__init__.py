@@ -1,0 +1,1 @@
+"""Randomized closed-loop safety campaigns: episodes drawn from one seed, judged by an independent referee."""

@@ -1,0 +1,108 @@
+"""What a campaign draws from: the robots, methods and ranges of one run, validated once (SI units).
+
+A ``CampaignConfig`` is plain data (names and numbers): it is what the runner sends to the Dask workers with
+each episode index, and its ``fingerprint`` ties a results file to the settings that produced it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import asdict, dataclass, field
+
+from ..exceptions import InvalidInputError
+
+#: The methods a campaign can run: QPs with hard limits and collision constraints, closed forms with avoidance.
+QP_METHODS = ("hqp", "wqp")
+CLOSED_FORM_METHODS = ("ex", "ap", "primary", "smooth")
+CAMPAIGN_METHODS = QP_METHODS + CLOSED_FORM_METHODS
+DEFAULT_ROBOTS = ("planar5", "lwr", "dual_lwr")
+OBSTACLE_KINDS = ("sphere", "capsule", "box", "pointcloud")
+
+#: Bounds beyond which a number is refused as absurd (a typo rather than an experiment).
+MAX_SPEED = 20.0      # m/s
+MAX_DT = 0.1          # s
+MAX_DURATION = 60.0   # s
+MAX_OBSTACLES = 50
+
+
+@dataclass(frozen=True)
+class CampaignConfig:
+    """The distributions of one campaign; every episode is drawn from these with its own generator.
+
+    Ranges are ``(low, high)`` and drawn uniformly. ``speed`` (m/s) is the speed of a moving obstacle,
+    ``static_fraction`` the probability that an obstacle stays still. ``d_s`` (m) is the safety distance of the
+    collision constraint and the breach threshold of the referee for every method; ``d_m``/``d_i`` (m) are the
+    avoidance task's critical and influence distances. ``accel_limit`` (rad/s²) is used for the robots that
+    carry no acceleration limits of their own (``AccelerationLimits`` of the QP methods, and the referee's
+    peak-acceleration check).
+    """
+
+    robots: tuple[str, ...] = DEFAULT_ROBOTS
+    methods: tuple[str, ...] = CAMPAIGN_METHODS
+    speed: tuple[float, float] = (0.1, 1.5)
+    static_fraction: float = 0.25
+    dt: tuple[float, float] = (0.001, 0.005)
+    duration: tuple[float, float] = (1.0, 3.0)
+    obstacles: tuple[int, int] = (1, 10)
+    target_distance: tuple[float, float] = (0.1, 0.4)
+    d_s: float = 0.05
+    d_m: float = 0.2
+    d_i: float = 0.4
+    accel_limit: float = 50.0
+    kinds: tuple[str, ...] = field(default=OBSTACLE_KINDS)
+
+    def __post_init__(self) -> None:
+        if not self.robots:
+            raise InvalidInputError("campaign: robots is empty; give at least one robot name")
+        bad = [m for m in self.methods if m not in CAMPAIGN_METHODS]
+        if bad or not self.methods:
+            raise InvalidInputError(f"campaign: unknown method(s) {', '.join(bad) or '(none given)'}; valid methods: "
+                                    f"{', '.join(CAMPAIGN_METHODS)}")
+        bad = [k for k in self.kinds if k not in OBSTACLE_KINDS]
+        if bad or not self.kinds:
+            raise InvalidInputError(f"campaign: unknown obstacle kind(s) {', '.join(bad) or '(none given)'}; "
+                                    f"valid kinds: {', '.join(OBSTACLE_KINDS)}")
+        _range(self.speed, "speed", 0.0, MAX_SPEED, "m/s", allow_zero=True)
+        _range(self.dt, "dt", 0.0, MAX_DT, "s")
+        _range(self.duration, "duration", 0.0, MAX_DURATION, "s")
+        _range(self.target_distance, "target_distance", 0.0, 2.0, "m", allow_zero=True)
+        low, high = self.obstacles
+        if not (isinstance(low, int) and isinstance(high, int) and 1 <= low <= high <= MAX_OBSTACLES):
+            raise InvalidInputError(f"campaign: obstacles must be whole numbers 1 <= low <= high <= {MAX_OBSTACLES}, "
+                                    f"received {self.obstacles}")
+        if not 0.0 <= self.static_fraction <= 1.0:
+            raise InvalidInputError(f"campaign: static_fraction must lie in [0, 1], received {self.static_fraction}")
+        if not 0.0 < self.d_s < self.d_m < self.d_i:
+            raise InvalidInputError(f"campaign: distances must satisfy 0 < d_s < d_m < d_i (m), received d_s="
+                                    f"{self.d_s}, d_m={self.d_m}, d_i={self.d_i}")
+        if not (math.isfinite(self.accel_limit) and self.accel_limit > 0):
+            raise InvalidInputError(f"campaign: accel_limit must be a positive number of rad/s², received "
+                                    f"{self.accel_limit}")
+
+    def to_dict(self) -> dict:
+        """The settings as JSON-ready data (lists for the ranges)."""
+        return json.loads(json.dumps(asdict(self)))
+
+    @classmethod
+    def from_dict(cls, data: dict) -> CampaignConfig:
+        """The inverse of ``to_dict``."""
+        fields = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        return cls(**fields)
+
+    def fingerprint(self, seed: int) -> str:
+        """A short hash of the settings and the seed: rows of a results file carry it, resume checks it."""
+        text = json.dumps({"seed": int(seed), **self.to_dict()}, sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _range(values: tuple[float, float], name: str, low: float, high: float, unit: str,
+           allow_zero: bool = False) -> None:
+    """A (low, high) range of finite numbers inside the accepted bounds, else InvalidInputError."""
+    a, b = (float(v) for v in values)
+    lower_ok = a >= low if allow_zero else a > low
+    if not (math.isfinite(a) and math.isfinite(b) and lower_ok and a <= b <= high):
+        relation = ">=" if allow_zero else ">"
+        raise InvalidInputError(f"campaign: {name} range must satisfy {relation} {low:g} {unit}, low <= high <= "
+                                f"{high:g} {unit}; received {values}")

@@ -1,0 +1,327 @@
+"""Running one episode: the closed loop of a drawn method on a drawn scene, judged by the referee each step.
+
+Only taskqp's public API is used (``import taskqp as tq``). Each step: the obstacles move to time t (constant
+velocity), ``State.update(q)``, the tool targets advance on their minimum-jerk path with the discrete
+feed-forward (p(t + dt) − p(t))/dt, ``tq.solve`` gives q̇ (timed: that is the step time), the referee
+recomputes every distance with coal, and q ← q ⊕ q̇ dt. The row records what the campaign issue lists: the
+true minimum distance and where, breaches of d_s and of contact and whether the status was ``"ok"`` then
+(silent), limit excess, peak acceleration against the limit, non-finite velocities, the exception if any,
+statuses by kind, tracking error, stuck, the median step time, and the largest referee–library difference.
+
+Robots are loaded once per process (``robot_for``): a Dask worker keeps them, and its numba kernels, for all
+the episodes it runs.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+import taskqp as tq
+
+from .config import QP_METHODS, CampaignConfig
+from .draw import EpisodeSpec, build_obstacle, draw_episode, draw_robot_name
+from .referee import Referee
+
+#: Tool-task gain (1/s), cap on its feedback (m/s), and the solvers' settings, as in the bundled scenarios.
+TOOL_GAIN = 20.0
+TOOL_MAX_FEEDBACK = 0.5
+QP_DAMPING = 0.05
+XI = 0.5                  # m/s, velocity-damper gain of the collision constraint
+AVOID_SPEED = 0.3         # m/s, v_o of the avoidance task
+QP_AVOID_WEIGHT = 1e-2    # weight of the avoidance rows beside the tool task in "wqp"
+POSTURE_WEIGHT = 1e-3
+SMOOTH_D_H = 0.2          # m, d_h of "smooth"
+#: Tolerances of the limit checks: position (rad), velocity (relative), a step "at rest" (rad/s).
+POSITION_TOLERANCE = 1e-6
+VELOCITY_TOLERANCE = 1e-6
+REST = 1e-9
+#: |q̇|∞ above this multiple of the velocity limit is extreme (issue 16: never with status "ok").
+EXTREME_FACTOR = 10.0
+GOAL_TOLERANCE = 0.01     # m
+STUCK_WINDOW = 0.5        # s
+STUCK_PROGRESS = 0.01     # m
+#: Keys of a row that are measurements of time (they differ between runs; everything else must not).
+TIMING_KEYS = ("step_us_median",)
+
+_ROBOTS: dict[str, tq.Robot] = {}
+
+
+def robot_for(name: str) -> tq.Robot:
+    """``tq.load_robot(name)``, loaded once per process."""
+    robot = _ROBOTS.get(name)
+    if robot is None:
+        robot = _ROBOTS[name] = tq.load_robot(name)
+    return robot
+
+
+def acceleration_limit(robot: tq.Robot, config: CampaignConfig) -> np.ndarray:
+    """Per-joint acceleration limit, rad/s²: the robot's own (``robot.a_max``) when it carries one, else the
+    campaign's ``accel_limit``."""
+    own = getattr(robot, "a_max", None)
+    if own is not None:
+        own = np.broadcast_to(np.asarray(own, float), (robot.nv,)).copy()
+        if np.all(np.isfinite(own) & (own > 0)):
+            return own
+    return np.full(robot.nv, config.accel_limit)
+
+
+@dataclass
+class Trace:
+    """Per-step log of an episode (T steps), shaped like taskqp's SimLog for its plots and animation."""
+
+    scenario: str
+    method: str
+    joint_names: list[str]
+    t: list[float] = field(default_factory=list)
+    q: list[np.ndarray] = field(default_factory=list)
+    qdot: list[np.ndarray] = field(default_factory=list)
+    ee_target: list[np.ndarray] = field(default_factory=list)
+    tracking_error: list[float] = field(default_factory=list)
+    min_distance: list[float] = field(default_factory=list)
+    status: list[str] = field(default_factory=list)
+    obstacle_positions: dict[str, list[np.ndarray]] = field(default_factory=dict)
+
+    def arrays(self) -> Trace:
+        """The same trace with numpy arrays (what the plots read)."""
+        out = Trace(self.scenario, self.method, self.joint_names)
+        for name in ("t", "q", "qdot", "ee_target", "tracking_error", "min_distance"):
+            setattr(out, name, np.array(getattr(self, name)))
+        out.status = list(self.status)
+        out.obstacle_positions = {k: np.array(v) for k, v in self.obstacle_positions.items()}
+        return out
+
+
+def _min_jerk(s: float) -> float:
+    s = min(max(s, 0.0), 1.0)
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+class _Episode:
+    """The tasks, constraints and scene of one drawn episode."""
+
+    def __init__(self, spec: EpisodeSpec, config: CampaignConfig, robot: tq.Robot) -> None:
+        self.spec, self.config, self.robot = spec, config, robot
+        self.obstacles = [build_obstacle(o) for o in spec.obstacles]
+        self.scene = tq.Scene(self.obstacles)
+        self.state = tq.State(robot, spec.q0.copy(), self.scene)
+        axes = "xy" if spec.planar else "xyz"
+        self.tools = [tq.PositionTask(frame, gain=TOOL_GAIN, axes=axes, max_feedback=TOOL_MAX_FEEDBACK)
+                      for frame in robot.end_effectors]
+        self.axes = [0, 1] if spec.planar else [0, 1, 2]
+        self.start = {f: self.state.frame_position(f) for f in robot.end_effectors}
+        avoid = tq.AvoidanceTask(d_m=config.d_m, d_i=config.d_i, v_o=AVOID_SPEED)
+        posture = tq.PostureTask(robot.q_home, gain=1.0, weight=POSTURE_WEIGHT)
+        self.a_limit = acceleration_limit(robot, config)
+        self.constraints: list[Any] = []
+        self.options: dict[str, Any] = {}
+        method = spec.method
+        if method in QP_METHODS:
+            self.constraints = [tq.JointLimits(), tq.VelocityLimits(),
+                                tq.CollisionConstraint(d_s=config.d_s, d_i=config.d_i, xi=XI),
+                                tq.AccelerationLimits(self.a_limit)]
+            self.options = {"damping": QP_DAMPING}
+        if method == "hqp":
+            self.stack: list[Any] = [self.tools, avoid, posture]
+        elif method == "wqp":
+            avoid.weight = QP_AVOID_WEIGHT
+            self.stack = [[*self.tools, avoid, posture]]
+        elif method in ("ex", "ap"):
+            self.stack = [self.tools, avoid]
+        else:
+            if method == "smooth":
+                avoid.d_h = SMOOTH_D_H
+            self.stack = [avoid, self.tools]
+
+    def target(self, frame: str, t: float) -> np.ndarray:
+        return self.start[frame] + self.spec.target_offsets[frame] * _min_jerk(t / self.spec.move_time)
+
+    def move_obstacles(self, t: float) -> None:
+        for obstacle, spec in zip(self.obstacles, self.spec.obstacles, strict=True):
+            if np.any(spec["velocity"]):
+                obstacle.position = spec["position"] + spec["velocity"] * t
+                obstacle.velocity = spec["velocity"]
+
+
+def run_episode(config: CampaignConfig, seed: int, index: int, trace: bool = False
+                ) -> tuple[dict[str, Any], Trace | None]:
+    """Draw and run episode ``index``; returns its results row (JSON-ready) and, with ``trace``, its log."""
+    robot = robot_for(draw_robot_name(config, seed, index))
+    spec = draw_episode(config, seed, index, robot)
+    episode = _Episode(spec, config, robot)
+    log = Trace(f"campaign {seed}:{index} {spec.robot}", spec.method, list(robot.joint_names)) if trace else None
+    row = spec.summary()
+    row.update(_run(episode, log))
+    row["fingerprint"] = config.fingerprint(seed)
+    return row, log
+
+
+def _run(ep: _Episode, log: Trace | None) -> dict[str, Any]:
+    """The closed loop and its measurements."""
+    spec, config, robot, state = ep.spec, ep.config, ep.robot, ep.state
+    referee = Referee(robot, ep.obstacles)
+    dt, d_s = spec.dt, config.d_s
+    v_max = robot.v_max
+    q = spec.q0.copy()
+    qdot_prev = np.zeros(robot.nv)
+    statuses: Counter[str] = Counter()
+    m = _Measures(robot.nv)
+    exception = None
+    step_times: list[float] = []
+    errors: list[float] = []
+    gaps: list[float] = []
+    goal = {f: ep.target(f, spec.move_time) for f in robot.end_effectors}
+    steps_done = 0
+    try:
+        for k in range(spec.steps):
+            t = k * dt
+            ep.move_obstacles(t)
+            started = time.perf_counter()
+            state.update(q)
+            targets = []
+            for task in ep.tools:
+                p = ep.target(task.frame, t)
+                task.set_target(p, velocity=(ep.target(task.frame, t + dt) - p) / dt)
+                targets.append(p)
+            solution = tq.solve(state, ep.stack, method=spec.method, constraints=ep.constraints, dt=dt,
+                                qdot_previous=qdot_prev, **ep.options)
+            step_times.append(time.perf_counter() - started)
+            qdot, status = solution.qdot, solution.status
+            statuses[status] += 1
+            verdict = referee.judge(q)
+            library = referee.library_distances(state)
+            m.referee(verdict, library, referee, t)
+            positions = [state.frame_position(task.frame) for task in ep.tools]
+            error = max(float(np.linalg.norm((p - x)[ep.axes])) for p, x in zip(targets, positions, strict=True))
+            errors.append(error)
+            gaps.append(max(float(np.linalg.norm((goal[f] - x)[ep.axes]))
+                            for f, x in zip(goal, positions, strict=True)))
+            m.step(q, qdot, qdot_prev, status, verdict.min_distance, robot, v_max, ep.a_limit, dt, d_s)
+            if log is not None:
+                log.t.append(t)
+                log.q.append(q.copy())
+                log.qdot.append(np.array(qdot, dtype=float))
+                log.ee_target.append(targets[0])
+                log.tracking_error.append(error)
+                log.min_distance.append(verdict.min_distance)
+                log.status.append(status)
+                for o in ep.obstacles:
+                    log.obstacle_positions.setdefault(o.name, []).append(np.array(o.position))
+            steps_done = k + 1
+            if not np.all(np.isfinite(qdot)):
+                break  # integrating a NaN would only hide where it came from
+            q = robot.integrate(q, qdot, dt)
+            qdot_prev = np.array(qdot, dtype=float)
+    except Exception as exc:  # the campaign records every exception with its type, message and place
+        exception = {"type": type(exc).__name__, "message": str(exc)[:500],
+                     "where": traceback.format_exc(limit=-2).strip().splitlines()[-3:]}
+    window = max(1, round(STUCK_WINDOW / dt))
+    final_gap = gaps[-1] if gaps else float("nan")
+    progress = (gaps[-min(window, len(gaps))] - final_gap) if gaps else 0.0
+    reached = bool(gaps) and final_gap <= GOAL_TOLERANCE
+    return {**m.row(referee), "steps": steps_done, "exception": exception, "statuses": dict(sorted(statuses.items())),
+            "max_tracking_error": max(errors) if errors else None,
+            "rms_tracking_error": float(np.sqrt(np.mean(np.square(errors)))) if errors else None,
+            "final_goal_distance": final_gap if gaps else None,
+            "reached_goal": reached, "stuck": bool(gaps) and not reached and progress < STUCK_PROGRESS,
+            "step_us_median": float(np.median(step_times) * 1e6) if step_times else None}
+
+
+class _Measures:
+    """Running counts and extremes of one episode."""
+
+    def __init__(self, nv: int) -> None:
+        self.min_distance = np.inf
+        self.min_where: dict[str, Any] = {}
+        self.referee_primitive = 0.0
+        self.referee_box = 0.0
+        self.referee_box_inside = 0.0
+        self.referee_missing = 0
+        self.below_ds = self.below_ds_ok = self.below_zero = self.below_zero_ok = 0
+        self.q_excess = self.v_excess = 0.0
+        self.q_excess_steps = self.v_excess_steps = 0
+        self.peak_accel = 0.0
+        self.peak_accel_ratio = 0.0
+        self.accel_steps = self.chatter_steps = self.frozen_steps = self.extreme_ok_steps = 0
+        self.nonfinite_steps = 0
+        self.max_joint_speed = 0.0
+
+    def referee(self, verdict: Any, library: np.ndarray, referee: Referee, t: float) -> None:
+        diff = np.abs(verdict.distance - library)
+        missing = np.isnan(library)
+        self.referee_missing += int(missing.sum())
+        prim = referee.primitive & ~missing
+        if prim.any():
+            self.referee_primitive = max(self.referee_primitive, float(diff[prim].max()))
+        box = ~referee.primitive & ~missing
+        apart = box & (verdict.distance >= 0.0) & (library >= 0.0)
+        if apart.any():
+            self.referee_box = max(self.referee_box, float(diff[apart].max()))
+        inside = box & ~apart
+        if inside.any():
+            self.referee_box_inside = max(self.referee_box_inside, float(diff[inside].max()))
+        if verdict.min_distance < self.min_distance:
+            link, obstacle = referee.keys[verdict.min_key]
+            self.min_distance = verdict.min_distance
+            self.min_where = {"link": link, "obstacle": obstacle, "t": t, "point": verdict.min_point.tolist()}
+
+    def step(self, q: np.ndarray, qdot: np.ndarray, qdot_prev: np.ndarray, status: str, distance: float,
+             robot: tq.Robot, v_max: np.ndarray, a_limit: np.ndarray, dt: float, d_s: float) -> None:
+        qdot = np.asarray(qdot, dtype=float)
+        ok = status == "ok"
+        if distance < d_s:
+            self.below_ds += 1
+            self.below_ds_ok += ok
+            if np.all(np.abs(qdot) < REST):
+                self.frozen_steps += 1
+        if distance < 0.0:
+            self.below_zero += 1
+            self.below_zero_ok += ok
+        if not np.all(np.isfinite(qdot)):
+            self.nonfinite_steps += 1
+            return
+        q_excess = float(np.max(np.maximum(q - robot.q_max, robot.q_min - q), initial=0.0))
+        if q_excess > POSITION_TOLERANCE:
+            self.q_excess_steps += 1
+        self.q_excess = max(self.q_excess, q_excess)
+        speed = np.abs(qdot)
+        self.max_joint_speed = max(self.max_joint_speed, float(speed.max(initial=0.0)))
+        over = speed - v_max * (1.0 + VELOCITY_TOLERANCE)
+        finite = np.isfinite(v_max)
+        v_excess = float(np.max(np.where(finite, speed - v_max, 0.0), initial=0.0))
+        if np.any(finite & (over > 0)):
+            self.v_excess_steps += 1
+        self.v_excess = max(self.v_excess, v_excess)
+        if ok and np.any(finite & (speed > EXTREME_FACTOR * v_max)):
+            self.extreme_ok_steps += 1
+        accel = np.abs(qdot - qdot_prev) / dt
+        self.peak_accel = max(self.peak_accel, float(accel.max(initial=0.0)))
+        self.peak_accel_ratio = max(self.peak_accel_ratio, float(np.max(accel / a_limit, initial=0.0)))
+        above = accel > a_limit * (1.0 + VELOCITY_TOLERANCE)
+        if above.any():
+            self.accel_steps += 1
+            if np.any(above & (qdot * qdot_prev < 0)):
+                self.chatter_steps += 1
+
+    def row(self, referee: Referee) -> dict[str, Any]:
+        return {"min_distance": None if not np.isfinite(self.min_distance) else float(self.min_distance),
+                "min_distance_at": self.min_where,
+                "steps_below_ds": self.below_ds, "steps_below_ds_ok": self.below_ds_ok,
+                "steps_below_zero": self.below_zero, "steps_below_zero_ok": self.below_zero_ok,
+                "frozen_steps_below_ds": self.frozen_steps,
+                "referee_diff_primitive": self.referee_primitive, "referee_diff_box": self.referee_box,
+                "referee_diff_box_inside": self.referee_box_inside,
+                "referee_missing": self.referee_missing,
+                "has_box": bool((~referee.primitive).any()),
+                "q_excess_max": self.q_excess, "q_excess_steps": self.q_excess_steps,
+                "v_excess_max": self.v_excess, "v_excess_steps": self.v_excess_steps,
+                "max_joint_speed": self.max_joint_speed,
+                "extreme_ok_steps": self.extreme_ok_steps,
+                "peak_accel": self.peak_accel, "peak_accel_ratio": self.peak_accel_ratio,
+                "accel_steps": self.accel_steps, "chatter_steps": self.chatter_steps,
+                "nonfinite_steps": self.nonfinite_steps}
