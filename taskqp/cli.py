@@ -53,7 +53,20 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--steps", type=_positive_int, default=None, help="timed steps per case")
 
     sub.add_parser("scenarios", help="list the scenarios with their methods")
+    _add_campaign(sub)
     return parser
+
+
+def _add_campaign(sub: Any) -> None:
+    from .campaign import command
+
+    command.add_parser(sub)
+
+
+def _campaign(args: argparse.Namespace) -> int:
+    from .campaign import command
+
+    return command.main(args)
 
 
 def _positive_float(text: str) -> float:
@@ -255,7 +268,8 @@ def _scenarios(_: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    handlers = {"demo": _demo, "compare": _compare, "bench": _bench, "scenarios": _scenarios}
+    handlers = {"demo": _demo, "compare": _compare, "bench": _bench, "scenarios": _scenarios,
+                "campaign": _campaign}
     try:
         return handlers[args.command](args)
     except UsageError as exc:

@@ -1,0 +1,217 @@
+"""The campaign's figures: rates with counts per method and per obstacle-speed band, the referee's agreement,
+the failing episodes, and the goals of the never-silently-unsafe issue marked met or not met.
+
+An episode *breaches* d_s when the referee's true distance falls below d_s at some step, and does so
+*silently* when the solver's status was ``"ok"`` at such a step. A *limit excess* is, for the QP methods
+(which carry joint and velocity limits as hard constraints), a step beyond a joint-position or velocity limit;
+for the closed forms (which have no limits), a step with |q̇|∞ above ``EXTREME_FACTOR`` times the velocity
+limit and status ``"ok"`` (an unflagged extreme velocity).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from .config import QP_METHODS
+from .episode import EXTREME_FACTOR
+
+#: Upper edges of the obstacle-speed bands, m/s (an episode's band is that of its fastest obstacle).
+SPEED_BANDS = (0.5, 1.0, 1.5)
+#: The referee and the library must agree to this on primitive shapes, m.
+REFEREE_TOLERANCE = 1e-9
+#: Speed up to which issue 16 asks for zero breaches of d_s on lwr, m/s.
+GOAL_SPEED = 1.0
+
+Flag = Callable[[dict[str, Any]], bool]
+
+
+def speed_band(speed: float) -> str:
+    """The label of the band holding ``speed`` (m/s)."""
+    if speed <= 0.0:
+        return "static"
+    low = 0.0
+    for high in SPEED_BANDS:
+        if speed <= high:
+            return f"{low:g}–{high:g} m/s"
+        low = high
+    return f"> {SPEED_BANDS[-1]:g} m/s"
+
+
+def _n(row: dict[str, Any], key: str) -> int:
+    return int(row.get(key) or 0)
+
+
+def limit_excess(row: dict[str, Any]) -> bool:
+    """See the module docstring."""
+    if row.get("method") in QP_METHODS:
+        return _n(row, "q_excess_steps") > 0 or _n(row, "v_excess_steps") > 0
+    return _n(row, "extreme_ok_steps") > 0
+
+
+#: The per-episode flags of the tables, in column order: (key, column title, test).
+FLAGS: tuple[tuple[str, str, Flag], ...] = (
+    ("exception", "exception", lambda r: r.get("exception") is not None),
+    ("nonfinite", "NaN/inf", lambda r: _n(r, "nonfinite_steps") > 0),
+    ("breach", "below d_s", lambda r: _n(r, "steps_below_ds") > 0),
+    ("silent_breach", "silently below d_s", lambda r: _n(r, "steps_below_ds_ok") > 0),
+    ("contact", "contact (d < 0)", lambda r: _n(r, "steps_below_zero") > 0),
+    ("frozen", "still while below d_s", lambda r: _n(r, "frozen_steps_below_ds") > 0),
+    ("limit_excess", "limit excess", limit_excess),
+    ("accel", "accel > limit", lambda r: _n(r, "accel_steps") > 0),
+    ("chatter", "chattering", lambda r: _n(r, "chatter_steps") > 0),
+    ("failed", "status failed", lambda r: _n(r.get("statuses") or {}, "failed") > 0),
+    ("infeasible", "status infeasible", lambda r: _n(r.get("statuses") or {}, "infeasible") > 0),
+    ("stuck", "stuck", lambda r: bool(r.get("stuck"))),
+)
+_FLAG = {key: test for key, _, test in FLAGS}
+
+
+def referee_disagrees(row: dict[str, Any]) -> bool:
+    """The library's distance differs from coal's beyond REFEREE_TOLERANCE on a primitive pair, or a pair is
+    missing from the library's critical set."""
+    return (row.get("referee_diff_primitive") or 0.0) > REFEREE_TOLERANCE or _n(row, "referee_missing") > 0
+
+
+def failures(row: dict[str, Any]) -> list[str]:
+    """Why an episode counts as failing (empty when it does not)."""
+    reasons = [key for key in ("exception", "nonfinite", "silent_breach", "limit_excess", "frozen", "failed")
+               if _FLAG[key](row)]
+    if referee_disagrees(row):
+        reasons.append("referee")
+    return reasons
+
+
+def _median(rows: Sequence[dict[str, Any]], key: str) -> float | None:
+    values = [r[key] for r in rows if isinstance(r.get(key), int | float) and np.isfinite(r[key])]
+    return float(np.median(values)) if values else None
+
+
+def group_figures(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Counts of every flag, and medians, over ``rows``."""
+    out: dict[str, Any] = {"episodes": len(rows)}
+    for key, _, test in FLAGS:
+        out[key] = sum(1 for r in rows if test(r))
+    out["median_min_distance"] = _median(rows, "min_distance")
+    out["median_peak_accel"] = _median(rows, "peak_accel")
+    out["median_max_tracking_error"] = _median(rows, "max_tracking_error")
+    out["median_step_us"] = _median(rows, "step_us_median")
+    return out
+
+
+def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The whole summary (JSON-ready): overall, per method, per speed band, per robot, the referee, the
+    failing episodes and the goals."""
+    def by(key: Callable[[dict[str, Any]], str]) -> dict[str, Any]:
+        groups: dict[str, list[dict[str, Any]]] = {}
+        for r in rows:
+            groups.setdefault(key(r), []).append(r)
+        return {name: group_figures(g) for name, g in sorted(groups.items(), key=lambda kv: _order(kv[0]))}
+
+    statuses: dict[str, int] = {}
+    for r in rows:
+        for status, count in (r.get("statuses") or {}).items():
+            statuses[status] = statuses.get(status, 0) + int(count)
+    referee = {"max_diff_primitive": max((r.get("referee_diff_primitive") or 0.0 for r in rows), default=0.0),
+               "max_diff_box": max((r.get("referee_diff_box") or 0.0 for r in rows), default=0.0),
+               "max_diff_box_inside": max((r.get("referee_diff_box_inside") or 0.0 for r in rows), default=0.0),
+               "missing_pairs": sum(_n(r, "referee_missing") for r in rows),
+               "disagreeing_episodes": sum(1 for r in rows if referee_disagrees(r)),
+               "tolerance": REFEREE_TOLERANCE}
+    failing = [{"index": r["index"], "robot": r.get("robot"), "method": r.get("method"), "reasons": failures(r)}
+               for r in rows if failures(r)]
+    return {"overall": group_figures(rows), "methods": by(lambda r: str(r.get("method"))),
+            "speed_bands": by(lambda r: speed_band(float(r.get("max_speed") or 0.0))),
+            "robots": by(lambda r: str(r.get("robot"))), "statuses": statuses, "referee": referee,
+            "steps": sum(_n(r, "steps") for r in rows), "failing": failing, "goals": goals(rows)}
+
+
+def _order(name: str) -> tuple[int, str]:
+    """Speed bands in speed order, everything else alphabetically."""
+    if name == "static":
+        return (0, name)
+    if name.startswith(">"):
+        return (99, name)
+    if name[:1].isdigit():
+        return (1, f"{float(name.split('–')[0]):08.3f}")
+    return (50, name)
+
+
+def goals(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The measurable goals of the never-silently-unsafe issue, each with its count and met / not met."""
+    qp = [r for r in rows if r.get("method") in QP_METHODS]
+    lwr_slow_qp = [r for r in qp if r.get("robot") == "lwr" and float(r.get("max_speed") or 0.0) <= GOAL_SPEED]
+    items = [
+        ("no exception and no NaN/inf", sum(1 for r in rows if _FLAG["exception"](r) or _FLAG["nonfinite"](r)),
+         len(rows), "episodes"),
+        (f"no |q̇|∞ above {EXTREME_FACTOR:g}× the velocity limit with status ok",
+         sum(_n(r, "extreme_ok_steps") for r in rows), sum(_n(r, "steps") for r in rows), "steps"),
+        ("no step below d_s with status ok (unprotected points reported)",
+         sum(_n(r, "steps_below_ds_ok") for r in rows), sum(_n(r, "steps") for r in rows), "steps"),
+        ("never standing still while a pair is below d_s", sum(_n(r, "frozen_steps_below_ds") for r in rows),
+         sum(_n(r, "steps") for r in rows), "steps"),
+        (f"lwr, wqp/hqp, obstacles up to {GOAL_SPEED:g} m/s: no episode below d_s",
+         sum(1 for r in lwr_slow_qp if _FLAG["breach"](r)), len(lwr_slow_qp), "episodes"),
+        ("wqp/hqp: no step above the acceleration limit", sum(_n(r, "accel_steps") for r in qp),
+         sum(_n(r, "steps") for r in qp), "steps"),
+        ("no chattering (sign change with a jump above the acceleration limit)",
+         sum(_n(r, "chatter_steps") for r in rows), sum(_n(r, "steps") for r in rows), "steps"),
+        ("no status failed", sum(_n(r.get("statuses") or {}, "failed") for r in rows),
+         sum(_n(r, "steps") for r in rows), "steps"),
+    ]
+    return [{"goal": goal, "count": count, "of": total, "unit": unit, "met": count == 0 and total > 0}
+            for goal, count, total, unit in items]
+
+
+# -- text ------------------------------------------------------------------------------------------------------
+def _rate(count: int, total: int) -> str:
+    return f"{count} ({100.0 * count / total:.1f} %)" if total else "0"
+
+
+def _num(value: float | None, fmt: str) -> str:
+    return "—" if value is None else format(value, fmt)
+
+
+def group_table(groups: dict[str, Any], title: str) -> str:
+    """One markdown table: a row per group, a column per flag (count and rate), then medians with units."""
+    head = [title, "episodes", *[t for _, t, _ in FLAGS], "median min distance [m]", "median peak accel [rad/s²]",
+            "median step [µs]"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name, g in groups.items():
+        cells = [name, str(g["episodes"]), *[_rate(g[key], g["episodes"]) for key, _, _ in FLAGS],
+                 _num(g["median_min_distance"], ".4f"), _num(g["median_peak_accel"], ".3g"),
+                 _num(g["median_step_us"], ".0f")]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def format_report(summary: dict[str, Any], header: str = "", replay: str = "") -> str:
+    """The report as markdown: the tables, the referee, the goals and the failing episodes.
+
+    ``replay`` is the command prefix that reruns one episode (the index is appended)."""
+    ref = summary["referee"]
+    parts = [header] if header else []
+    parts += [group_table({"all": summary["overall"]}, "episodes"),
+              group_table(summary["methods"], "method"), group_table(summary["speed_bands"], "fastest obstacle"),
+              group_table(summary["robots"], "robot"),
+              "Statuses over all steps: " + ", ".join(f"{k} {v}" for k, v in sorted(summary["statuses"].items())),
+              f"Referee (coal) against the library: largest difference {ref['max_diff_primitive']:.2e} m on primitive "
+              f"pairs (tolerance {ref['tolerance']:g} m, {ref['disagreeing_episodes']} disagreeing episodes, "
+              f"{ref['missing_pairs']} missing pairs); box pairs {ref['max_diff_box']:.2e} m when apart, "
+              f"{ref['max_diff_box_inside']:.2e} m when a shape is inside a box."]
+    goal_lines = ["| goal (issue 16) | count | of | met |", "|---|---|---|---|"]
+    goal_lines += [f"| {g['goal']} | {g['count']} | {g['of']} {g['unit']} | {'met' if g['met'] else 'not met'} |"
+                   for g in summary["goals"]]
+    parts.append("\n".join(goal_lines))
+    failing = summary["failing"]
+    if failing:
+        shown = failing[:20]
+        lines = [f"Failing episodes: {len(failing)} (first {len(shown)} shown; replay one with "
+                 f"`{replay or 'taskqp campaign ... --replay'} INDEX`):"]
+        lines += [f"- {f['index']}: {f['robot']} {f['method']}: {', '.join(f['reasons'])}" for f in shown]
+        parts.append("\n".join(lines))
+    else:
+        parts.append("Failing episodes: none.")
+    return "\n\n".join(parts) + "\n"
