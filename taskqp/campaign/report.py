@@ -193,7 +193,7 @@ def format_report(summary: dict[str, Any], header: str = "", replay: str = "") -
     ``replay`` is the command prefix that reruns one episode (the index is appended)."""
     ref = summary["referee"]
     parts = [header] if header else []
-    parts += [group_table({"all": summary["overall"]}, "episodes"),
+    parts += [group_table({"all": summary["overall"]}, "campaign"),
               group_table(summary["methods"], "method"), group_table(summary["speed_bands"], "fastest obstacle"),
               group_table(summary["robots"], "robot"),
               "Statuses over all steps: " + ", ".join(f"{k} {v}" for k, v in sorted(summary["statuses"].items())),

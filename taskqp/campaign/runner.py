@@ -133,7 +133,8 @@ def _client(workers: int, scheduler: str | None) -> tuple[Any, Any]:
         except (OSError, TimeoutError, ValueError) as exc:
             raise SchedulerError(f"cannot reach the Dask scheduler at {scheduler!r} within {CONNECT_TIMEOUT:g} s "
                                  f"({type(exc).__name__}: {exc}); start one with `dask scheduler` and workers "
-                                 "with `dask worker ADDRESS`, or leave out --scheduler to run on this machine") from None
+                                 "with `dask worker ADDRESS`, or leave out --scheduler to run on this machine"
+                                 ) from None
     import logging
 
     cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
@@ -143,7 +144,8 @@ def _client(workers: int, scheduler: str | None) -> tuple[Any, Any]:
 
 def run_campaign(config: CampaignConfig, seed: int, episodes: int, workers: int | None = None,
                  scheduler: str | None = None, results: Path | None = None, resume: bool = False,
-                 progress: bool = True, progress_stream: TextIO | None = None, on_row: Callable[[dict[str, Any]], None] | None = None,
+                 progress: bool = True, progress_stream: TextIO | None = None,
+                 on_row: Callable[[dict[str, Any]], None] | None = None,
                  indices: Iterable[int] | None = None) -> list[dict[str, Any]]:
     """Run episodes ``0 .. episodes-1`` of the campaign ``(config, seed)`` and return every row by index.
 

@@ -1,0 +1,189 @@
+"""taskqp campaign: a 100-episode campaign on 2 Dask workers and its figures, the referee against closed-form
+distances, the same numbers on 1 and 2 workers, replay, bad input, an unreachable scheduler, Ctrl-C and resume.
+
+The 100-episode campaign runs once per test session (a file lock shares it between the xdist workers) with
+short episodes (0.05–0.1 s of simulated time) so that it takes well under a minute on two busy cores.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import taskqp as tq
+from taskqp.campaign.config import CampaignConfig
+from taskqp.campaign.draw import episode_rng
+from taskqp.campaign.episode import TIMING_KEYS
+from taskqp.campaign.referee import Referee
+from taskqp.campaign.report import REFEREE_TOLERANCE, format_report, summarize
+from taskqp.campaign.runner import CampaignDependencyError, _distributed, read_results, run_campaign
+from taskqp.cli import main
+
+SHORT = ["--duration", "0.05", "0.1", "--seed", "7"]
+SHORT_CONFIG = CampaignConfig(duration=(0.05, 0.1))
+
+
+@pytest.fixture(scope="session")
+def campaign(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """``taskqp campaign --episodes 100 --workers 2 --json`` (run once per session) and its results file."""
+    root = tmp_path_factory.getbasetemp().parent
+    out, results = root / "campaign_100.json", root / "campaign_100.jsonl"
+    with open(root / "campaign_100.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not out.exists():
+            proc = subprocess.run([sys.executable, "-m", "taskqp.cli", "campaign", "--episodes", "100", "--workers",
+                                   "2", "--json", "--results", str(results), *SHORT], capture_output=True, text=True,
+                                  timeout=600)
+            assert proc.returncode == 0, proc.stderr[-3000:]
+            out.write_text(proc.stdout)
+    return {"output": json.loads(out.read_text()), "results": results}
+
+
+def test_campaign_runs_100_episodes_without_exception_nan_or_referee_disagreement(campaign: dict) -> None:
+    rows = campaign["output"]["episodes"]
+    assert sorted(r["index"] for r in rows) == list(range(100))
+    assert len(read_results(campaign["results"])) == 100  # one line per episode, as written
+    assert {r["method"] for r in rows} == {"hqp", "wqp", "ex", "ap", "primary", "smooth"}
+    assert {r["robot"] for r in rows} == {"planar5", "lwr", "dual_lwr"}
+    assert [r["index"] for r in rows if r["exception"]] == []
+    assert [r["index"] for r in rows if r["nonfinite_steps"]] == []
+    # the library's pair distances equal coal's on primitive shapes, and every pair is reported
+    assert max(r["referee_diff_primitive"] for r in rows) <= REFEREE_TOLERANCE
+    assert max(r["referee_diff_box"] for r in rows) <= REFEREE_TOLERANCE  # box pairs while apart
+    assert sum(r["referee_missing"] for r in rows) == 0
+    assert all(r["steps"] == r["steps_planned"] for r in rows)
+    summary = campaign["output"]["summary"]
+    assert summary["overall"]["episodes"] == 100
+    assert sum(g["episodes"] for g in summary["speed_bands"].values()) == 100
+
+
+@pytest.mark.xfail(strict=False, reason="issue 16: the library still breaches d_s with status ok, freezes when the "
+                                        "collision rows are infeasible, and the closed forms return extreme velocities")
+def test_campaign_has_no_silent_breach_and_no_limit_excess(campaign: dict) -> None:
+    overall = campaign["output"]["summary"]["overall"]
+    assert overall["silent_breach"] == 0
+    assert overall["limit_excess"] == 0
+    assert overall["frozen"] == 0
+
+
+def test_same_numbers_on_one_and_two_workers(campaign: dict, tmp_path: Path) -> None:
+    """Episodes 0-7 rerun on a single worker give the rows of the 2-worker campaign (timings aside)."""
+    config = CampaignConfig(duration=(0.05, 0.1))
+    single = run_campaign(config, 7, 8, workers=1, results=tmp_path / "one.jsonl", progress=False)
+    two = {r["index"]: r for r in campaign["output"]["episodes"]}
+    for row in single:
+        expected = {k: v for k, v in two[row["index"]].items() if k not in TIMING_KEYS}
+        assert {k: v for k, v in row.items() if k not in TIMING_KEYS} == expected
+
+
+def test_episode_generator_depends_on_seed_and_index_only() -> None:
+    a = episode_rng(7, 3).uniform(size=4)
+    assert np.array_equal(a, np.random.default_rng(np.random.SeedSequence(7).spawn(4)[3]).uniform(size=4))
+    assert not np.array_equal(a, episode_rng(7, 4).uniform(size=4))
+    assert not np.array_equal(a, episode_rng(8, 3).uniform(size=4))
+
+
+def test_referee_matches_the_closed_form_sphere_capsule_distance() -> None:
+    """coal through the referee: distance of a sphere to each lwr capsule = |c − closest axis point| − r − R."""
+    robot = tq.load_robot("lwr")
+    sphere = tq.Sphere(0.07, [0.35, -0.2, 0.55], name="ball")
+    verdict = Referee(robot, [sphere]).judge(robot.q_home)
+    state = tq.State(robot, robot.q_home)
+    for k, (link, _) in enumerate(Referee(robot, [sphere]).keys):
+        shape = next(s for s in robot.links if s.name == link)
+        placement = state.data.oMi[shape.joint]
+        a, b = placement.act(shape.a_local), placement.act(shape.b_local)
+        axis = b - a
+        s = 0.0 if axis @ axis == 0 else np.clip((sphere.position - a) @ axis / (axis @ axis), 0.0, 1.0)
+        expected = np.linalg.norm(sphere.position - (a + s * axis)) - shape.radius - sphere.radius
+        assert abs(verdict.distance[k] - expected) < 1e-12
+
+
+def test_replay_reproduces_the_row_and_writes_animation_and_figure(campaign: dict, tmp_path: Path,
+                                                                     capsys: pytest.CaptureFixture) -> None:
+    index = next(r["index"] for r in campaign["output"]["episodes"] if r["method"] == "hqp")
+    assert main(["campaign", *SHORT, "--replay", str(index), "--json", "--out", str(tmp_path)]) == 0
+    row = json.loads(capsys.readouterr().out)
+    expected = next(r for r in campaign["output"]["episodes"] if r["index"] == index)
+    assert {k: v for k, v in row.items() if k not in TIMING_KEYS} == \
+        {k: v for k, v in expected.items() if k not in TIMING_KEYS}
+    html = tmp_path / f"campaign_7_{index}.html"
+    png = tmp_path / f"campaign_7_{index}_three_panel.png"
+    assert "meshcat" in html.read_text().lower()
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_report_names_the_goals_and_the_failing_episodes(campaign: dict) -> None:
+    rows = campaign["output"]["episodes"]
+    text = format_report(summarize(rows), replay="taskqp campaign --replay")
+    for title in ("| method |", "| fastest obstacle |", "| goal (issue 16) |", "Referee (coal)"):
+        assert title in text
+    failing = summarize(rows)["failing"]
+    assert all(f"- {f['index']}: " in text for f in failing[:20])
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--robots", "planar5,nosuchbot"], "valid robots: dual_lwr, lwr, planar3, planar4, planar5"),
+    (["--methods", "hqp,dls"], "valid methods: hqp, wqp, ex, ap, primary, smooth"),
+    (["--episodes", "-5"], "--episodes"),
+    (["--episodes", "0"], "--episodes"),
+    (["--workers", "0"], "--workers"),
+    (["--speed", "-1", "1"], "--speed"),
+    (["--speed", "1", "500"], "--speed"),
+    (["--speed", "1.5", "0.5"], "speed range"),
+    (["--dt", "0", "0.002"], "--dt"),
+    (["--dt", "-0.001", "0.002"], "--dt"),
+    (["--dt", "0.001", "5"], "--dt"),
+    (["--obstacles", "3", "999"], "--obstacles"),
+])
+def test_bad_input_exits_2_with_usage(args: list[str], message: str, capsys: pytest.CaptureFixture) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        main(["campaign", *args])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert "usage: taskqp campaign" in err
+    assert message in err
+
+
+def test_unreachable_scheduler_fails_within_10_s_with_a_clear_message(capsys: pytest.CaptureFixture) -> None:
+    started = time.monotonic()
+    code = main(["campaign", "--episodes", "2", "--scheduler", "tcp://127.0.0.1:9", "--results", "/dev/null"])
+    assert code == 1
+    assert time.monotonic() - started < 10.0
+    assert "cannot reach the Dask scheduler at 'tcp://127.0.0.1:9'" in capsys.readouterr().err
+
+
+def test_missing_dask_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    with pytest.raises(CampaignDependencyError, match=r"taskqp\[campaign\]"):
+        _distributed()
+
+
+def test_ctrl_c_keeps_written_episodes_and_resume_completes(tmp_path: Path) -> None:
+    results = tmp_path / "run.jsonl"
+    options = ["campaign", "--episodes", "16", "--workers", "2", "--duration", "0.3", "0.5", "--seed", "3"]
+    proc = subprocess.Popen([sys.executable, "-m", "taskqp.cli", *options, "--results", str(results)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and proc.poll() is None:
+        if results.exists() and len(results.read_text().splitlines()) >= 2:
+            break
+        time.sleep(0.2)
+    assert proc.poll() is None, "the campaign ended before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err[-2000:]
+    kept = read_results(results)
+    assert 2 <= len(kept) < 16
+    assert main([*options, "--resume", str(results), "--json"]) == 0
+    rows = read_results(results)
+    assert sorted(r["index"] for r in rows) == list(range(16))  # nothing lost, nothing run twice
+    assert [r for r in rows[:len(kept)]] == kept
