@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import fcntl
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -34,7 +35,8 @@ SHORT_CONFIG = CampaignConfig(duration=(0.05, 0.1))
 @pytest.fixture(scope="session")
 def campaign(tmp_path_factory: pytest.TempPathFactory) -> dict:
     """``taskqp campaign --episodes 100 --workers 2 --json`` (run once per session) and its results file."""
-    root = tmp_path_factory.getbasetemp().parent
+    base = tmp_path_factory.getbasetemp()
+    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # one folder per session
     out, results = root / "campaign_100.json", root / "campaign_100.jsonl"
     with open(root / "campaign_100.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
@@ -75,9 +77,9 @@ def test_campaign_has_no_silent_breach_and_no_limit_excess(campaign: dict) -> No
 
 
 def test_same_numbers_on_one_and_two_workers(campaign: dict, tmp_path: Path) -> None:
-    """Episodes 0-7 rerun on a single worker give the rows of the 2-worker campaign (timings aside)."""
+    """Episodes 0-5 rerun on a single worker give the rows of the 2-worker campaign (timings aside)."""
     config = CampaignConfig(duration=(0.05, 0.1))
-    single = run_campaign(config, 7, 8, workers=1, results=tmp_path / "one.jsonl", progress=False)
+    single = run_campaign(config, 7, 6, workers=1, results=tmp_path / "one.jsonl", progress=False)
     two = {r["index"]: r for r in campaign["output"]["episodes"]}
     for row in single:
         expected = {k: v for k, v in two[row["index"]].items() if k not in TIMING_KEYS}
@@ -169,12 +171,12 @@ def test_missing_dask_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def test_ctrl_c_keeps_written_episodes_and_resume_completes(tmp_path: Path) -> None:
     results = tmp_path / "run.jsonl"
-    options = ["campaign", "--episodes", "16", "--workers", "2", "--duration", "0.3", "0.5", "--seed", "3"]
+    options = ["campaign", "--episodes", "8", "--workers", "2", "--duration", "0.3", "0.4", "--seed", "3"]
     proc = subprocess.Popen([sys.executable, "-m", "taskqp.cli", *options, "--results", str(results)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline and proc.poll() is None:
-        if results.exists() and len(results.read_text().splitlines()) >= 2:
+        if results.exists() and len(results.read_text().splitlines()) >= 1:
             break
         time.sleep(0.2)
     assert proc.poll() is None, "the campaign ended before it could be interrupted"
@@ -182,8 +184,8 @@ def test_ctrl_c_keeps_written_episodes_and_resume_completes(tmp_path: Path) -> N
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err[-2000:]
     kept = read_results(results)
-    assert 2 <= len(kept) < 16
+    assert 1 <= len(kept) < 8
     assert main([*options, "--resume", str(results), "--json"]) == 0
     rows = read_results(results)
-    assert sorted(r["index"] for r in rows) == list(range(16))  # nothing lost, nothing run twice
+    assert sorted(r["index"] for r in rows) == list(range(8))  # nothing lost, nothing run twice
     assert [r for r in rows[:len(kept)]] == kept

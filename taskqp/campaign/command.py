@@ -176,9 +176,12 @@ def main(args: argparse.Namespace) -> int:
                         progress_stream=sys.stderr if args.json else sys.stdout)
     wall = time.perf_counter() - started
     summary = summarize(rows)
+    timing = summary["timing"]
+    rate = (f"; {timing['episodes_per_cpu_s']:.3g} episodes ({timing['steps_per_cpu_s']:.0f} steps) per CPU-second "
+            "of a worker" if timing["steps_per_cpu_s"] else "")
     header = (f"taskqp campaign: {len(rows)} episodes ({summary['steps']} steps), seed {args.seed}, "
-              f"{workers if args.scheduler is None else 'cluster'} workers, {wall:.0f} s wall; results in {results}.\n"
-              f"Options: {_option_text(args)}")
+              f"{workers if args.scheduler is None else 'cluster'} workers, {wall:.0f} s wall{rate}; "
+              f"results in {results}.\n\nOptions: `{_option_text(args)}`")
     replay = f"taskqp campaign {_option_text(args)} --replay"
     report = format_report(summary, header=header, replay=replay)
     if args.markdown is not None:

@@ -47,7 +47,7 @@ GOAL_TOLERANCE = 0.01     # m
 STUCK_WINDOW = 0.5        # s
 STUCK_PROGRESS = 0.01     # m
 #: Keys of a row that are measurements of time (they differ between runs; everything else must not).
-TIMING_KEYS = ("step_us_median",)
+TIMING_KEYS = ("step_us_median", "episode_cpu_s", "episode_wall_s")
 
 _ROBOTS: dict[str, tq.Robot] = {}
 
@@ -151,6 +151,7 @@ class _Episode:
 def run_episode(config: CampaignConfig, seed: int, index: int, trace: bool = False
                 ) -> tuple[dict[str, Any], Trace | None]:
     """Draw and run episode ``index``; returns its results row (JSON-ready) and, with ``trace``, its log."""
+    cpu, wall = time.process_time(), time.perf_counter()
     robot = robot_for(draw_robot_name(config, seed, index))
     spec = draw_episode(config, seed, index, robot)
     episode = _Episode(spec, config, robot)
@@ -158,6 +159,8 @@ def run_episode(config: CampaignConfig, seed: int, index: int, trace: bool = Fal
     row = spec.summary()
     row.update(_run(episode, log))
     row["fingerprint"] = config.fingerprint(seed)
+    row["episode_cpu_s"] = time.process_time() - cpu
+    row["episode_wall_s"] = time.perf_counter() - wall
     return row, log
 
 

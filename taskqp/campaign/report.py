@@ -122,10 +122,14 @@ def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
                "tolerance": REFEREE_TOLERANCE}
     failing = [{"index": r["index"], "robot": r.get("robot"), "method": r.get("method"), "reasons": failures(r)}
                for r in rows if failures(r)]
+    cpu = sum(float(r.get("episode_cpu_s") or 0.0) for r in rows)
+    steps = sum(_n(r, "steps") for r in rows)
+    timing = {"episode_cpu_s": cpu, "steps_per_cpu_s": steps / cpu if cpu > 0 else None,
+              "episodes_per_cpu_s": len(rows) / cpu if cpu > 0 else None}
     return {"overall": group_figures(rows), "methods": by(lambda r: str(r.get("method"))),
             "speed_bands": by(lambda r: speed_band(float(r.get("max_speed") or 0.0))),
             "robots": by(lambda r: str(r.get("robot"))), "statuses": statuses, "referee": referee,
-            "steps": sum(_n(r, "steps") for r in rows), "failing": failing, "goals": goals(rows)}
+            "steps": steps, "timing": timing, "failing": failing, "goals": goals(rows)}
 
 
 def _order(name: str) -> tuple[int, str]:

@@ -137,7 +137,7 @@ def _client(workers: int, scheduler: str | None) -> tuple[Any, Any]:
                                  ) from None
     import logging
 
-    cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+    cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                                        dashboard_address=None, silence_logs=logging.ERROR)
     return distributed.Client(cluster), cluster
 
