@@ -189,3 +189,15 @@ def test_ctrl_c_keeps_written_episodes_and_resume_completes(tmp_path: Path) -> N
     rows = read_results(results)
     assert sorted(r["index"] for r in rows) == list(range(8))  # nothing lost, nothing run twice
     assert [r for r in rows[:len(kept)]] == kept
+
+
+def test_help_documents_every_option(capsys: pytest.CaptureFixture) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        main(["campaign", "--help"])
+    assert exit_info.value.code == 0
+    text = capsys.readouterr().out
+    for option in ("--episodes", "--seed", "--workers", "--scheduler", "--json", "--robots", "--methods", "--speed",
+                   "--static-fraction", "--dt", "--duration", "--obstacles", "--accel-limit", "--results", "--resume",
+                   "--markdown", "--replay", "--out"):
+        assert option in text
+    assert "m/s" in text and "rad/s²" in text

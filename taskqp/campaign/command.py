@@ -2,7 +2,8 @@
 
 ``add_parser(subparsers)`` registers the subcommand; ``main(args)`` runs it. Bad input (unknown robot or
 method, negative or absurd counts, speeds, dt) exits 2 with the usage; an unreachable scheduler exits 1 with
-a message within ``CONNECT_TIMEOUT`` s; Ctrl-C stops the workers and keeps the rows already written.
+a message within ``CONNECT_TIMEOUT`` s; Ctrl-C (or SIGTERM) stops the workers and keeps the rows already
+written.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -171,9 +173,13 @@ def main(args: argparse.Namespace) -> int:
     if args.resume is not None and not args.resume.exists():
         args.campaign_parser.error(f"--resume {args.resume}: no such results file")
     started = time.perf_counter()
-    rows = run_campaign(config, args.seed, args.episodes, workers=workers, scheduler=args.scheduler,
-                        results=results, resume=args.resume is not None, progress=True,
-                        progress_stream=sys.stderr if args.json else sys.stdout)
+    previous = signal.signal(signal.SIGTERM, _stop)  # `kill PID` stops as cleanly as Ctrl-C
+    try:
+        rows = run_campaign(config, args.seed, args.episodes, workers=workers, scheduler=args.scheduler,
+                            results=results, resume=args.resume is not None, progress=True,
+                            progress_stream=sys.stderr if args.json else sys.stdout)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     wall = time.perf_counter() - started
     summary = summarize(rows)
     timing = summary["timing"]
@@ -195,6 +201,11 @@ def main(args: argparse.Namespace) -> int:
     else:
         print(report)
     return 0
+
+
+def _stop(signum: int, frame: Any) -> None:
+    """SIGTERM: stop like Ctrl-C (the workers are closed, the rows written so far are kept)."""
+    raise KeyboardInterrupt
 
 
 def _episode_text(row: dict[str, Any]) -> str:
