@@ -7,7 +7,8 @@ start) and the referee (the obstacles must start outside d_s), both built in the
 
 Obstacles are placed near a drawn point of the arm, at a clearance between d_s and d_i + 0.1 m from it, and
 kept only if the referee finds every link farther than d_s + ``START_MARGIN``; a moving obstacle heads at its
-drawn speed toward another drawn point of the arm (as the arm stood at the start). Planar robots (the tool
+episode's drawn speed toward another drawn point of the arm (as the arm stood at the start): one speed per
+episode, so that the speed bands of the report hold comparable numbers of episodes. Planar robots (the tool
 cannot leave the plane z = 0) get obstacles and targets in that plane.
 """
 
@@ -96,10 +97,11 @@ def draw_episode(config: CampaignConfig, seed: int, index: int, robot: tq.Robot)
     offsets = {frame: _direction(rng, planar) * rng.uniform(*config.target_distance) for frame in robot.end_effectors}
     move_time = float(rng.uniform(0.5, 0.9) * duration)
     requested = int(rng.integers(config.obstacles[0], config.obstacles[1] + 1))
+    speed = float(rng.uniform(*config.speed))
     state = tq.State(robot, q0)
     obstacles = []
     for k in range(requested):
-        spec = _place_obstacle(config, rng, robot, state, q0, planar, f"{k}")
+        spec = _place_obstacle(config, rng, robot, state, q0, planar, speed, f"{k}")
         if spec is not None:
             obstacles.append(spec)
     return EpisodeSpec(int(index), int(seed), name, method, dt, duration, q0, planar, offsets, move_time, obstacles,
@@ -174,12 +176,12 @@ def _shape(rng: np.random.Generator, kind: str, planar: bool) -> tuple[dict[str,
 
 
 def _place_obstacle(config: CampaignConfig, rng: np.random.Generator, robot: tq.Robot, state: tq.State,
-                    q0: np.ndarray, planar: bool, name: str) -> dict[str, Any] | None:
+                    q0: np.ndarray, planar: bool, speed: float, name: str) -> dict[str, Any] | None:
     """One obstacle near the arm, outside d_s + START_MARGIN of every link; None after PLACEMENT_TRIES."""
     kind = str(rng.choice(list(config.kinds)))
     sizes, extent = _shape(rng, kind, planar)
-    moving = rng.uniform() >= config.static_fraction
-    speed = float(rng.uniform(*config.speed)) if moving else 0.0
+    if rng.uniform() < config.static_fraction:
+        speed = 0.0
     for _ in range(PLACEMENT_TRIES):
         anchor = _arm_point(rng, robot, state)
         clearance = rng.uniform(config.d_s + 2 * START_MARGIN, config.d_i + 0.1)
