@@ -26,7 +26,7 @@ from .config import CampaignConfig
 from .episode import run_episode
 
 #: Seconds allowed to reach an existing scheduler.
-CONNECT_TIMEOUT = 5.0
+CONNECT_TIMEOUT = 3.0
 
 
 class CampaignDependencyError(TaskqpError, ImportError):
