@@ -156,6 +156,7 @@ def test_bad_input_exits_2_with_usage(args: list[str], message: str, capsys: pyt
 
 
 def test_unreachable_scheduler_fails_within_10_s_with_a_clear_message(capsys: pytest.CaptureFixture) -> None:
+    _distributed()  # the import of Dask (seconds on a loaded machine) is not part of the connection attempt
     started = time.monotonic()
     code = main(["campaign", "--episodes", "2", "--scheduler", "tcp://127.0.0.1:9", "--results", "/dev/null"])
     assert code == 1
@@ -172,8 +173,10 @@ def test_missing_dask_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_ctrl_c_keeps_written_episodes_and_resume_completes(tmp_path: Path) -> None:
     results = tmp_path / "run.jsonl"
     options = ["campaign", "--episodes", "8", "--workers", "2", "--duration", "0.3", "0.4", "--seed", "3"]
+    # SIGINT restored to its default in the child: a shell's background job would otherwise ignore it
     proc = subprocess.Popen([sys.executable, "-m", "taskqp.cli", *options, "--results", str(results)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline and proc.poll() is None:
         if results.exists() and len(results.read_text().splitlines()) >= 1:

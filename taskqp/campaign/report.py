@@ -150,7 +150,7 @@ def goals(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     items = [
         ("no exception and no NaN/inf", sum(1 for r in rows if _FLAG["exception"](r) or _FLAG["nonfinite"](r)),
          len(rows), "episodes"),
-        (f"no |q̇|∞ above {EXTREME_FACTOR:g}× the velocity limit with status ok",
+        (f"no ‖q̇‖∞ above {EXTREME_FACTOR:g}× the velocity limit with status ok",
          sum(_n(r, "extreme_ok_steps") for r in rows), sum(_n(r, "steps") for r in rows), "steps"),
         ("no step below d_s with status ok (unprotected points reported)",
          sum(_n(r, "steps_below_ds_ok") for r in rows), sum(_n(r, "steps") for r in rows), "steps"),

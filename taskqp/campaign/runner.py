@@ -136,9 +136,12 @@ def _client(workers: int, scheduler: str | None) -> tuple[Any, Any]:
                                  "with `dask worker ADDRESS`, or leave out --scheduler to run on this machine"
                                  ) from None
     import logging
+    import warnings
 
-    cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                       dashboard_address=None, silence_logs=logging.ERROR)
+    with warnings.catch_warnings():  # the scheduler's health endpoint moves to a free port when 8787 is taken
+        warnings.filterwarnings("ignore", message="Port .* is already in use")
+        cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                           dashboard_address=None, silence_logs=logging.ERROR)
     return distributed.Client(cluster), cluster
 
 
