@@ -64,9 +64,22 @@ def _parser() -> argparse.ArgumentParser:
     compile_ = sub.add_parser("compile", help="compile the numba kernels ahead of time (once per install), in parallel")
     compile_.add_argument("--processes", type=_positive_int, default=None,
                           help="compiling processes (default: one per core, at most one per kernel group)")
+    _add_campaign(sub)
     for command in sub.choices.values():
         command.set_defaults(usage=command.format_usage)  # printed above a usage error found after parsing
     return parser
+
+
+def _add_campaign(sub: Any) -> None:
+    from .campaign import command
+
+    command.add_parser(sub)
+
+
+def _campaign(args: argparse.Namespace) -> int:
+    from .campaign import command
+
+    return command.main(args)
 
 
 def _positive_float(text: str) -> float:
@@ -359,7 +372,8 @@ def _compile(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    handlers = {"demo": _demo, "compare": _compare, "bench": _bench, "scenarios": _scenarios, "compile": _compile}
+    handlers = {"demo": _demo, "compare": _compare, "bench": _bench, "scenarios": _scenarios, "compile": _compile,
+                "campaign": _campaign}
     try:
         return handlers[args.command](args)
     except UsageError as exc:
