@@ -16,12 +16,11 @@ from typing import Any
 import numpy as np
 
 from ._checks import positive
-from .constraints.base import Constraint, StepContext
+from .constraints.base import Constraint
 from .exceptions import InvalidInputError, UnknownNameError, UnsupportedStackError
 from .methods import ap_core, ex_core, primary_solve, smooth_core
 from .solvers import closed_form as cf
-from .solvers import plan as fast_plan
-from .solvers import qp_bridge
+from .solvers.problem import normalize_stack, problem_for
 from .state import State
 from .tasks.avoidance import AvoidanceTask, AvoidanceTerms
 from .tasks.base import Task, TaskTerms
@@ -44,9 +43,13 @@ SINGULAR_RCOND = 1e-3
 class Solution:
     """Result of one ``solve``: joint velocities (rad/s), status, per-task residuals, binding constraint rows.
 
-    ``status`` is ``"ok"``, ``"singular"`` (pinv hit a singularity and truncated it), ``"infeasible"`` (a QP
-    level failed: ``info["level"]``, ``info["rows"]`` and ``info["problem"]`` say where; ``qdot`` is the
-    documented fallback) or ``"failed"``. ``residuals[name]`` is ‖J q̇ − ẋ‖ of each task (task units/s).
+    ``status`` is ``"ok"``, ``"singular"`` (pinv hit a singularity and truncated it), ``"unprotected"`` (a
+    constraint could not protect some points: ``info["unprotected"]``), ``"relaxed"`` (the hard rows could not
+    all hold and were relaxed to their least violation, or a pair is already inside its safety distance:
+    ``info["relaxed"]``, ``info["breached"]``, ``info["problem"]`` the QP that failed), ``"infeasible"`` (the
+    bounds contradict each other: ``info["level"]`` and ``info["rows"]`` say where; ``qdot`` is zero) or
+    ``"failed"`` (the QP solver failed on a level after its retries: ``info["level"]``, ``info["problem"]``).
+    ``residuals[name]`` is ‖J q̇ − ẋ‖ of each task (task units/s).
     ``halted`` is True while an AvoidanceTask is below its stop distance d_b.
     """
 
@@ -93,69 +96,61 @@ class Solution:
         return "\n".join(lines)
 
 
-def normalize_stack(stack: Sequence[Any]) -> list[list[Task]]:
-    """The stack as a list of levels, each a non-empty list of tasks (first level highest)."""
-    if isinstance(stack, Task):
-        return [[stack]]
-    if not isinstance(stack, list | tuple) or not stack:
-        raise InvalidInputError("stack: expected a non-empty list of tasks or of lists of tasks (levels)")
-    levels = []
-    for item in stack:
-        level = list(item) if isinstance(item, list | tuple) else [item]
-        if not level:
-            raise InvalidInputError("stack: an inner list (a level) is empty")
-        for task in level:
-            if not isinstance(task, Task):
-                raise InvalidInputError(f"stack: expected tasks, received {type(task).__name__}")
-        levels.append(level)
-    return levels
-
-
 def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: Sequence[Constraint] = (),
           damping: float | None = None, backend: str | None = None, dt: float = 0.01,
-          qdot_previous: np.ndarray | None = None, compensating: bool = False) -> Solution:
+          qdot_previous: np.ndarray | None = None, compensating: bool = False, reuse: bool = True) -> Solution:
     """Joint velocities for ``stack`` at ``state`` with ``method`` (see ``METHODS``).
 
     ``damping`` λ adds λ²‖q̇‖² (default 0 for the exact forms, ``DEFAULT_DAMPING`` for "dls", "pwdls",
     "wqp", "hqp"); ``constraints`` (QP methods only) use ``dt`` (s) and ``qdot_previous`` (rad/s);
-    ``compensating=True`` makes "primary" the compensating form instead of the printed (25). An infeasible
-    set of hard constraints gives status "infeasible" with ``info["level"]`` and ``info["rows"]`` and the zero
-    (or bound-clipped zero) velocity. The QP levels of "hqp" keep λ² ≥ 1e-10·‖A‖²_F to stay strictly convex,
-    so with inequalities a damping of 0 is minimum-norm only to about 1e-6 relative.
+    ``compensating=True`` makes "primary" the compensating form instead of the printed (25). When the hard
+    constraints cannot all hold, "wqp" and "hqp" relax the rows to their least violation (status "relaxed",
+    ``info["relaxed"]``); contradictory bounds give "infeasible" with ``info["level"]`` and ``info["rows"]`` and
+    the zero velocity. The QP levels of "hqp" keep λ² ≥ 1e-10·‖A‖²_F to stay strictly convex, so with
+    inequalities a damping of 0 is minimum-norm only to about 1e-6 relative. ``reuse=False`` builds the problem
+    (layout, buffers, solver workspaces) afresh instead of reusing the one kept for this State and stack: the
+    same computation without warm starts.
     """
     start = time.perf_counter()
-    normal_dls = method == "dls" and not constraints and (damping is None or (type(damping) is float
-                                                                             and damping >= _NORMAL_EQUATIONS))
-    if (method in QP or normal_dls) and isinstance(state, State):  # the control-loop path: the cached plan
-        fast = fast_plan.solve_cached(state, stack, method, constraints, damping, backend, dt, qdot_previous,
-                                      qp_bridge.workspace_cache, DEFAULT_DAMPING)
-        if fast is not None:
-            qdot, residuals, active, halted, info = fast
-            return Solution(qdot, "ok", residuals, active, method, halted, time.perf_counter() - start, info)
     if method not in METHODS:
         raise UnknownNameError("method", method, list(METHODS))
     if not isinstance(state, State):
         raise InvalidInputError(f"solve: expected a taskqp State, received {type(state).__name__}")
-    levels = normalize_stack(stack)
-    lam = (DEFAULT_DAMPING if method in _LEAST_SQUARES else 0.0) if damping is None else \
-        positive(damping, "damping", allow_zero=True)
-    dt = positive(dt, "dt")
+    if damping is None:
+        lam = DEFAULT_DAMPING if method in _LEAST_SQUARES else 0.0
+    elif type(damping) is float and 0.0 <= damping < math.inf:
+        lam = damping
+    else:
+        lam = positive(damping, "damping", allow_zero=True)
+    if not (type(dt) is float and 0.0 < dt < math.inf):
+        dt = positive(dt, "dt")
+    if not isinstance(constraints, list | tuple):
+        constraints = list(_check_constraints(constraints))
     if constraints and method not in QP:
         raise UnsupportedStackError(f"method {method!r} is a closed form and cannot honour constraints; "
                                     f"use 'wqp' or 'hqp'")
+    if method in QP or (method == "dls" and lam >= _NORMAL_EQUATIONS):
+        problem = problem_for(state, stack, constraints, method, backend, reuse)
+        if method == "dls":  # the rows written into the problem's buffers, then the closed form
+            _no_inequalities(problem.levels, method)
+            problem.write_task_rows(state)
+            J, x = problem.weighted_rows()
+            qdot = _dls(J, x, lam) if J.shape[0] else np.zeros(state.robot.nv)
+            status, residuals, active, info = "ok", problem.residual_getter(qdot), [], {}
+            halted = any(task.halts(state) for task in problem.avoidance)
+        else:
+            qdot, status, residuals, active, halted, info = problem.solve(state, lam, dt, qdot_previous)
+        if not math.isfinite(qdot.sum()):  # pragma: no cover - the solvers never return NaN
+            raise FloatingPointError(f"{method}: non-finite joint velocity; this is a bug, please report it")
+        return Solution(qdot, status, residuals, active, method, halted, time.perf_counter() - start, info)
+    levels = normalize_stack(stack)
     terms = [[task.evaluate(state) for task in level] for level in levels]
     _check_terms(state, levels, terms)
     info: dict[str, Any] = {}
-    active: list[str] = []
-    status = "ok"
     if method in CLOSED_FORM:
         qdot, status = _closed_form(method, levels, terms, lam, info)
-    elif method in PAPER:
-        qdot = _paper(method, levels, terms, lam, compensating)
     else:
-        context = StepContext(dt, qdot_previous)
-        rows = [c.rows(state, context) for c in _check_constraints(constraints)]
-        qdot, status, active = qp_bridge.solve_qp(state, method, levels, terms, rows, lam, backend, info)
+        qdot, status = _paper(method, levels, terms, lam, compensating), "ok"
     if not math.isfinite(qdot.sum()):
         qdot, status = np.zeros(state.robot.nv), "failed"
         info["reason"] = "non-finite joint velocity replaced by zero"
@@ -166,7 +161,7 @@ def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: 
                 for task, t in zip(level, level_terms, strict=True)}
 
     halted = any(isinstance(task, AvoidanceTask) and task.halts(state) for level in levels for task in level)
-    return Solution(qdot, status, residuals, active, method, halted, time.perf_counter() - start, info)
+    return Solution(qdot, status, residuals, [], method, halted, time.perf_counter() - start, info)
 
 
 # -- helpers ---------------------------------------------------------------------------------------------------

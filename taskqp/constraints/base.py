@@ -7,6 +7,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..exceptions import InvalidInputError
+
 if TYPE_CHECKING:
     from ..state import State
 
@@ -35,12 +37,36 @@ class ConstraintRows:
 
 
 class Constraint:
-    """Base class: ``rows(state, context)`` returns the constraint's rows at this step."""
+    """Base class: ``rows(state, context)`` returns the constraint's rows and bounds at this step.
+
+    The QP methods call :meth:`write_rows`, whose default intersects the bounds of ``rows`` into the solver's
+    bound buffers; constraints with bounds only override it to write them in place.
+    """
 
     name = "constraint"
+    #: True when the solvers may drop these bounds as the last resort of an infeasible problem (joint position
+    #: limits: rather move past a limit than stand still inside an obstacle). Velocity limits stay hard.
+    bounds_relaxable = False
 
     def rows(self, state: State, context: StepContext) -> ConstraintRows:
         raise NotImplementedError
+
+    def write_rows(self, state: State, context: StepContext, lb: np.ndarray, ub: np.ndarray
+                   ) -> ConstraintRows | None:
+        """Intersect this step's bounds into ``lb``/``ub`` (nv,) in place and return the rows (None: bounds only).
+
+        Raises InvalidInputError when the bounds have the wrong size or hold NaN."""
+        cr = self.rows(state, context)
+        if cr.lb is not None or cr.ub is not None:
+            n = lb.shape[0]
+            lo = np.full(n, -np.inf) if cr.lb is None else np.asarray(cr.lb, dtype=float)
+            hi = np.full(n, np.inf) if cr.ub is None else np.asarray(cr.ub, dtype=float)
+            if lo.shape != (n,) or hi.shape != (n,) or np.isnan(lo).any() or np.isnan(hi).any():
+                raise InvalidInputError(f"constraint {self.name!r}: bounds of shape {lo.shape} and {hi.shape}, "
+                                        f"expected {n} values each without NaN")
+            np.maximum(lb, lo, out=lb)
+            np.minimum(ub, hi, out=ub)
+        return cr if cr.G.shape[0] or cr.unprotected else None
 
     def __repr__(self) -> str:
         fields = ", ".join(f"{k}={v}" for k, v in vars(self).items() if not k.startswith("_"))

@@ -8,6 +8,7 @@ import numpy as np
 
 from .._checks import positive
 from ..exceptions import InvalidInputError
+from ._bounds_kernel import position_box
 from .base import Constraint, ConstraintRows, StepContext, bounds_only
 
 if TYPE_CHECKING:
@@ -21,6 +22,7 @@ class JointLimits(Constraint):
     """
 
     name = "joint_limits"
+    bounds_relaxable = True
 
     def __init__(self, gain: float = 0.5) -> None:
         self.gain = positive(gain, "JointLimits.gain")
@@ -33,3 +35,8 @@ class JointLimits(Constraint):
         lb = np.minimum(scale * (robot.q_min - state.q), 0.0)
         ub = np.maximum(scale * (robot.q_max - state.q), 0.0)
         return bounds_only(lb, ub)
+
+    def write_rows(self, state: State, context: StepContext, lb: np.ndarray, ub: np.ndarray) -> None:
+        """Intersect the bounds into ``lb``/``ub`` in place (one compiled call)."""
+        robot = state.robot
+        position_box(state.q, robot.q_min, robot.q_max, self.gain / context.dt, lb, ub)

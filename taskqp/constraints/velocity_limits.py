@@ -8,6 +8,7 @@ import numpy as np
 
 from .._checks import as_vector, positive
 from ..exceptions import InvalidInputError
+from ._bounds_kernel import symmetric_box
 from .base import Constraint, ConstraintRows, StepContext, bounds_only
 
 if TYPE_CHECKING:
@@ -24,18 +25,20 @@ class VelocityLimits(Constraint):
         if self.v_max is not None and np.any(self.v_max <= 0):
             raise InvalidInputError(f"VelocityLimits.v_max must be > 0 rad/s, received {self.v_max}")
         self.scale = positive(scale, "VelocityLimits.scale")
-        self._cache: tuple[object, ConstraintRows] | None = None
+
+    def _limit(self, state: State) -> np.ndarray:
+        """v_max of this step (the robot's unless given), read afresh: a changed ``robot.v_max`` counts."""
+        v = state.robot.v_max if self.v_max is None else self.v_max
+        v = np.asarray(v, dtype=float)
+        if v.shape != (state.robot.nv,):
+            raise InvalidInputError(f"VelocityLimits.v_max: expected {state.robot.nv} values, received "
+                                    f"{v.shape[0] if v.ndim else 1}")
+        return v
 
     def rows(self, state: State, context: StepContext) -> ConstraintRows:
-        cached = self._cache
-        if cached is not None and cached[0] is state.robot:
-            return cached[1]
-        v = state.robot.v_max if self.v_max is None else self.v_max
-        if v.shape[0] != state.robot.nv:
-            raise InvalidInputError(f"VelocityLimits.v_max: expected {state.robot.nv} values, received {v.shape[0]}")
-        limit = self.scale * v
-        lower = -limit
-        limit.flags.writeable = lower.flags.writeable = False
-        rows = bounds_only(lower, limit)  # constant: built once per robot
-        self._cache = (state.robot, rows)
-        return rows
+        limit = self.scale * self._limit(state)
+        return bounds_only(-limit, limit)
+
+    def write_rows(self, state: State, context: StepContext, lb: np.ndarray, ub: np.ndarray) -> None:
+        """Intersect −s v_max ≤ q̇ ≤ s v_max into ``lb``/``ub`` in place."""
+        symmetric_box(self._limit(state), float(self.scale), lb, ub)

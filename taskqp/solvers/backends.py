@@ -953,6 +953,10 @@ class WorkspaceCache:
             ws = self._slots[slot] = self.backend.workspace(n, n_in, n_eq, box)
         return ws
 
+    def put(self, slot: Any, workspace: QPWorkspace) -> None:
+        """Use ``workspace`` for ``slot`` (e.g. one the caller keeps)."""
+        self._slots[slot] = workspace
+
     def clear(self) -> None:
         """Drop every workspace."""
         self._slots.clear()

@@ -9,25 +9,20 @@ Level k (0 = highest priority) minimises ::
                                                                       values found at level j);
                 G_j x within [lower_j, upper_j] widened by the optimal slack of level j, for every j < k.
 
-Higher equality rows are not handed to the QP solver: x is parametrised as ``x = x_k + Z_k z`` with
-``Z_k`` an orthonormal basis of the null space of the stacked higher equality rows, from the SVD of each
-level restricted to the directions still free, ``√W A Z = U S Vᵀ``.  Singular values at or below
-``rank_tol``·‖√W A‖_F count as zero on every path: a level locks exactly its numerical rank, so
-rank-deficient levels and levels (partly) dependent on higher ones are handled exactly, and every QP
-is small and strictly convex.  Every level after the first QP is feasible at z = 0 by construction
-(bounds are widened by 1e-12 where needed so that this holds numerically): only the hard constraints
-can make the hierarchy infeasible.
+Higher equality rows are not handed to the QP solver: x is parametrised as ``x = x_k + Z_k z`` with ``Z_k`` an
+orthonormal basis of the null space of the stacked higher equality rows, from the SVD of each level restricted
+to the directions still free, ``√W A Z = U S Vᵀ``. Singular values at or below ``rank_tol``·‖√W A‖_F count as
+zero: a level locks exactly its numerical rank, so rank-deficient and dependent levels are handled exactly and
+every QP is small and strictly convex (λ² ≥ ``MIN_QP_REGULARIZATION``·max(1, ‖√W A‖²_F) in the QP levels).
+Without hard constraints and inequalities at or above a level, it is solved in closed form,
+``z = V diag(σ/(σ² + λ²)) Uᵀ √W (b − A x)``; with λ = 0 that is the truncated pseudo-inverse (the minimum-norm
+lexicographic solution).
 
-When there are no hard constraints and no inequalities at this or any higher level, the level is
-solved in closed form, ``z = V diag(σ/(σ² + λ²)) Uᵀ √W (b − A x)`` — the minimiser the QP finds (the
-tests check it).  With λ = 0 that is the truncated pseudo-inverse, so ``damping=0`` gives exactly the
-minimum-norm lexicographic solution; the QP levels use at least λ² = ``MIN_QP_REGULARIZATION``·
-max(1, ‖√W A‖²_F) (and retry once with 1e-7 if a feasible level's QP fails numerically).  The last
-level skips its SVD (Cholesky of ``BᵀB + λ²I`` instead) when λ² ≥ 1e-8 ‖√W A‖²_F, where truncating
-numerically-zero singular values cannot change the result by more than ~1e-7 relative.
-
-Fallbacks (never NaN): zero velocity when the hard constraints are infeasible; the solution of the last
-level solved when a later QP fails numerically.
+The levels run in one compiled kernel (``_kernels.hqp_run``); the solver is called only for a level whose
+unconstrained minimiser violates a row or bound. A level whose QP the solver fails on although it is feasible
+is retried with more regularization, then with every other installed backend, before it counts as
+``"failed"`` (``info["retried"]`` says what was tried). Only the hard constraints can make the hierarchy
+infeasible (every later level is feasible at z = 0 by construction): then x = 0 and the rows involved are named.
 """
 
 from __future__ import annotations
@@ -39,7 +34,9 @@ from typing import Any
 
 import numpy as np
 
-from ..exceptions import InfeasibleError, ShapeError
+from ..exceptions import InfeasibleError, InvalidInputError, ShapeError
+from . import _kernels as kern
+from ._kernels import MIN_QP_REGULARIZATION
 from .backends import (
     DEFAULT_BACKEND,
     FAILED,
@@ -47,34 +44,21 @@ from .backends import (
     OPTIMAL,
     Backend,
     QPProblem,
+    QPResult,
     WorkspaceCache,
+    available_backends,
     get_backend,
 )
-from .qp import (
-    DEFAULT_DAMPING,
-    LinearConstraints,
-    LSQTerm,
-    _check_damping,
-    _raise_if_nan,
-    _spd_solve,
-    diagnose_infeasibility,
-)
+from .qp import DEFAULT_DAMPING, LinearConstraints, LSQTerm, check_damping, diagnose_infeasibility
 
-try:
-    from scipy.linalg.lapack import dgesvd as _dgesvd
-except ImportError:  # pragma: no cover - scipy comes with qpsolvers
-    _dgesvd = None
-
-__all__ = ["HARD_LEVEL", "MIN_QP_REGULARIZATION", "HQPResult", "Level", "solve_hierarchy"]
+__all__ = ["HARD_LEVEL", "MIN_QP_REGULARIZATION", "HQPResult", "HierarchySolver", "Level", "solve_hierarchy"]
 
 #: ``HQPResult.failed_level`` when the hard constraints themselves are infeasible.
 HARD_LEVEL = -1
-#: Floor of λ² in the QP levels, relative to max(1, ‖√W A‖²_F): keeps each QP well enough conditioned
-#: for the active-set solvers (daqp reports false infeasibility below ~1e-11).
-MIN_QP_REGULARIZATION = 1e-10
-_RETRY_REGULARIZATION = 1e-7  # floor used when a feasible level's QP failed once
-_WIDEN = 1e-12  # a bound not containing the current point (by solver tolerance) is widened to it
-_SKIP_SVD = 1e-8  # last level: no SVD when λ² ≥ _SKIP_SVD ‖√W A‖²_F
+#: λ² floor of the retry of a feasible level the solver failed on, relative to max(1, ‖√W A‖²_F).
+RETRY_REGULARIZATION = 1e-7
+_PATHS = ("closed_form", "qp", "fixed")
+_NO_ZS = np.zeros(0)
 
 
 @dataclass(slots=True)
@@ -83,9 +67,9 @@ class Level:
 
     Attributes:
         terms: equality objective rows ``w ‖A x − b‖²`` (several terms = weighted inside the level).
-        inequalities: rows ``lower ≤ G x ≤ upper`` (its bounds are treated as rows too) that are soft at
-            this level (their slacks are minimised together with the terms) and hard for every lower
-            level (relaxed by the optimal slack).
+        inequalities: rows ``lower ≤ G x ≤ upper`` (its bounds are treated as rows too) that are soft at this
+            level (their slacks are minimised together with the terms) and hard for every lower level (relaxed
+            by the optimal slack).
         name: label used in reports.
     """
 
@@ -94,28 +78,148 @@ class Level:
     name: str = ""
 
 
+@dataclass
+class HierarchyRun:
+    """Outcome of :meth:`HierarchySolver.run` (arrays, no names)."""
+
+    x: np.ndarray
+    status: str
+    failed_level: int | None
+    problem: QPProblem | None
+    levels_solved: int
+    info: dict[str, Any]
+
+
+class HierarchySolver:
+    """The buffers and solver workspaces of one hierarchy shape (kept across control steps: warm starts)."""
+
+    def __init__(self, n: int, n_levels: int, cache: WorkspaceCache) -> None:
+        self.n, self.n_levels, self.cache = n, n_levels, cache
+        self.x = np.zeros(n)
+        self.Z = np.zeros((n, n))
+        self.Vt = np.zeros((n, n))
+        self.meta = np.zeros(kern.META_SIZE, dtype=np.int64)
+        self.paths = np.zeros(n_levels, dtype=np.int64)
+        self.ranks = np.zeros(n_levels, dtype=np.int64)
+        self.level_res = np.zeros(n_levels)
+        self._qp: tuple[np.ndarray, ...] | None = None
+
+    def _buffers(self, n_rows: int, n_vars: int, mi: int) -> tuple[np.ndarray, ...]:
+        q = self._qp
+        if q is None or q[3].shape[0] != n_rows or q[1].shape[0] != n_vars:
+            n = self.n
+            q = self._qp = (np.empty(n_vars * n_vars), np.empty(n_vars), np.empty(n_rows * n_vars),
+                            np.empty(n_rows), np.empty(n_rows), np.empty(n_vars), np.empty(n_vars),
+                            np.empty((mi, n)), np.empty(mi), np.empty(mi))
+        return q
+
+    def run(self, Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, lam2: float,
+            rank_tol: float, lb: np.ndarray, ub: np.ndarray, has_box: bool, G: np.ndarray, lower: np.ndarray,
+            upper: np.ndarray, Gi: np.ndarray, lower_i: np.ndarray, upper_i: np.ndarray, istarts: np.ndarray
+            ) -> HierarchyRun:
+        """Solve the levels (rows ``starts[k]:starts[k+1]`` of Jr, vel, w; inequality rows ``istarts[k]:
+        istarts[k+1]`` of Gi) under the bounds and hard rows. Raises InvalidInputError on NaN or inf rows."""
+        n, K = self.n, self.n_levels
+        mi = Gi.shape[0]
+        has_hard = has_box or G.shape[0] > 0
+        q = self._buffers(G.shape[0] + n + 2 * mi, n + mi, mi)
+        qH, qg, qC, qlo, qhi, qlb, qub, RG, Rlo, Rhi = q
+        meta = self.meta
+        args = (Jr, vel, w, starts, lam2, rank_tol, lb, ub, has_hard, has_box, G, lower, upper, Gi, lower_i,
+                upper_i, istarts, RG, Rlo, Rhi, self.x, self.Z, self.Vt, meta, self.paths, self.ranks, qH, qg, qC,
+                qlo, qhi, qlb, qub)
+        info: dict[str, Any] = {}
+        code = kern.hqp_run(*args, 0, _NO_ZS)
+        while 0 <= code < K:
+            nq, nS, boxz = int(meta[kern.M_NQ]), int(meta[kern.M_NS]), bool(meta[kern.M_BOXZ])
+            # copies: daqp keeps pointers to the arrays it was set up with, and the buffers are reused
+            H = qH[:nq * nq].reshape(nq, nq).copy()
+            g = qg[:nq].copy()
+            C = qC[:nS * nq].reshape(nS, nq).copy()
+            hi, lo = qhi[:nS].copy(), qlo[:nS].copy()
+            lbz, ubz = (qlb[:nq].copy(), qub[:nq].copy()) if boxz else (None, None)
+            res = self.cache.get(code, nq, nS, 0, boxz).solve(H, g, C, hi, lo, lbz, ubz, check=False)
+            if not res.ok:
+                if meta[kern.M_HARDOK] == 0:  # the first QP level: are the hard constraints feasible at all?
+                    hard = _hard_constraints(G, lower, upper, lb, ub, has_box)
+                    rows, _ = diagnose_infeasibility(hard, backend=self.cache.backend)
+                    if rows:
+                        info.update(rows=rows, solver_status=res.info.get("solver_status"))
+                        return HierarchyRun(np.zeros(n), INFEASIBLE, HARD_LEVEL, QPProblem(H, g, C, hi, lo, lbz, ubz),
+                                            0, self._info(info, code))
+                res = self._retry(code, H, g, C, hi, lo, lbz, ubz, info)
+                if not res.ok:
+                    info["solver_status"] = res.info.get("solver_status")
+                    info["Z"] = self.Z[:, :int(meta[kern.M_R])].copy()
+                    info["x_base"] = self.x.copy()
+                    return HierarchyRun(self.x.copy(), FAILED, code, QPProblem(H, g, C, hi, lo, lbz, ubz), code,
+                                        self._info(info, code))
+            code = kern.hqp_run(*args, code + 1, res.x)
+        if code != K:
+            raise InvalidInputError("hqp: NaN or inf in the task rows")
+        x = self.x.copy()
+        kern.residual_norms(Jr, vel, starts, x, self.level_res)
+        info["level_residuals"] = self.level_res.tolist()
+        return HierarchyRun(x, OPTIMAL, None, None, K, self._info(info, K))
+
+    def _info(self, info: dict[str, Any], solved: int) -> dict[str, Any]:
+        info["paths"] = [_PATHS[p] for p in self.paths[:solved].tolist()]
+        info["ranks"] = self.ranks[:solved].tolist()
+        return info
+
+    def _retry(self, k: int, H: np.ndarray, g: np.ndarray, C: np.ndarray, hi: np.ndarray, lo: np.ndarray,
+               lbz: np.ndarray | None, ubz: np.ndarray | None, info: dict[str, Any]) -> QPResult:
+        """A feasible level the solver failed on: more regularization (cold start), then the other installed
+        backends on that problem. Appends what was tried to ``info["retried"]``."""
+        meta = self.meta
+        r = int(meta[kern.M_R])
+        delta = RETRY_REGULARIZATION * max(1.0, 0.5 * float(np.trace(H[:r, :r])))
+        H[np.arange(r), np.arange(r)] += 2.0 * delta  # λ² ‖x + Z z‖² grows by δ‖z‖² + 2δ (Zᵀx)ᵀz
+        if not meta[kern.M_XZERO]:
+            g[:r] += 2.0 * delta * (self.x if meta[kern.M_ZID] else self.Z[:, :r].T @ self.x)
+        ws = self.cache.get(k, H.shape[0], C.shape[0], 0, lbz is not None)
+        ws.reset()
+        res = ws.solve(H, g, C, hi, lo, lbz, ubz, check=False)
+        tried = info.setdefault("retried", [])
+        tried.append({"level": k, "regularization": delta, "backend": self.cache.backend.name, "ok": res.ok})
+        for name in available_backends():
+            if res.ok:
+                break
+            if name == self.cache.backend.name:
+                continue
+            res = get_backend(name).solve_once(H, g, C, hi, lo, lbz, ubz, check=False)
+            tried.append({"level": k, "regularization": delta, "backend": name, "ok": res.ok})
+        return res
+
+
+def _hard_constraints(G: np.ndarray, lower: np.ndarray, upper: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+                      has_box: bool) -> LinearConstraints:
+    out = object.__new__(LinearConstraints)
+    out.G, out.lower, out.upper = G, lower, upper
+    out.lb, out.ub = (lb, ub) if has_box else (None, None)
+    out.names = out.bound_names = None
+    return out
+
+
 class HQPResult:
     """Outcome of :func:`solve_hierarchy`.
 
     Attributes:
-        x: solution (n,); never NaN (zero velocity when the hard constraints are infeasible, the solution
-            of the last level solved when a later QP fails).
-        status: ``"optimal"``, ``"infeasible"`` (hard constraints contradictory) or ``"failed"``
-            (a QP failed numerically at ``failed_level``).
+        x: solution (n,); never NaN (zero velocity when the hard constraints are infeasible, the solution of the
+            levels above when a later QP fails).
+        status: ``"optimal"``, ``"infeasible"`` (hard constraints contradictory) or ``"failed"`` (a QP failed
+            numerically at ``failed_level``, after the retries).
         failed_level: index of the failing level, ``HARD_LEVEL`` (-1) for the hard constraints, else None.
         failed_rows: names of the rows and bounds involved in the infeasibility (least-violation analysis).
-        problem: the QP that failed (in that level's variables (z, s), x = info["x_base"] + info["Z"] z),
-            kept for inspection; None when optimal.
+        problem: the QP that failed (in that level's variables (z, s)), kept for inspection; None when optimal.
         levels_solved: number of levels solved (all of them when optimal).
-        info: ``"paths"`` (per level ``"closed_form"``/``"qp"``/``"fixed"``), ``"ranks"`` (directions each
-            level locks; -1 for a last level solved without SVD), on failure ``"Z"``, ``"x_base"``,
-            ``"solver_status"``.
+        info: ``"paths"`` (per level ``"closed_form"``/``"qp"``/``"fixed"``), ``"ranks"`` (directions each level
+            locks; -1 for a last level solved without SVD), ``"level_residuals"``, ``"retried"`` when a level
+            was retried; on failure ``"Z"``, ``"x_base"``, ``"solver_status"``.
 
-    Computed on first access, at x:
-        residuals: per level, ‖A x − b‖ of its stacked equality rows (unweighted).
-        violations: per level, norm of the violation of its inequality rows.
-        active: per level, names of its inequality rows at or beyond a bound.
-        active_hard: names of the hard rows and bounds at or beyond a bound.
+    Computed on first access, at x: ``residuals`` (per level ‖A x − b‖, unweighted), ``violations`` (per level,
+    norm of the violation of its inequality rows), ``active`` (per level, its inequality rows at or beyond a
+    bound), ``active_hard`` (hard rows and bounds at or beyond a bound).
     """
 
     __slots__ = ("_active", "_active_hard", "_hard", "_ineqs", "_levels", "_residuals", "_violations",
@@ -154,10 +258,8 @@ class HQPResult:
     def residuals(self) -> list[float]:
         """Per level, ‖A x − b‖ of its stacked equality rows at x (unweighted)."""
         if self._residuals is None:
-            out = []
-            for lv in self._levels:
-                out.append(math.sqrt(sum(float(np.sum((t.A @ self.x - t.b) ** 2)) for t in lv.terms)))
-            self._residuals = out
+            self._residuals = [math.sqrt(sum(float(np.sum((t.A @ self.x - t.b) ** 2)) for t in lv.terms))
+                               for lv in self._levels]
         return self._residuals
 
     @property
@@ -191,7 +293,7 @@ class HQPResult:
                               level=self.failed_level, rows=self.failed_rows, problem=self.problem)
 
 
-def _as_rows(c: LinearConstraints | None, n: int, what: str) -> LinearConstraints | None:
+def as_rows(c: LinearConstraints | None, n: int, what: str) -> LinearConstraints | None:
     """The constraints with bounds turned into identity rows (None when nothing is there)."""
     if c is None:
         return None
@@ -205,37 +307,6 @@ def _as_rows(c: LinearConstraints | None, n: int, what: str) -> LinearConstraint
                              names=c.row_names() + c.variable_names())
 
 
-def _stack_terms(terms: Sequence[LSQTerm], n: int, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """(√W A, √W b) stacked over the terms of a level."""
-    if len(terms) == 1:
-        t = terms[0]
-        if t.A.shape[1] != n:
-            raise ShapeError(f"level {k} term {t.name!r} matrix A", (t.A.shape[0], n), t.A.shape)
-        w = t.weight
-        if type(w) is float:
-            if w == 1.0:
-                return t.A, t.b
-            sw: Any = math.sqrt(w)
-            return t.A * sw, t.b * sw
-        sw = np.sqrt(w)
-        return t.A * sw[:, None], t.b * sw
-    for t in terms:
-        if t.A.shape[1] != n:
-            raise ShapeError(f"level {k} term {t.name!r} matrix A", (t.A.shape[0], n), t.A.shape)
-    if not terms:
-        return np.zeros((0, n)), np.zeros(0)
-    sw = np.sqrt(np.concatenate([t.row_weights() for t in terms]))
-    return (np.concatenate([t.A for t in terms]) * sw[:, None], np.concatenate([t.b for t in terms]) * sw)
-
-
-def _svd(B: np.ndarray, full: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    if _dgesvd is not None:
-        u, s, vt, info = _dgesvd(B, compute_uv=1, full_matrices=1 if full else 0)
-        if info == 0:
-            return u, s, vt
-    return np.linalg.svd(B, full_matrices=full)  # type: ignore[return-value]
-
-
 def solve_hierarchy(levels: Sequence[Level], n: int, damping: float = DEFAULT_DAMPING,
                     hard: LinearConstraints | None = None,
                     backend: str | Backend | None = DEFAULT_BACKEND,
@@ -247,239 +318,60 @@ def solve_hierarchy(levels: Sequence[Level], n: int, damping: float = DEFAULT_DA
         n: number of variables.
         damping: λ ≥ 0, λ² ‖x‖² enters every level (λ → 0: minimum-norm lexicographic solution).
         hard: constraints every level must satisfy (rows and bounds), or None.
-        backend: QP backend name or Backend for the QP levels (ignored when ``cache`` is given: the
-            cache's backend is used).
-        cache: a :class:`~taskqp.solvers.backends.WorkspaceCache` kept across control steps (one
-            warm-started workspace per level and size); None → one-shot direct solves.
+        backend: QP backend name or Backend for the QP levels (ignored when ``cache`` is given).
+        cache: a :class:`~taskqp.solvers.backends.WorkspaceCache` kept across calls (warm starts).
         rank_tol: relative singular-value threshold that decides which directions a level locks.
 
     Raises:
         ShapeError: a term or constraint has not n columns.
         InvalidInputError: bad damping, NaN or inf in a term.
     """
-    lam = _check_damping(damping)
-    lam2 = lam * lam
-    K = len(levels)
+    lam = check_damping(damping)
     if hard is not None:
         if hard.G.shape[1] != n:
             raise ShapeError("hard constraints matrix G", (hard.m, n), hard.G.shape)
         if hard.is_empty:
             hard = None
-    has_hard = hard is not None
-    stacked = [_stack_terms(lv.terms, n, k) for k, lv in enumerate(levels)]
-    ineqs = [None if lv.inequalities is None else _as_rows(lv.inequalities, n, f"level {k} inequalities")
-             for k, lv in enumerate(levels)]
-    if not K and has_hard:  # only the hard constraints: the minimum-norm feasible point
-        stacked.append((np.zeros((0, n)), np.zeros(0)))
-        ineqs.append(None)
-    n_solve = len(stacked)
-    be = cache.backend if cache is not None else (get_backend(backend) if has_hard or any(
-        c is not None for c in ineqs) else None)
-
-    x = np.zeros(n)
-    x_zero = True  # x is still exactly zero (skips the shifts of the first level)
-    Z: np.ndarray | None = None  # None = identity (nothing locked yet)
-    r = n
-    closed = not has_hard
-    hard_ok = not has_hard
-    # x-space stack of the rows every QP level must satisfy: hard rows, bounds as rows once Z ≠ I,
-    # relaxed inequalities of the levels above
+    if cache is None:
+        cache = WorkspaceCache(get_backend(backend))
+    ineqs = [as_rows(lv.inequalities, n, f"level {k} inequalities") for k, lv in enumerate(levels)]
+    run_levels = list(levels) if levels or hard is None else [Level()]  # only hard rows: min-norm feasible x
+    K = len(run_levels)
+    A, b, w, starts = [], [], [], np.zeros(K + 1, dtype=np.int64)
+    for k, lv in enumerate(run_levels):
+        for t in lv.terms:
+            if t.A.shape[1] != n:
+                raise ShapeError(f"level {k} term {t.name!r} matrix A", (t.A.shape[0], n), t.A.shape)
+            A.append(t.A)
+            b.append(t.b)
+            w.append(t.row_weights())
+        starts[k + 1] = starts[k] + sum(t.m for t in lv.terms)
+    Jr = np.ascontiguousarray(np.concatenate(A)) if A else np.zeros((0, n))
+    vel = np.concatenate(b) if b else np.zeros(0)
+    wr = np.concatenate(w) if w else np.zeros(0)
+    istarts = np.zeros(K + 1, dtype=np.int64)
+    Gi_parts, lo_parts, hi_parts = [], [], []
+    for k in range(K):
+        c = ineqs[k] if k < len(ineqs) else None
+        istarts[k + 1] = istarts[k] + (0 if c is None else c.m)
+        if c is not None:
+            Gi_parts.append(c.G)
+            lo_parts.append(c.lower)
+            hi_parts.append(c.upper)
+    Gi = np.ascontiguousarray(np.concatenate(Gi_parts)) if Gi_parts else np.zeros((0, n))
+    lower_i = np.concatenate(lo_parts) if lo_parts else np.zeros(0)
+    upper_i = np.concatenate(hi_parts) if hi_parts else np.zeros(0)
+    has_box = hard is not None and hard.lb is not None
+    lb = hard.lb if has_box else np.full(n, -math.inf)  # type: ignore[union-attr]
+    ub = hard.ub if has_box else np.full(n, math.inf)  # type: ignore[union-attr]
     if hard is not None and hard.m:
-        SG, Slo, Shi = hard.G, hard.lower, hard.upper
+        G, lower, upper = np.ascontiguousarray(hard.G), hard.lower, hard.upper
     else:
-        SG, Slo, Shi = np.zeros((0, n)), np.zeros(0), np.zeros(0)
-    box_pending = hard is not None and hard.lb is not None  # bounds not yet moved into the row stack
-    paths: list[str] = []
-    ranks: list[int] = []
-    status, failed_level, failed_rows, problem = OPTIMAL, None, [], None
-    info: dict[str, Any] = {"paths": paths, "ranks": ranks}
-    solved = 0
-    for k in range(n_solve):
-        WA, Wb = stacked[k]
-        ineq = ineqs[k]
-        last = k == n_solve - 1
-        if r == 0:  # every direction is locked: x is fixed; record this level's inequalities
-            if ineq is not None:
-                v = ineq.G @ x
-                SG = np.concatenate([SG, ineq.G])
-                Slo = np.concatenate([Slo, np.minimum(ineq.lower, v)])  # type: ignore[arg-type]
-                Shi = np.concatenate([Shi, np.maximum(ineq.upper, v)])  # type: ignore[arg-type]
-            paths.append("fixed")
-            ranks.append(0)
-            solved += 1
-            continue
-        mk = WA.shape[0]
-        B = WA if Z is None else WA @ Z
-        rhs = Wb if x_zero else Wb - WA @ x
-        # ---- the level's numerical rank in the free directions (shared by both paths) --------------
-        rank = 0
-        truncated = True
-        fro2 = 0.0
-        if mk:
-            fro2 = float(np.vdot(WA, WA))
-            if not math.isfinite(fro2 + float(np.vdot(Wb, Wb))):
-                _raise_if_nan(levels[k].terms, f"solve_hierarchy level {k}")
-            if last and lam2 >= _SKIP_SVD * fro2:
-                truncated = False
-                rank = -1
-            else:
-                U, s, Vt = _svd(B, not last)
-                rank = int(np.count_nonzero(s > rank_tol * math.sqrt(fro2)))
-                if rank:
-                    sr = s[:rank]
-                    Vr = Vt[:rank]
-                    cr = sr * (U[:, :rank].T @ rhs)  # Vr Btᵀ rhs, Bt = Ur Sr Vr the truncated level
-        if closed and ineq is None:
-            # ---- closed form (x ⟂ span(Z) is kept, so the damping term reduces to λ²‖z‖²) ----------
-            if not truncated:
-                N = B.T @ B
-                N.flat[:: r + 1] += lam2
-                z = _spd_solve(N, B.T @ rhs)
-                x = x + (z if Z is None else Z @ z)
-                x_zero = False
-            elif rank:
-                z = Vr.T @ (cr / (sr * sr + lam2))
-                x = x + (z if Z is None else Z @ z)
-                x_zero = False
-                if not last:
-                    Vn = Vt[rank:].T
-                    Z = Vn if Z is None else Z @ Vn
-                    r = Z.shape[1]
-                    if r:
-                        x = x - Z @ (Z.T @ x)
-            paths.append("closed_form")
-            ranks.append(rank)
-            solved += 1
-            continue
-
-        # ---- QP level in (z, s) --------------------------------------------------------------------
-        closed = False
-        ns = ineq.G.shape[0] if ineq is not None else 0
-        nv = r + ns
-        qlam2 = max(lam2, MIN_QP_REGULARIZATION * max(1.0, fro2))
-        if not truncated:
-            Hz = B.T @ B
-            Hz.flat[:: r + 1] += qlam2
-            Hz *= 2.0
-            gz = -2.0 * (B.T @ rhs)
-        elif rank:
-            Hz = (Vr.T * (2.0 * sr * sr)) @ Vr
-            Hz.flat[:: r + 1] += 2.0 * qlam2
-            gz = -2.0 * (Vr.T @ cr)
-        else:
-            Hz = np.zeros((r, r))
-            Hz.flat[:: r + 1] = 2.0 * qlam2
-            gz = np.zeros(r)
-        if not x_zero:
-            gz += (2.0 * qlam2) * (x if Z is None else Z.T @ x)
-        if box_pending and Z is not None:  # bounds become rows once x is parametrised
-            SG = np.concatenate([SG, np.eye(n)])
-            Slo = np.concatenate([Slo, hard.lb])  # type: ignore[union-attr]
-            Shi = np.concatenate([Shi, hard.ub])  # type: ignore[union-attr]
-            box_pending = False
-        nS = SG.shape[0]
-        if nS:
-            R = SG if Z is None else SG @ Z
-            if x_zero:  # (first level) no shift; copy only when widening writes into the bounds
-                lo, hi = (Slo.copy(), Shi.copy()) if hard_ok else (Slo, Shi)
-            else:
-                v = SG @ x
-                lo = Slo - v
-                hi = Shi - v
-            if hard_ok:
-                np.minimum(lo, -_WIDEN, out=lo)
-                np.maximum(hi, _WIDEN, out=hi)
-        lbz = ubz = None
-        if box_pending:  # Z is None: the hard bounds stay simple bounds on z
-            if x_zero:
-                lbz, ubz = (hard.lb.copy(), hard.ub.copy()) if hard_ok else (hard.lb, hard.ub)  # type: ignore
-            else:
-                lbz = hard.lb - x  # type: ignore[union-attr,operator]
-                ubz = hard.ub - x  # type: ignore[union-attr,operator]
-            if hard_ok:
-                np.minimum(lbz, -_WIDEN, out=lbz)
-                np.maximum(ubz, _WIDEN, out=ubz)
-            if ns:
-                lbz = np.concatenate([lbz, np.full(ns, -math.inf)])
-                ubz = np.concatenate([ubz, np.full(ns, math.inf)])
-        if ns:
-            H = np.zeros((nv, nv))
-            H[:r, :r] = Hz
-            H.flat[r * nv + r:: nv + 1] = 2.0
-            g = np.zeros(nv)
-            g[:r] = gz
-            C = np.zeros((nS + ns, nv))
-            Gk = ineq.G  # type: ignore[union-attr]
-            vk = Gk @ x
-            if nS:
-                C[:nS, :r] = R
-                lo = np.concatenate([lo, ineq.lower - vk])  # type: ignore[union-attr,operator]
-                hi = np.concatenate([hi, ineq.upper - vk])  # type: ignore[union-attr,operator]
-            else:
-                lo = ineq.lower - vk  # type: ignore[union-attr,operator]
-                hi = ineq.upper - vk  # type: ignore[union-attr,operator]
-            C[nS:, :r] = Gk if Z is None else Gk @ Z
-            C[nS:, r:].flat[:: ns + 1] = -1.0
-        else:
-            H, g = Hz, gz
-            if nS:
-                C = R
-            else:
-                C, lo, hi = np.zeros((0, r)), np.zeros(0), np.zeros(0)
-        n_rows = C.shape[0]
-        if cache is not None:
-            ws = cache.get(k, nv, n_rows, 0, lbz is not None)
-            res = ws.solve(H, g, C, hi, lo, lbz, ubz, check=False)  # bounds derived from validated data
-        else:
-            ws = None
-            res = be.solve_once(H, g, C, hi, lo, lbz, ubz, check=False)  # type: ignore[union-attr]
-        if not res.ok:
-            _raise_if_nan([t for lv in levels for t in lv.terms], "solve_hierarchy")
-            rows: list[str] = []
-            if not hard_ok:
-                rows, _ = diagnose_infeasibility(hard, backend=be)  # type: ignore[arg-type]
-            if not rows:
-                # the level is feasible (z = 0 is, or the hard constraints are): a numerical failure,
-                # typically a nearly singular H at tiny damping; retry once with a stronger regulariser
-                q2 = max(qlam2 * 1e3, _RETRY_REGULARIZATION * max(1.0, fro2))
-                H.flat[: r * (nv + 1): nv + 1] += 2.0 * (q2 - qlam2)
-                g[:r] += (2.0 * (q2 - qlam2)) * (x if Z is None else Z.T @ x)
-                if ws is not None:
-                    ws.reset()
-                    res = ws.solve(H, g, C, hi, lo, lbz, ubz, check=False)
-                else:
-                    res = be.solve_once(H, g, C, hi, lo, lbz, ubz, check=False)  # type: ignore[union-attr]
-                info.setdefault("regularized", []).append(k)
-        if not res.ok:
-            problem = QPProblem(H, g, C if n_rows else None, hi if n_rows else None, lo if n_rows else None,
-                                lbz, ubz)
-            info["Z"] = np.eye(n) if Z is None else Z
-            info["x_base"] = x
-            info["solver_status"] = res.info.get("solver_status")
-            if rows:
-                status, failed_level, failed_rows = INFEASIBLE, HARD_LEVEL, rows
-                x = np.zeros(n)
-            else:
-                status, failed_level = FAILED, k
-            break
-        hard_ok = True
-        zs = res.x
-        x = x + (zs[:r] if Z is None else Z @ zs[:r])
-        x_zero = False
-        if ineq is not None:  # relax this level's rows by their optimal slack, for the levels below
-            v = ineq.G @ x
-            SG = np.concatenate([SG, ineq.G])
-            Slo = np.concatenate([Slo, np.minimum(ineq.lower, v)])  # type: ignore[arg-type]
-            Shi = np.concatenate([Shi, np.maximum(ineq.upper, v)])  # type: ignore[arg-type]
-        if not last and rank > 0:
-            Vn = Vt[rank:].T
-            Z = Vn if Z is None else Z @ Vn
-            r = Z.shape[1]
-        paths.append("qp")
-        ranks.append(rank)
-        solved += 1
-    if not math.isfinite(x.sum()):
-        _raise_if_nan([t for lv in levels for t in lv.terms], "solve_hierarchy")
-        x = np.zeros(n)  # pragma: no cover - defensive: never hand out NaN
-        status = FAILED
-    return HQPResult(x, status, levels, ineqs, hard, failed_level, failed_rows, problem, solved, info)
+        G, lower, upper = np.zeros((0, n)), np.zeros(0), np.zeros(0)
+    run = HierarchySolver(n, K, cache).run(Jr, vel, wr, starts, lam * lam, rank_tol, lb, ub, has_box, G,
+                                           lower, upper, Gi, lower_i, upper_i, istarts)
+    failed_rows: list[str] = []
+    if run.status == INFEASIBLE and hard is not None:  # name the rows with the caller's labels
+        failed_rows, _ = diagnose_infeasibility(hard, backend=cache.backend)
+    return HQPResult(run.x, run.status, levels, ineqs, hard, run.failed_level, failed_rows, run.problem,
+                     min(run.levels_solved, len(levels)), run.info)

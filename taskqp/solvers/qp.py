@@ -6,11 +6,9 @@
     subject to  lower ≤ G x ≤ upper,   lb ≤ x ≤ ub
 
 that is the QP ``½ xᵀ H x + gᵀ x`` with ``H = 2 (Σ A_iᵀ W_i A_i + λ² I)`` and ``g = −2 Σ A_iᵀ W_i b_i``.
-Without constraints it is the closed form ``x = (Σ AᵀWA + λ² I)⁻¹ Σ AᵀWb`` (the minimum-norm least-squares
-solution when λ = 0), computed directly (Cholesky) and never handed to a QP solver.
-
-The data classes validate shapes and bounds when built; NaN in an objective term is detected from the
-result (it always poisons the solution), so the successful path pays for no extra scan of the data.
+When the unconstrained minimiser ``x = (Σ AᵀWA + λ² I)⁻¹ Σ AᵀWb`` (the minimum-norm least-squares solution
+when λ = 0) satisfies the constraints it is the answer, computed directly (Cholesky) and never handed to a QP
+solver. ``WeightedSolver`` is the one implementation, for ``solve_weighted`` and for ``tq.solve``'s "wqp".
 """
 
 from __future__ import annotations
@@ -23,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..exceptions import InvalidInputError, ShapeError
+from . import _kernels as kern
 from .backends import (
     DEFAULT_BACKEND,
     INFEASIBLE,
@@ -31,19 +30,17 @@ from .backends import (
     QPProblem,
     QPResult,
     QPWorkspace,
+    WorkspaceCache,
+    available_backends,
     get_backend,
 )
-
-try:  # direct LAPACK: 3-4x less overhead than numpy.linalg on 7x7 problems
-    from scipy.linalg.lapack import dposv as _dposv
-except ImportError:  # pragma: no cover - scipy comes with qpsolvers
-    _dposv = None
 
 __all__ = [
     "DEFAULT_DAMPING",
     "LSQTerm",
     "LinearConstraints",
-    "assemble_normal_equations",
+    "WeightedSolver",
+    "check_damping",
     "diagnose_infeasibility",
     "solve_weighted",
 ]
@@ -288,50 +285,8 @@ def _raise_order(lo: np.ndarray, hi: np.ndarray, names: list[str], what: str) ->
 
 
 # ---------------------------------------------------------------------------------------------------
-def assemble_normal_equations(rows: Sequence[LSQTerm], n: int, damping: float
-                              ) -> tuple[np.ndarray, np.ndarray]:
-    """``N = Σ AᵀWA + λ² I`` and ``r = Σ AᵀWb`` (the halves of H and −g), freshly allocated."""
-    N: np.ndarray | None = None
-    r: np.ndarray | None = None
-    for t in rows:
-        A = t.A
-        if A.shape[1] != n:
-            raise ShapeError(f"LSQTerm {t.name!r} matrix A", (A.shape[0], n), A.shape)
-        w = t.weight
-        if type(w) is float:
-            if w == 0.0:
-                continue
-            AtW = A.T if w == 1.0 else A.T * w
-        else:
-            AtW = A.T * w  # per-row weights broadcast over the columns of Aᵀ
-        if N is None:
-            N = AtW @ A
-            r = AtW @ t.b
-        else:
-            N += AtW @ A
-            r += AtW @ t.b
-    if N is None:
-        N, r = np.zeros((n, n)), np.zeros(n)
-    if damping:
-        N.flat[:: n + 1] += damping * damping
-    return N, r  # type: ignore[return-value]
-
-
-def _spd_solve(N: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Solve N x = r for symmetric N: Cholesky when positive definite, else minimum-norm least squares."""
-    if _dposv is not None:
-        _, x, info = _dposv(N.T, r)  # N symmetric: the transposed view is Fortran-ordered, no copy
-        if info == 0:
-            return x
-    elif N.size:  # pragma: no cover
-        try:
-            return np.linalg.solve(N, r)
-        except np.linalg.LinAlgError:
-            pass
-    return np.linalg.lstsq(N, r, rcond=1e-12)[0]
-
-
-def _check_damping(damping: float) -> float:
+def check_damping(damping: float) -> float:
+    """λ as a float, finite and ≥ 0 (InvalidInputError otherwise)."""
     try:
         lam = float(damping)
     except (TypeError, ValueError):
@@ -341,18 +296,92 @@ def _check_damping(damping: float) -> float:
     return lam
 
 
-def _raise_if_nan(rows: Sequence[LSQTerm], what: str) -> None:
-    """Raise InvalidInputError naming the terms with NaN or inf (called only once a result is bad)."""
-    bad = [t.name or f"term {i}" for i, t in enumerate(rows)
-           if not (np.isfinite(t.A).all() and np.isfinite(t.b).all())]
-    if bad:
-        raise InvalidInputError(f"{what}: NaN or inf in the objective terms {bad}")
+class WeightedSolver:
+    """One weighted level as a QP, with the buffers and workspace of one size kept across control steps.
+
+    ``run`` forms ``H = Σ w JᵀJ + λ² I`` and ``f = −Σ w Jᵀẋ`` in one compiled call (``_kernels.wqp_solve``),
+    takes the unconstrained minimiser when it satisfies every row and bound, and calls the QP solver only when it
+    does not. A solver failure on a feasible problem is retried with more regularization, then with the other
+    installed backends (``info["retried"]``); an infeasible one is diagnosed (``info["rows"]``,
+    ``info["least_violating"]``, ``info["problem"]``).
+    """
+
+    def __init__(self, n: int, cache: WorkspaceCache) -> None:
+        self.n, self.cache = n, cache
+        self.H = np.zeros((n, n))
+        self.f = np.zeros(n)
+
+    def run(self, Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, lam2: float, lb: np.ndarray, ub: np.ndarray,
+            has_box: bool, G: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> QPResult:
+        """Minimise Σ w (J x − ẋ)² + λ² ‖x‖² subject to lower ≤ G x ≤ upper and (when ``has_box``) lb ≤ x ≤ ub.
+
+        ``objective`` is xᵀNx − 2 rᵀx (the least-squares cost minus its constant); ``info["path"]`` is
+        ``"closed_form"`` or ``"qp"``. Raises InvalidInputError on NaN or inf in the rows.
+        """
+        n, H, f = self.n, self.H, self.f
+        x = np.empty(n)
+        code = kern.wqp_solve(Jr, vel, w, lam2, lb, ub, has_box, G, lower, upper, H, f, x)
+        if code == kern.NOT_FINITE:
+            raise InvalidInputError("weighted QP: NaN or inf in the objective rows")
+        if code == kern.NOT_PD:  # λ = 0 and rank-deficient rows: the minimum-norm least-squares point
+            x = np.linalg.lstsq(H, -f, rcond=1e-12)[0]
+            code = kern.SOLVED if kern.feasible(x, lb, ub, has_box, G, lower, upper) else kern.NEED_QP
+        if code == kern.SOLVED:
+            return QPResult(x, OPTIMAL, None, float(f @ x), {"path": "closed_form"})
+        if not (has_box or G.shape[0]):  # no constraint at all: the minimiser is the answer
+            return QPResult(x, OPTIMAL, None, float(f @ x), {"path": "closed_form"})
+        blb, bub = (lb, ub) if has_box else (None, None)
+        res = self.cache.get(0, n, G.shape[0], 0, has_box).solve(H, f, G, upper, lower, blb, bub, check=False)
+        if not res.ok and res.status != INFEASIBLE:
+            res = self._retry(H, f, G, upper, lower, blb, bub, res)
+        res.objective *= 2.0
+        res.info["path"] = "qp"
+        if res.status != OPTIMAL:
+            hard = object.__new__(LinearConstraints)
+            hard.G, hard.lower, hard.upper, hard.lb, hard.ub = G, lower, upper, blb, bub
+            hard.names = hard.bound_names = None
+            if res.status == INFEASIBLE:
+                names, x_lv = diagnose_infeasibility(hard, backend=self.cache.backend)
+                res.info["rows"] = names
+                res.info["least_violating"] = x_lv
+            res.info["problem"] = QPProblem(2.0 * H, 2.0 * f, G, upper, lower, blb, bub)
+        return res
+
+    def _retry(self, H: np.ndarray, f: np.ndarray, G: np.ndarray, upper: np.ndarray, lower: np.ndarray,
+               lb: np.ndarray | None, ub: np.ndarray | None, res: QPResult) -> QPResult:
+        Hr = H.copy()
+        delta = 1e-7 * max(1.0, float(np.trace(H)))
+        Hr[np.diag_indices_from(Hr)] += delta
+        tried = []
+        ws = self.cache.get(0, self.n, G.shape[0], 0, lb is not None)
+        ws.reset()
+        out = ws.solve(Hr, f, G, upper, lower, lb, ub, check=False)
+        tried.append({"level": 0, "regularization": delta, "backend": self.cache.backend.name, "ok": out.ok})
+        for name in available_backends():
+            if out.ok or out.status == INFEASIBLE:
+                break
+            if name != self.cache.backend.name:
+                out = get_backend(name).solve_once(Hr, f, G, upper, lower, lb, ub, check=False)
+                tried.append({"level": 0, "regularization": delta, "backend": name, "ok": out.ok})
+        out.info["retried"] = tried
+        return out if out.ok or out.status == INFEASIBLE else res
+
+
+def stack_terms(rows: Sequence[LSQTerm], n: int, what: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A, b, per-row weights) of the terms stacked (ShapeError when a term has not n columns)."""
+    for t in rows:
+        if t.A.shape[1] != n:
+            raise ShapeError(f"{what} term {t.name!r} matrix A", (t.A.shape[0], n), t.A.shape)
+    if not rows:
+        return np.zeros((0, n)), np.zeros(0), np.zeros(0)
+    return (np.ascontiguousarray(np.concatenate([t.A for t in rows])), np.concatenate([t.b for t in rows]),
+            np.concatenate([t.row_weights() for t in rows]))
 
 
 def solve_weighted(rows: Sequence[LSQTerm], n: int, damping: float = DEFAULT_DAMPING,
                    constraints: LinearConstraints | None = None,
                    backend: str | Backend | None = DEFAULT_BACKEND,
-                   workspace: QPWorkspace | None = None) -> QPResult:
+                   workspace: QPWorkspace | WorkspaceCache | None = None) -> QPResult:
     """Minimise ``Σ_i w_i ‖A_i x − b_i‖² + λ² ‖x‖²`` subject to ``constraints`` (one weighted level).
 
     Args:
@@ -360,58 +389,41 @@ def solve_weighted(rows: Sequence[LSQTerm], n: int, damping: float = DEFAULT_DAM
         n: number of variables.
         damping: λ ≥ 0 (enters as λ² ‖x‖², as in (38)).
         constraints: rows ``lower ≤ G x ≤ upper`` and bounds; None or empty → closed form, no QP.
-        backend: QP backend name (or Backend) for the constrained case.
-        workspace: a :class:`~taskqp.solvers.backends.QPWorkspace` of size
-            ``(n, constraints.m, 0, constraints.has_bounds)`` kept across control steps (warm start, no
-            reallocation); None → a one-shot direct solve (a workspace made and dropped).
+        backend: QP backend name (or Backend) for the constrained case (ignored when ``workspace`` is given).
+        workspace: a :class:`~taskqp.solvers.backends.QPWorkspace` of size ``(n, constraints.m, 0,
+            constraints.has_bounds)`` or a ``WorkspaceCache``, kept across control steps (warm start).
 
     Returns:
-        QPResult with ``objective`` = ½xᵀHx + gᵀx (the least-squares cost minus the constant Σ w‖b‖²) and
-        ``info["path"]`` ``"closed_form"`` or ``"qp"``.  On infeasibility ``status`` is ``"infeasible"``,
-        ``x`` the fallback of :func:`~taskqp.solvers.backends.fallback_x` (zero velocity, clipped into the
-        bounds), ``info["rows"]`` names the rows and bounds involved (those a least-violation solve has
-        to relax), ``info["least_violating"]`` is that least-violation point and ``info["problem"]`` the
-        QP that failed.
+        QPResult with ``objective`` = the least-squares cost minus the constant Σ w‖b‖² and ``info["path"]``
+        ``"closed_form"`` or ``"qp"``. On infeasibility ``status`` is ``"infeasible"``, ``x`` the fallback of
+        :func:`~taskqp.solvers.backends.fallback_x`, ``info["rows"]`` names the rows and bounds involved,
+        ``info["least_violating"]`` is the least-violation point and ``info["problem"]`` the QP that failed.
 
     Raises:
-        ShapeError: a term or the constraints do not have n columns, or the workspace has another size.
+        ShapeError: a term or the constraints do not have n columns.
         InvalidInputError: negative or non-finite damping, NaN or inf in the objective terms.
     """
-    lam = _check_damping(damping)
-    N, r = assemble_normal_equations(rows, n, lam)
-    if constraints is None or constraints.is_empty:
-        if constraints is not None and constraints.G.shape[1] != n:
-            raise ShapeError("constraints matrix G", (0, n), constraints.G.shape)
-        x = _spd_solve(N, r)
-        if not math.isfinite(x.sum()):
-            _raise_if_nan(rows, "solve_weighted")
-        return QPResult(x, OPTIMAL, None, -float(r @ x), {"path": "closed_form"})
-    if constraints.G.shape[1] != n:
-        raise ShapeError("constraints matrix G", (constraints.m, n), constraints.G.shape)
-    # the QP is solved as ½xᵀNx − rᵀx (half of H = 2N, g = −2r: same minimiser, one operation less)
-    r = -r
-    m, box = constraints.G.shape[0], constraints.lb is not None
-    if workspace is None:
-        be = get_backend(backend)
-        res = be.solve_once(N, r, constraints.G, constraints.upper, constraints.lower, constraints.lb,
-                            constraints.ub, check=False)  # bounds validated by LinearConstraints
-    else:
-        if workspace.n != n or workspace.n_in != m or workspace.n_eq != 0 or workspace.box != box:
-            raise ShapeError("workspace size (n, n_in, n_eq, box)", (n, m, 0, box),
+    lam = check_damping(damping)
+    A, b, w = stack_terms(rows, n, "solve_weighted")
+    c = constraints if constraints is not None else LinearConstraints.empty(n)
+    if c.G.shape[1] != n:
+        raise ShapeError("constraints matrix G", (c.m, n), c.G.shape)
+    if isinstance(workspace, QPWorkspace):
+        box = c.lb is not None
+        if workspace.n != n or workspace.n_in != c.m or workspace.n_eq != 0 or workspace.box != box:
+            raise ShapeError("workspace size (n, n_in, n_eq, box)", (n, c.m, 0, box),
                              (workspace.n, workspace.n_in, workspace.n_eq, workspace.box))
-        res = workspace.solve(N, r, constraints.G, constraints.upper, constraints.lower, constraints.lb,
-                              constraints.ub, check=False)
-        be = workspace.backend or backend  # type: ignore[assignment]
-    res.objective *= 2.0
-    res.info["path"] = "qp"
-    if res.status != OPTIMAL:
-        _raise_if_nan(rows, "solve_weighted")
-        if res.status == INFEASIBLE:
-            names, x_lv = diagnose_infeasibility(constraints, backend=be)
-            res.info["rows"] = names
-            res.info["least_violating"] = x_lv
-        res.info["problem"] = QPProblem(2.0 * N, 2.0 * r, constraints.G, constraints.upper, constraints.lower,
-                                        constraints.lb, constraints.ub)
+        cache = WorkspaceCache(workspace.backend or backend)
+        cache.put(0, workspace)
+    else:
+        cache = workspace if workspace is not None else WorkspaceCache(get_backend(backend))
+    has_box = c.lb is not None
+    lb = c.lb if has_box else np.full(n, -math.inf)
+    ub = c.ub if has_box else np.full(n, math.inf)
+    res = WeightedSolver(n, cache).run(A, b, w, lam * lam, lb, ub, has_box, np.ascontiguousarray(c.G),  # type: ignore[arg-type]
+                                       c.lower, c.upper)  # type: ignore[arg-type]
+    if res.status == INFEASIBLE and constraints is not None:  # name the rows with the caller's labels
+        res.info["rows"], res.info["least_violating"] = diagnose_infeasibility(constraints, backend=cache.backend)
     return res
 
 

@@ -7,6 +7,7 @@ target, ``e`` the error and ``K`` a positive gain (1/s). ``weight`` ranks tasks 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -14,6 +15,7 @@ import numpy as np
 
 from .._checks import gain_vector, positive
 from ..exceptions import InvalidInputError
+from ._row_kernels import velocity_rows
 
 if TYPE_CHECKING:
     from ..state import State
@@ -31,7 +33,9 @@ class TaskTerms:
 
 
 class Task:
-    """Base class of every task. Subclasses implement ``compute_jacobian`` and ``compute_error``."""
+    """Base class of every task. Subclasses implement ``compute_jacobian`` and ``compute_error``; a subclass may
+    also override ``row_count`` and ``write_rows`` (the built-in tasks do, with compiled kernels) so that the QP
+    methods write its rows straight into their buffers."""
 
     unit = ""  # unit of the error, for status lines
 
@@ -47,6 +51,7 @@ class Task:
             gain_vector(gain, np.size(gain), f"{name}.gain")
         self._gain = gain
         self._row_cache: tuple[int, float, np.ndarray, list[str]] | None = None
+        self._gain_cache: tuple[float | None, np.ndarray] | None = None
         self.last_error: np.ndarray | None = None
 
     # -- to implement ---------------------------------------------------------------------------------------
@@ -65,7 +70,33 @@ class Task:
     def row_names(self, m: int) -> list[str]:
         return [f"{self.name}[{i}]" for i in range(m)]
 
+    # -- rows: what the solvers read -------------------------------------------------------------------------
+    def row_count(self, state: State) -> int | None:
+        """Number of rows m at ``state`` when known without computing them (None: the solvers call
+        :meth:`evaluate`). Override together with :meth:`write_rows` to give the solvers a fast path."""
+        return None
+
+    def write_rows(self, state: State, J_out: np.ndarray, v_out: np.ndarray, w_out: np.ndarray) -> None:
+        """Write the task's rows at ``state`` into preallocated views: J (m x nv), ẋ = ẋ_d + K e (m,) and the row
+        weights (m,), m = :meth:`row_count`. The default uses ``compute_jacobian``, ``compute_error`` and
+        ``feedforward``; sets ``last_error``. Raises InvalidInputError when their shapes do not fit."""
+        J = self.compute_jacobian(state)
+        error = self.compute_error(state)
+        m = J_out.shape[0]
+        self._check_rows(J, error, m, J_out.shape[1])
+        J_out[...] = J
+        self._fill_velocity(state, error, v_out)
+        w_out[...] = self.weight
+        self.last_error = error
+
     # -- shared ---------------------------------------------------------------------------------------------
+    def _check_rows(self, J: np.ndarray, error: np.ndarray, m: int | None, nv: int) -> None:
+        if (np.ndim(J) != 2 or np.shape(J)[1] != nv or (m is not None and np.shape(J)[0] != m)
+                or np.shape(error) != (np.shape(J)[0],)):
+            raise InvalidInputError(f"task {self.name!r}: Jacobian {np.shape(J)} and error {np.shape(error)} do not "
+                                    f"fit: expected an m x {nv} Jacobian and an error of m values"
+                                    + ("" if m is None else f" with m = {m}"))
+
     def gain_for(self, m: int) -> np.ndarray | float:
         """The gain K as a scalar or a vector of the task's m rows."""
         gain = self._gain
@@ -74,6 +105,18 @@ class Task:
         if np.ndim(gain) == 0:
             return float(gain)
         return gain_vector(gain, m, f"{self.name}.gain (one per task row)")
+
+    def gain_rows(self, m: int) -> np.ndarray:
+        """The gain K as one value per row (m,), read-only; recomputed when the gain or m changes."""
+        gain = self._gain
+        cache = self._gain_cache
+        if type(gain) is float and cache is not None and cache[0] == gain and cache[1].shape[0] == m:
+            return cache[1]
+        value = self.gain_for(m)
+        rows = np.full(m, value) if np.ndim(value) == 0 else np.array(value, dtype=float)
+        rows.flags.writeable = False
+        self._gain_cache = (gain if type(gain) is float else None, rows)
+        return rows
 
     @property
     def gain(self) -> float | np.ndarray:
@@ -85,27 +128,42 @@ class Task:
             value = positive(float(value), f"{self.name}.gain", allow_zero=True)
         self._gain = value
 
-    def _velocity(self, state: State, error: np.ndarray) -> np.ndarray:
-        feedback = self.gain_for(error.shape[0]) * error
-        if self.max_feedback is not None:
-            norm = float(np.linalg.norm(feedback))
-            if norm > self.max_feedback:
-                feedback = feedback * (self.max_feedback / norm)
-        return self.feedforward(state) + feedback
+    def _fill_velocity(self, state: State, error: np.ndarray, v_out: np.ndarray) -> None:
+        """v_out = ẋ_d + K e, ‖K e‖ capped at ``max_feedback`` (one compiled call)."""
+        m = error.shape[0]
+        ff = self.feedforward(state)
+        ff_rows = np.broadcast_to(np.asarray(ff, dtype=float), (m,))
+        cap = math.inf if self.max_feedback is None else float(self.max_feedback)
+        velocity_rows(np.ascontiguousarray(error, dtype=float), np.ascontiguousarray(ff_rows), self.gain_rows(m),
+                      cap, v_out)
 
     def compute_velocity(self, state: State) -> np.ndarray:
         """Desired task velocity ẋ = ẋ_d + K e (eq. 4, 12, 13), K e capped at ``max_feedback``."""
-        return self._velocity(state, self.compute_error(state))
+        error = np.asarray(self.compute_error(state), dtype=float)
+        out = np.empty(error.shape[0])
+        self._fill_velocity(state, error, out)
+        return out
 
     def evaluate(self, state: State) -> TaskTerms:
-        """Jacobian, desired velocity, error and row weights at ``state``."""
-        J = self.compute_jacobian(state)
-        error = self.compute_error(state)
-        self.last_error = error
-        velocity = self._velocity(state, error)
-        m = J.shape[0]
+        """Jacobian, desired velocity, error and row weights at ``state`` (through :meth:`write_rows`)."""
+        nv = state.robot.nv
+        m = self.row_count(state)
+        if m is None:
+            J = self.compute_jacobian(state)
+            error = self.compute_error(state)
+            self._check_rows(J, error, None, nv)
+            velocity = np.empty(np.shape(J)[0])
+            self._fill_velocity(state, error, velocity)
+            self.last_error = error
+            weights, names = self._rows_meta(velocity.shape[0])
+            return TaskTerms(J, velocity, error, weights, names)
+        J = np.empty((m, nv))
+        velocity = np.empty(m)
+        w = np.empty(m)
+        self.write_rows(state, J, velocity, w)
         weights, names = self._rows_meta(m)
-        return TaskTerms(J, np.asarray(velocity, dtype=float).reshape(m), error, weights, names)
+        error = self.last_error if self.last_error is not None else np.zeros(m)
+        return TaskTerms(J, velocity, error, weights, names)
 
     def _rows_meta(self, m: int) -> tuple[np.ndarray, list[str]]:
         """Row weights (read-only) and row names for m rows, cached while m and the weight stay the same."""

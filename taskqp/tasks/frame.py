@@ -10,6 +10,7 @@ import pinocchio as pin
 
 from .._checks import as_matrix, as_vector
 from ._frame_kernel import frame_error
+from ._row_kernels import frame_rows
 from .base import AXES, Task, parse_axes
 
 if TYPE_CHECKING:
@@ -36,8 +37,10 @@ class FrameTask(Task):
                          max_feedback)
         self.frame = frame
         self._rows = np.array([AXES.index(a) for a in self._allowed])[parse_axes(axes, self._allowed, self.name)]
+        self._rows = np.ascontiguousarray(self._rows, dtype=np.int64)
+        self._rows.flags.writeable = False
         self._all_rows = len(self._rows) == 6 and bool(np.all(self._rows == np.arange(6)))
-        self._frame_cache: tuple[int, int] | None = None  # (id(robot), frame id)
+        self._rotation_rows = bool((self._rows >= 3).any())
         self.target_position: np.ndarray | None = None
         self.target_rotation: np.ndarray | None = None
         self.target_velocity = np.zeros(6)  # [v (m/s); ω (rad/s)], world axes
@@ -94,10 +97,8 @@ class FrameTask(Task):
         return out
 
     def _frame_id(self, state: State) -> int:
-        cache = self._frame_cache
-        if cache is None or cache[0] != id(state.robot):
-            cache = self._frame_cache = (id(state.robot), state.robot.frame_id(self.frame))
-        return cache[1]
+        """Index of ``frame`` in the state's robot, looked up every time (UnknownNameError when absent)."""
+        return state.robot.frame_id(self.frame)
 
     def _ensure_target(self, state: State) -> pin.SE3:
         pose = state.data.oMf[self._frame_id(state)]
@@ -129,6 +130,31 @@ class FrameTask(Task):
         """Rows of the world-aligned frame Jacobian (6 x nv)."""
         J = pin.getFrameJacobian(state.model, state.data, self._frame_id(state), _WORLD_ALIGNED)
         return J if self._all_rows else J[self._rows]
+
+    def row_count(self, state: State) -> int:
+        """One row per selected axis."""
+        return len(self._rows)
+
+    def write_rows(self, state: State, J_out: np.ndarray, v_out: np.ndarray, w_out: np.ndarray) -> None:
+        """The rows in one compiled call (``_row_kernels.frame_rows``); a subclass that redefines the error,
+        the Jacobian or the feed-forward gets the base class's rows from its own methods instead."""
+        cls = type(self)
+        if (cls.compute_error is not FrameTask.compute_error or cls.compute_jacobian is not FrameTask.compute_jacobian
+                or cls.feedforward is not FrameTask.feedforward):
+            Task.write_rows(self, state, J_out, v_out, w_out)
+            return
+        fid = self._frame_id(state)
+        target, rotation = self.targets(state)
+        J6 = pin.getFrameJacobian(state.model, state.data, fid, _WORLD_ALIGNED)
+        m = self._rows.shape[0]
+        error = np.empty(m)
+        cap = math.inf if self.max_feedback is None else float(self.max_feedback)
+        ff = self.target_velocity
+        if not (type(ff) is np.ndarray and ff.shape == (6,) and ff.dtype == np.float64):  # assigned by hand
+            ff = self.target_velocity = self._velocity_vector(ff)
+        frame_rows(J6, self._rows, state.frame_placements()[fid], target, rotation, self._rotation_rows, ff,
+                   self.gain_rows(m), cap, float(self.weight), J_out, v_out, w_out, error)
+        self.last_error = error
 
     def feedforward(self, state: State) -> np.ndarray:
         return self.target_velocity if self._all_rows else self.target_velocity[self._rows]

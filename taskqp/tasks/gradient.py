@@ -90,3 +90,7 @@ class GradientTask(Task):
 
     def compute_jacobian(self, state: State) -> np.ndarray:
         return np.eye(state.robot.nv)
+
+    def row_count(self, state: State) -> int:
+        """One row per joint velocity."""
+        return state.robot.nv

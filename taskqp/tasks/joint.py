@@ -26,15 +26,20 @@ class JointTask(Task):
             raise InvalidInputError(f"{self.name}: give a non-empty list of distinct joint names")
         self.joints = list(joints)
         self.targets = as_vector(targets, len(joints), f"{self.name} targets")
-        self._cache: tuple[int, np.ndarray, np.ndarray] | None = None
+        self._cache: tuple[object, tuple[str, ...], np.ndarray, np.ndarray] | None = None
 
     def _indices(self, state: State) -> tuple[np.ndarray, np.ndarray]:
-        if self._cache is None or self._cache[0] != id(state.robot):
-            idx = np.array([state.robot.joint_index(j) for j in self.joints])
+        """Velocity indices of ``joints`` and the selection Jacobian, recomputed when the robot or the joint
+        names change (the cache holds the robot itself, so a freed robot's address is never mistaken for it)."""
+        cache = self._cache
+        names = tuple(self.joints)
+        if cache is None or cache[0] is not state.robot or cache[1] != names:
+            idx = np.array([state.robot.joint_index(j) for j in names], dtype=np.int64)
             J = np.zeros((len(idx), state.robot.nv))
             J[np.arange(len(idx)), idx] = 1.0
-            self._cache = (id(state.robot), idx, J)
-        return self._cache[1], self._cache[2]
+            J.flags.writeable = False
+            cache = self._cache = (state.robot, names, idx, J)
+        return cache[2], cache[3]
 
     def compute_error(self, state: State) -> np.ndarray:
         idx, _ = self._indices(state)
@@ -42,6 +47,23 @@ class JointTask(Task):
 
     def compute_jacobian(self, state: State) -> np.ndarray:
         return self._indices(state)[1]
+
+    def row_count(self, state: State) -> int:
+        """One row per named joint."""
+        return len(self.joints)
+
+    def write_rows(self, state: State, J_out: np.ndarray, v_out: np.ndarray, w_out: np.ndarray) -> None:
+        """Rows of the identity on the named joints, ẋ = K (q_d − q), weights = the task weight."""
+        idx, J = self._indices(state)
+        targets = np.asarray(self.targets, dtype=float)
+        if targets.shape != idx.shape:
+            raise InvalidInputError(f"{self.name}: {targets.shape[0] if targets.ndim else 1} targets for "
+                                    f"{idx.shape[0]} joints {list(self.joints)}")
+        error = targets - state.q[idx]
+        J_out[...] = J
+        self._fill_velocity(state, error, v_out)
+        w_out[...] = self.weight
+        self.last_error = error
 
     def row_names(self, m: int) -> list[str]:
         return [f"{self.name}.{j}" for j in self.joints]

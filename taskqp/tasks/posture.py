@@ -49,5 +49,18 @@ class PostureTask(Task):
     def feedforward(self, state: State) -> np.ndarray | float:
         return 0.0 if self.target_velocity is None else self.target_velocity
 
+    def row_count(self, state: State) -> int:
+        """One row per joint velocity."""
+        return state.robot.nv
+
+    def write_rows(self, state: State, J_out: np.ndarray, v_out: np.ndarray, w_out: np.ndarray) -> None:
+        """J = I, ẋ = q̇_d + K (q_d ⊖ q), weights = the task weight."""
+        error = self.compute_error(state)
+        J_out[...] = 0.0
+        J_out.flat[:: J_out.shape[1] + 1] = 1.0
+        self._fill_velocity(state, error, v_out)
+        w_out[...] = self.weight
+        self.last_error = error
+
     def row_names(self, m: int) -> list[str]:
         return [f"{self.name}[{i}]" for i in range(m)]

@@ -52,5 +52,9 @@ class RelativeFrameTask(Task):
         b_M_a = data.oMf[ib].actInv(data.oMf[ia])
         return (J_b - b_M_a.action @ J_a)[self._rows]
 
+    def row_count(self, state: State) -> int:
+        """One row per selected axis of frame b."""
+        return len(self._rows)
+
     def row_names(self, m: int) -> list[str]:
         return [f"{self.name}.{AXES[r]}" for r in self._rows]

@@ -1,9 +1,6 @@
-"""Compiled per-step kernels of the cached solve plans (``taskqp.solvers.plan``): task rows, constraint rows,
-the "wqp" normal equations and the "hqp" levels, each one numba call instead of dozens of numpy calls.
-
-Every kernel computes exactly what the general path computes (same formulas, same order of the decisions);
-only the summation order differs, so results agree to rounding (~1e-15 relative). Units follow the callers:
-task rows in task units/s, q̇ in rad/s, distances in m.
+"""Compiled kernels of the QP methods: the "wqp" normal equations and the "hqp" levels, each one numba call
+instead of dozens of numpy calls (the one implementation of both; ``weighted.py`` and ``hierarchy.py`` drive
+them and call the QP solvers). Units follow the callers: task rows in task units/s, q̇ in rad/s.
 
 The QP kernels first try the unconstrained minimiser (Cholesky): a strictly convex QP whose unconstrained
 minimiser satisfies every row and bound has that point as its solution, so no solver call is needed. Only when
@@ -17,16 +14,17 @@ import math
 import numba
 import numpy as np
 
-from ..tasks._frame_kernel import frame_error
-
-_WIDEN = 1e-12  # as taskqp.solvers.hqp._WIDEN
-_SKIP_SVD = 1e-8  # as taskqp.solvers.hqp._SKIP_SVD
-_MIN_QP_REG = 1e-10  # as taskqp.solvers.hqp.MIN_QP_REGULARIZATION
+_WIDEN = 1e-12  # a bound not containing the current point (by solver tolerance) is widened to it
+_SKIP_SVD = 1e-8  # last level: no SVD when λ² ≥ _SKIP_SVD ‖√W A‖²_F (truncation changes at most ~1e-7 relative)
+#: Floor of λ² in the QP levels, relative to max(1, ‖√W A‖²_F): keeps each QP well enough conditioned for the
+#: active-set solvers (daqp reports false infeasibility below ~1e-11).
+MIN_QP_REGULARIZATION = 1e-10
 
 #: Result codes of the QP kernels.
 SOLVED = 0  # x holds the solution
 NEED_QP = 1  # the caller must solve the QP left in the buffers
-FALLBACK = -1  # not finite / not positive definite / contradictory bounds: take the general path
+NOT_PD = -1  # the normal matrix is not positive definite (λ = 0 and rank-deficient rows)
+NOT_FINITE = -2  # NaN or inf in the task rows
 
 # indices into the integer state array ``meta`` of :func:`hqp_run`
 M_R, M_XZERO, M_ZID, M_HARDOK, M_BOXPEND, M_RANK, M_NS, M_BOXZ, M_NREL, M_CLOSED, M_NQ = range(11)
@@ -35,77 +33,10 @@ META_SIZE = 11
 P_CLOSED, P_QP, P_FIXED = 0, 1, 2
 
 
-# -- task rows -------------------------------------------------------------------------------------------------
-@numba.njit(cache=True)
-def _velocity(err: np.ndarray, ff: np.ndarray, gain: np.ndarray, max_fb: float, vel: np.ndarray, e0: int) -> None:
-    """vel[e0:e0+m] = ẋ_d + K e with ‖K e‖ capped at ``max_fb`` (inf: no cap), as ``Task._velocity``."""
-    m = gain.shape[0]
-    s = 0.0
-    for i in range(m):
-        fb = gain[i] * err[e0 + i]
-        s += fb * fb
-    norm = math.sqrt(s)
-    if norm > max_fb:
-        scale = max_fb / norm
-        for i in range(m):
-            vel[e0 + i] = ff[i] + gain[i] * err[e0 + i] * scale
-    else:
-        for i in range(m):
-            vel[e0 + i] = ff[i] + gain[i] * err[e0 + i]
-
-
-@numba.njit(cache=True)
-def frame_rows(J6: np.ndarray, rows: np.ndarray, placement: np.ndarray, target: np.ndarray, Rd: np.ndarray,
-               needs_rotation: bool, ff6: np.ndarray, gain: np.ndarray, max_fb: float, weight: float, Jr: np.ndarray,
-               w: np.ndarray, err: np.ndarray, vel: np.ndarray, r0: int) -> None:
-    """A FrameTask's rows from r0: e = [p_d − p; log3(R_d Rᵀ)] (selected rows), J = rows of the 6 x nv frame
-    Jacobian, ẋ = ẋ_d + K e (capped), weights = task weight. ``placement``: the frame's world placement row."""
-    m = rows.shape[0]
-    nv = J6.shape[1]
-    e6 = np.empty(6)
-    frame_error(placement, target, Rd, needs_rotation, e6)
-    ff = np.empty(m)
-    for i in range(m):
-        a = rows[i]
-        err[r0 + i] = e6[a]
-        ff[i] = ff6[a]
-        w[r0 + i] = weight
-        for j in range(nv):
-            Jr[r0 + i, j] = J6[a, j]
-    _velocity(err, ff, gain, max_fb, vel, r0)
-
-
-@numba.njit(cache=True)
-def vector_rows(e: np.ndarray, ff: np.ndarray, gain: np.ndarray, max_fb: float, weight: float, w: np.ndarray,
-                err: np.ndarray, vel: np.ndarray, r0: int) -> None:
-    """Rows of a task whose Jacobian is constant (posture, joints): e copied, ẋ = ẋ_d + K e, weights."""
-    for i in range(e.shape[0]):
-        err[r0 + i] = e[i]
-        w[r0 + i] = weight
-    _velocity(err, ff, gain, max_fb, vel, r0)
-
-
-# -- constraint rows -------------------------------------------------------------------------------------------
-@numba.njit(cache=True)
-def hard_bounds(lb0: np.ndarray, ub0: np.ndarray, joint_limits: bool, scale: float, q: np.ndarray,
-                q_min: np.ndarray, q_max: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> bool:
-    """Intersect the bounds ``lb0 ≤ q̇ ≤ ub0`` with the JointLimits bounds ``min(s (q_min − q), 0) ≤ q̇ ≤
-    max(s (q_max − q), 0)`` (when ``joint_limits``); False when the result is empty or NaN."""
-    ok = True
-    for i in range(lb.shape[0]):
-        lo, hi = lb0[i], ub0[i]
-        if joint_limits:
-            lo = max(lo, min(scale * (q_min[i] - q[i]), 0.0))
-            hi = min(hi, max(scale * (q_max[i] - q[i]), 0.0))
-        lb[i], ub[i] = lo, hi
-        if not lo <= hi:
-            ok = False
-    return ok
-
-
+# -- checks --------------------------------------------------------------------------------------------------
 @numba.njit(cache=True)
 def rows_finite(G: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> bool:
-    """No NaN or inf in G and no NaN in the row bounds (the general path raises otherwise)."""
+    """No NaN or inf in G and no NaN in the row bounds."""
     s = 0.0
     for i in range(G.shape[0]):
         for j in range(G.shape[1]):
@@ -113,6 +44,17 @@ def rows_finite(G: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> bool:
         if lower[i] != lower[i] or upper[i] != upper[i]:
             return False
     return math.isfinite(s)
+
+
+@numba.njit(cache=True)
+def has_finite_bound(lb: np.ndarray, ub: np.ndarray) -> bool:
+    """Whether some entry of lb or ub is finite (a box that bounds something)."""
+    found = False
+    for i in range(lb.shape[0]):
+        if lb[i] > -math.inf or ub[i] < math.inf:
+            found = True
+            break
+    return found
 
 
 # -- linear algebra --------------------------------------------------------------------------------------------
@@ -167,12 +109,12 @@ def _feasible(x: np.ndarray, lb: np.ndarray, ub: np.ndarray, has_box: bool, C: n
 
 # -- "wqp" -----------------------------------------------------------------------------------------------------
 @numba.njit(cache=True)
-def wqp_solve(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, unit: np.ndarray, lam2: float, lb: np.ndarray,
-              ub: np.ndarray, has_box: bool, G: np.ndarray, lower: np.ndarray, upper: np.ndarray, H: np.ndarray,
-              f: np.ndarray, x: np.ndarray) -> int:
-    """``H = Σ w JᵀJ + λ² I``, ``f = −Σ w Jᵀẋ`` (rows with ``unit[r] ≥ 0`` are unit rows e_unit), then the
+def wqp_solve(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, lam2: float, lb: np.ndarray, ub: np.ndarray,
+              has_box: bool, G: np.ndarray, lower: np.ndarray, upper: np.ndarray, H: np.ndarray, f: np.ndarray,
+              x: np.ndarray) -> int:
+    """``H = Σ w JᵀJ + λ² I``, ``f = −Σ w Jᵀẋ`` (the QP ½xᵀHx + fᵀx of one weighted level), then the
     unconstrained minimiser x = −H⁻¹ f: SOLVED when it satisfies the bounds and rows, NEED_QP when not
-    (H, f left for the solver), FALLBACK when H is not positive definite or the data are not finite."""
+    (H, f left for the solver), NOT_PD when H is not positive definite, NOT_FINITE on NaN or inf."""
     nv = H.shape[0]
     for a in range(nv):
         f[a] = 0.0
@@ -180,11 +122,6 @@ def wqp_solve(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, unit: np.ndarray, 
             H[a, b] = 0.0
     for r in range(Jr.shape[0]):
         wr = w[r]
-        c = unit[r]
-        if c >= 0:
-            H[c, c] += wr
-            f[c] -= wr * vel[r]
-            continue
         for a in range(nv):
             ja = Jr[r, a] * wr
             if ja != 0.0:
@@ -198,13 +135,20 @@ def wqp_solve(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, unit: np.ndarray, 
         for b in range(nv):
             s += H[a, b]
     if not math.isfinite(s):
-        return FALLBACK
+        return NOT_FINITE
     minus_f = -f
     if not _cholesky_solve(H, minus_f, x):
-        return FALLBACK
+        return NOT_PD
     if _feasible(x, lb, ub, has_box, G, lower, upper):
         return SOLVED
     return NEED_QP
+
+
+@numba.njit(cache=True)
+def feasible(x: np.ndarray, lb: np.ndarray, ub: np.ndarray, has_box: bool, C: np.ndarray, lo: np.ndarray,
+             hi: np.ndarray) -> bool:
+    """lb ≤ x ≤ ub (when ``has_box``) and lo ≤ C x ≤ hi exactly; False on NaN."""
+    return _feasible(x, lb, ub, has_box, C, lo, hi)
 
 
 @numba.njit(cache=True)
@@ -235,7 +179,7 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
     ``k0 == 0`` starts afresh; ``k0 > 0`` resumes after the caller solved the QP of level k0 − 1 (``zs`` its
     solution in (z, s)). Returns the number of levels when done (x holds q̇), ``k`` when the QP of level k must
     be solved by the caller (its data in ``qH`` (nq x nq flat), ``qg``, ``qC`` (nS x nq flat), ``qlo``, ``qhi``,
-    ``qlb``, ``qub``; sizes in ``meta``), or FALLBACK (non-finite data, failed Cholesky). The inequality rows
+    ``qlb``, ``qub``; sizes in ``meta``), or NOT_FINITE (NaN or inf in the rows). The inequality rows
     of the levels solved so far, relaxed by their optimal slack, are kept in RG / Rlo / Rhi for the levels
     below.
     """
@@ -292,8 +236,8 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
         Vr = np.zeros((0, r))
         if mk:
             if not math.isfinite(fro2 + bb):
-                return FALLBACK
-            if last and lam2 >= _SKIP_SVD * fro2:
+                return NOT_FINITE
+            if last and lam2 > 0.0 and lam2 >= _SKIP_SVD * fro2:
                 truncated = False
                 rank = -1
             else:
@@ -317,8 +261,8 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
                 for i in range(r):
                     N[i, i] += lam2
                 z = np.empty(r)
-                if not _cholesky_solve(N, B.T @ rhs, z):
-                    return FALLBACK
+                if not _cholesky_solve(N, B.T @ rhs, z):  # λ² > 0 makes N positive definite
+                    z = np.linalg.lstsq(N, B.T @ rhs)[0]
                 _hqp_shift(x, Z, z, zid)
                 meta[M_XZERO] = 0
             elif rank:
@@ -337,7 +281,7 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
         # ---- QP level in (z, s) -------------------------------------------------------------------------------
         meta[M_CLOSED] = 0
         nq = r + ns
-        qlam2 = max(lam2, _MIN_QP_REG * max(1.0, fro2))
+        qlam2 = max(lam2, MIN_QP_REGULARIZATION * max(1.0, fro2))
         Hz = np.zeros((r, r))
         gz = np.zeros(r)
         if not truncated:
@@ -410,9 +354,8 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
                     lbz[i] = min(lbz[i], -_WIDEN)
                     ubz[i] = max(ubz[i], _WIDEN)
         z = np.empty(r)
-        if not _cholesky_solve(Hz, -gz, z):
-            return FALLBACK
-        if _feasible(z, lbz, ubz, boxz, C, lo, hi):  # slacks 0 at the unconstrained minimiser
+        # slacks 0 at the unconstrained minimiser: no solver call
+        if _cholesky_solve(Hz, -gz, z) and _feasible(z, lbz, ubz, boxz, C, lo, hi):
             meta[M_HARDOK] = 1
             _hqp_accept(x, Z, Vt, meta, z, last)
             _hqp_relax(Gi, lower_i, upper_i, i0, i1, x, RG, Rlo, Rhi, meta)

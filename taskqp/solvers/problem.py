@@ -1,0 +1,405 @@
+"""One problem object per stack: the row layout, the row buffers and the solver workspaces of ``"wqp"``,
+``"hqp"`` and the normal equations of ``"dls"``.
+
+Built fresh (``tq.solve(..., reuse=False)``) it is the general path; kept for the next step of a control loop it
+is the fast path: the same code either way. A kept problem is reused only for the same robot, the same task
+and constraint objects in the same places; everything a task or constraint computes is written again every step
+(``Task.write_rows``, ``Constraint.write_rows``), so no parameter change can go stale. The layout follows the
+tasks' row counts and is rebuilt when they change. Problems are kept per State in a weak mapping (a freed State
+takes its problems with it; a copy of a State starts without any).
+
+When the hard constraints cannot all hold, the problem is solved again with its rows relaxed to their least
+violation (the elastic problem ``min ‖s‖²`` subject to the relaxed rows and the bounds, i.e. the slacks ranked
+above every task), bounds kept hard; joint position bounds (``Constraint.bounds_relaxable``) are dropped only
+when the bounds alone contradict each other. The status is then ``"relaxed"`` and ``info["relaxed"]`` names the
+rows. A collision pair already inside its safety distance d_s also gives ``"relaxed"`` (the constraint
+d ≥ d_s does not hold at that state; its damper row asks for recovery), with ``info["breached"]``.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .._checks import LazyList
+from ..constraints.base import Constraint, ConstraintRows, StepContext, unbounded
+from ..constraints.collision import CollisionConstraint
+from ..exceptions import InvalidInputError
+from ..tasks.avoidance import AvoidanceTask
+from ..tasks.base import Task
+from . import _kernels as kern
+from .backends import DEFAULT_BACKEND, INFEASIBLE, OPTIMAL, WorkspaceCache, get_backend
+from .hqp import HierarchySolver
+from .qp import LinearConstraints, WeightedSolver
+
+if TYPE_CHECKING:
+    from ..state import State
+
+_RANK_TOL = 1e-9
+_RELAX_TOL = 1e-7  # a row whose least-violation slack exceeds this (·(1 + |bound|)) counts as relaxed
+_RELAX_MARGIN = 1e-9  # relaxed bounds reach this far past the least-violating point (solver tolerance)
+_NO_ROWS = np.zeros(0)
+_PROBLEMS: weakref.WeakKeyDictionary[Any, dict[tuple[str, str], Problem]] = weakref.WeakKeyDictionary()
+
+#: (q̇, status, residuals, active, halted, info) of one solve.
+Outcome = tuple[np.ndarray, str, Callable[[], dict[str, float]], Callable[[], list[str]], bool, dict[str, Any]]
+
+
+def normalize_stack(stack: Sequence[Any]) -> list[list[Task]]:
+    """The stack as a list of levels, each a non-empty list of tasks (first level highest)."""
+    if isinstance(stack, Task):
+        return [[stack]]
+    if not isinstance(stack, list | tuple) or not stack:
+        raise InvalidInputError("stack: expected a non-empty list of tasks or of lists of tasks (levels)")
+    levels = []
+    for item in stack:
+        level = list(item) if isinstance(item, list | tuple) else [item]
+        if not level:
+            raise InvalidInputError("stack: an inner list (a level) is empty")
+        for task in level:
+            if not isinstance(task, Task):
+                raise InvalidInputError(f"stack: expected tasks, received {type(task).__name__}")
+        levels.append(level)
+    return levels
+
+
+def problem_for(state: State, stack: Any, constraints: Sequence[Constraint], method: str, backend: str | None,
+                reuse: bool) -> Problem:
+    """The State's kept problem for this stack (built when absent or different), or a fresh one."""
+    if not reuse:
+        return Problem(state.robot, stack, constraints, method, backend)
+    kept = _PROBLEMS.get(state)
+    if kept is None:
+        kept = _PROBLEMS[state] = {}
+    key = (method, backend or DEFAULT_BACKEND)
+    problem = kept.get(key)
+    if problem is None or not problem.matches(state.robot, stack, constraints):
+        problem = kept[key] = Problem(state.robot, stack, constraints, method, backend)
+    return problem
+
+
+class Problem:
+    """Layout, buffers and workspaces of one stack (see the module docstring)."""
+
+    def __init__(self, robot: Any, stack: Any, constraints: Sequence[Constraint], method: str,
+                 backend: str | None) -> None:
+        self.robot = robot
+        self.method = method
+        self.levels = normalize_stack(stack)
+        self.constraints = tuple(constraints)
+        for c in self.constraints:
+            if not isinstance(c, Constraint):
+                raise InvalidInputError(f"constraints: expected taskqp constraints, received {type(c).__name__}")
+        self.nv = nv = robot.nv
+        self.cache = WorkspaceCache(get_backend(backend))
+        self.tasks = [(task, k) for k, level in enumerate(self.levels) for task in level]
+        self.avoidance = [task for task, _ in self.tasks if isinstance(task, AvoidanceTask)]
+        self.collision = [c for c in self.constraints if isinstance(c, CollisionConstraint)]
+        self.weighted = WeightedSolver(nv, self.cache)
+        self.hierarchy = HierarchySolver(nv, len(self.levels), self.cache)
+        self.layout: tuple[int, ...] = ()
+        self._set_layout([0] * len(self.tasks))
+
+    def matches(self, robot: Any, stack: Any, constraints: Sequence[Constraint]) -> bool:
+        """Same robot, same task objects level by level, same constraint objects (identity checks)."""
+        if robot is not self.robot:
+            return False
+        levels = self.levels
+        if isinstance(stack, Task):
+            if len(levels) != 1 or len(levels[0]) != 1 or levels[0][0] is not stack:
+                return False
+        else:
+            if not isinstance(stack, list | tuple) or len(stack) != len(levels):
+                return False
+            for item, level in zip(stack, levels, strict=True):
+                if isinstance(item, list | tuple):
+                    if len(item) != len(level) or any(a is not b for a, b in zip(item, level, strict=True)):
+                        return False
+                elif len(level) != 1 or level[0] is not item:
+                    return False
+        mine = self.constraints
+        return len(constraints) == len(mine) and all(a is b for a, b in zip(constraints, mine, strict=True))
+
+    def _set_layout(self, sizes: list[int]) -> None:
+        nv = self.nv
+        self.layout = tuple(sizes)
+        M = sum(sizes)
+        self.Jr = np.zeros((M, nv))
+        self.vel = np.zeros(M)
+        self.w = np.zeros(M)
+        starts = np.zeros(len(self.levels) + 1, dtype=np.int64)
+        self.views = []
+        r0 = 0
+        for (_, k), m in zip(self.tasks, sizes, strict=True):
+            self.views.append((r0, r0 + m, self.Jr[r0:r0 + m], self.vel[r0:r0 + m], self.w[r0:r0 + m]))
+            r0 += m
+            starts[k + 1] = r0
+        for k in range(1, len(starts)):  # levels whose tasks have no rows end where the previous one ends
+            starts[k] = max(starts[k], starts[k - 1])
+        self.starts = starts
+
+    # -- rows --------------------------------------------------------------------------------------------------
+    def write_task_rows(self, state: State) -> list[tuple[int, Any, AvoidanceTask]]:
+        """Every task's equality rows into the buffers; returns (level, AvoidanceTerms, task) of the inequality
+        AvoidanceTasks (their rows are soft rows of their level, not least-squares rows)."""
+        nv = self.nv
+        sizes: list[int] = []
+        evaluated: list[Any] = []
+        soft: list[tuple[int, Any, AvoidanceTask]] = []
+        for task, k in self.tasks:
+            m = None if isinstance(task, AvoidanceTask) else task.row_count(state)
+            terms = None
+            if m is None:
+                terms = task.evaluate(state)
+                J, v = terms.jacobian, terms.velocity
+                if np.ndim(J) != 2 or np.shape(J)[1] != nv or np.shape(v) != (np.shape(J)[0],):
+                    raise InvalidInputError(f"task {task.name!r}: Jacobian {np.shape(J)} and velocity "
+                                            f"{np.shape(v)} do not fit nv = {nv}")
+                if isinstance(task, AvoidanceTask) and task.inequality:
+                    soft.append((k, terms, task))
+                    m = 0
+                else:
+                    m = J.shape[0]
+            sizes.append(int(m))
+            evaluated.append(terms)
+        if tuple(sizes) != self.layout:
+            self._set_layout(sizes)
+        self.soft_terms = soft
+        self.eval_terms = evaluated
+        for (task, _), view, terms in zip(self.tasks, self.views, evaluated, strict=True):
+            _, _, J_out, v_out, w_out = view
+            if terms is None:
+                task.write_rows(state, J_out, v_out, w_out)
+            elif J_out.shape[0]:
+                J_out[...] = terms.jacobian
+                v_out[...] = terms.velocity
+                w_out[...] = terms.weights
+        return soft
+
+    def weighted_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """The rows written by :meth:`write_task_rows` scaled by √weight (one weighted level)."""
+        sw = np.sqrt(self.w)
+        return self.Jr * sw[:, None], self.vel * sw
+
+    def residual_getter(self, x: np.ndarray) -> Callable[[], dict[str, float]]:
+        """‖J q̇ − ẋ‖ per task at x (the residual vector computed now, the norms on first access)."""
+        r = self.Jr @ x - self.vel
+        spans = [(task.name, view[0], view[1], terms) for (task, _), view, terms
+                 in zip(self.tasks, self.views, self.eval_terms, strict=True)]
+
+        def residuals() -> dict[str, float]:
+            out = {}
+            for name, r0, r1, terms in spans:
+                if terms is not None and r1 == r0 and terms.jacobian.shape[0]:  # soft rows: not in the buffers
+                    out[name] = float(np.linalg.norm(terms.jacobian @ x - terms.velocity))
+                else:
+                    out[name] = float(np.linalg.norm(r[r0:r1]))
+            return out
+
+        return residuals
+
+    def hard_rows(self, state: State, dt: float, qdot_previous: np.ndarray | None, skip_relaxable: bool = False
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Sequence[str], np.ndarray, np.ndarray, bool,
+                             list[dict[str, Any]]]:
+        """(G, lower, upper, names, lb, ub, has_box, unprotected) of the constraints at this step (fresh)."""
+        nv = self.nv
+        lb = np.full(nv, -math.inf)
+        ub = np.full(nv, math.inf)
+        context = StepContext(dt, qdot_previous)
+        parts: list[ConstraintRows] = []
+        unprotected: list[dict[str, Any]] = []
+        for c in self.constraints:
+            if skip_relaxable and c.bounds_relaxable:
+                continue
+            cr = c.write_rows(state, context, lb, ub)
+            if cr is not None:
+                if cr.G.shape[0]:
+                    parts.append(cr)
+                if cr.unprotected:
+                    unprotected.extend(cr.unprotected)
+        has_box = bool(self.constraints) and kern.has_finite_bound(lb, ub)
+        if not parts:
+            G, lower, upper, names = np.zeros((0, nv)), _NO_ROWS, _NO_ROWS, []
+        elif len(parts) == 1:
+            G, lower, upper, names = parts[0].G, parts[0].lower, parts[0].upper, parts[0].names
+        else:
+            G = np.concatenate([p.G for p in parts])
+            lower = np.concatenate([p.lower for p in parts])
+            upper = np.concatenate([p.upper for p in parts])
+            names = LazyList(lambda: [n for p in parts for n in p.names], G.shape[0])
+        if G.shape[0]:
+            G = np.ascontiguousarray(G, dtype=float)
+            lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+            if (G.shape[1] != nv or lower.shape != (G.shape[0],) or upper.shape != (G.shape[0],)
+                    or not kern.rows_finite(G, lower, upper)):
+                raise InvalidInputError(f"constraint rows: expected finite rows of {nv} columns with one lower and "
+                                        f"one upper bound each, received G {G.shape}, lower {lower.shape}, upper "
+                                        f"{upper.shape} (or NaN/inf)")
+        return G, lower, upper, names, lb, ub, has_box, unprotected
+
+    # -- one step ----------------------------------------------------------------------------------------------
+    def solve(self, state: State, lam: float, dt: float, qdot_previous: np.ndarray | None) -> Outcome:
+        """q̇ and the Solution parts of "wqp" or "hqp" at ``state``."""
+        soft = self.write_task_rows(state)
+        G, lower, upper, names, lb, ub, has_box, unprotected = self.hard_rows(state, dt, qdot_previous)
+        info: dict[str, Any] = {}
+        relaxed: list[str] = []
+        soft_rows = [_inequality_rows(terms, k, task) for k, terms, task in soft]
+        if self.method == "wqp" and soft_rows:  # "wqp" keeps the inequality tasks' rows hard, after the constraints'
+            G, lower, upper, names = _append(G, lower, upper, names, soft_rows)
+        if has_box and not (lb <= ub).all():  # contradictory bounds: drop the joint position bounds if that helps
+            G, lower, upper, names, lb, ub, has_box, _ = self.hard_rows(state, dt, qdot_previous, True)
+            if self.method == "wqp" and soft_rows:
+                G, lower, upper, names = _append(G, lower, upper, names, soft_rows)
+            if has_box and not (lb <= ub).all():
+                bad = [self.robot.joint_names[i] for i in np.flatnonzero(~(lb <= ub))]
+                info.update(level="hard constraints", rows=bad, problem={"lb": lb, "ub": ub},
+                            reason="the joint bounds of the constraints do not intersect; fallback: zero velocity")
+                return (np.zeros(self.nv), "infeasible", self.residual_getter(np.zeros(self.nv)), list, False,
+                        info)
+            relaxed += [c.name for c in self.constraints if c.bounds_relaxable]
+        x, status, run_info, problem = self._run(lam * lam, G, lower, upper, lb, ub, has_box, soft_rows)
+        if status == INFEASIBLE:  # least violation of the hard rows, bounds kept: then the tasks
+            x_lv, hit = _least_violation(G, lower, upper, lb, ub, has_box, self.cache)
+            info.update(level="hard constraints", problem=problem)
+            lower_r = lower.copy()
+            upper_r = upper.copy()
+            v = G @ x_lv
+            pad = _RELAX_MARGIN * (1.0 + np.abs(v))
+            lower_r[hit] = np.minimum(lower[hit], v[hit] - pad[hit])
+            upper_r[hit] = np.maximum(upper[hit], v[hit] + pad[hit])
+            row_names = list(names)
+            relaxed += [row_names[i] for i in np.flatnonzero(hit)]
+            info["rows"] = list(relaxed)
+            x, status, run_info, _ = self._run(lam * lam, G, lower_r, upper_r, lb, ub, has_box, soft_rows)
+            lower, upper = lower_r, upper_r
+            if status != OPTIMAL:  # the tasks cannot be solved on the relaxed rows: the least-violating motion
+                x = x_lv
+                info["reason"] = f"{status} after relaxing the hard rows: the least-violating velocity"
+            status = "relaxed"
+        info.update(run_info)
+        breached = self._breached(state)
+        if breached:
+            info["breached"] = breached
+            relaxed += [f"collision:{b['link']}-{b['obstacle']}" for b in breached if
+                        f"collision:{b['link']}-{b['obstacle']}" not in relaxed]
+        if unprotected:
+            info["unprotected"] = unprotected
+        if relaxed:
+            info["relaxed"] = relaxed
+        if status == OPTIMAL:
+            status = "relaxed" if relaxed else ("unprotected" if unprotected else "ok")
+        elif status == INFEASIBLE:
+            status = "infeasible"
+        snapshot = (G, lower, upper, names, lb if has_box else None, ub if has_box else None)
+        levels_soft = soft_rows if self.method == "hqp" else []
+
+        def active() -> list[str]:
+            if status in ("failed", "infeasible"):
+                return []
+            Gs, lo, hi, nm, blb, bub = snapshot
+            lc = object.__new__(LinearConstraints)
+            lc.G, lc.lower, lc.upper, lc.lb, lc.ub = Gs, lo, hi, blb, bub
+            lc.names = nm
+            lc.bound_names = self.robot.joint_names if blb is not None else None
+            out = lc.active(x)
+            for _, Gk, lo_k, hi_k, nm_k in levels_soft:
+                out += LinearConstraints(Gk, lo_k, hi_k, names=list(nm_k)).active(x)
+            return out
+
+        halted = any(task.halts(state) for task in self.avoidance)
+        return x, status, self.residual_getter(x), active, halted, info
+
+    def _run(self, lam2: float, G: np.ndarray, lower: np.ndarray, upper: np.ndarray, lb: np.ndarray,
+             ub: np.ndarray, has_box: bool, soft_rows: list) -> tuple[np.ndarray, str, dict[str, Any], Any]:
+        """(x, solver status, info, failed QP) of the method on these hard rows."""
+        if self.method == "wqp":
+            res = self.weighted.run(self.Jr, self.vel, self.w, lam2, lb, ub, has_box, G, lower, upper)
+            info: dict[str, Any] = {"path": res.info.get("path")}
+            if "retried" in res.info:
+                info["retried"] = res.info["retried"]
+            if res.status != OPTIMAL and res.status != INFEASIBLE:
+                info.update(level=0, problem=res.info.get("problem"), reason="the QP solver failed (after retries)")
+            return res.x, res.status, info, res.info.get("problem")
+        Gi, lower_i, upper_i, istarts = _level_rows(soft_rows, len(self.levels), self.nv)
+        run = self.hierarchy.run(self.Jr, self.vel, self.w, self.starts, lam2, _RANK_TOL, lb, ub, has_box, G,
+                                 lower, upper, Gi, lower_i, upper_i, istarts)
+        info = {k: v for k, v in run.info.items() if k in ("paths", "level_residuals", "retried")}
+        if run.status not in (OPTIMAL, INFEASIBLE):
+            info.update(level=run.failed_level, problem=run.problem, reason="the QP solver failed at this level "
+                        "(after retries); q̇ solves the levels above it")
+        return run.x, run.status, info, run.problem
+
+    def _breached(self, state: State) -> list[dict[str, Any]]:
+        """Collision pairs already inside the safety distance d_s of a CollisionConstraint."""
+        out: list[dict[str, Any]] = []
+        for c in self.collision:
+            if state.min_distance()[0] < c.d_s:
+                cs = state.critical_set(c.d_s)
+                out += [{"link": link, "obstacle": obs, "distance": float(d)}
+                        for link, obs, d in zip(cs.links, cs.obstacles, cs.distance, strict=True)]
+        return out
+
+
+def _inequality_rows(terms: Any, level: int, task: AvoidanceTask) -> tuple[int, np.ndarray, np.ndarray,
+                                                                             np.ndarray, Sequence[str]]:
+    """``J_do q̇ ≥ ẋ_o`` for the critical points inside d_m (avoid only when needed): (level, G, lower, upper,
+    names)."""
+    inside = terms.critical.distance < task.d_m if terms.critical is not None else np.zeros(0, bool)
+    if terms.rows_per_point != 1:
+        inside = np.repeat(inside, terms.rows_per_point)
+    G = np.ascontiguousarray(terms.jacobian[inside])
+    all_names = terms.names
+    names = LazyList(lambda: [n for n, keep in zip(all_names, inside, strict=True) if keep], G.shape[0])
+    return level, G, np.ascontiguousarray(terms.velocity[inside]), unbounded(G.shape[0]), names
+
+
+def _append(G: np.ndarray, lower: np.ndarray, upper: np.ndarray, names: Sequence[str], soft_rows: list
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Sequence[str]]:
+    parts = [p for p in soft_rows if p[1].shape[0]]
+    if not parts:
+        return G, lower, upper, names
+    G = np.concatenate([G, *[p[1] for p in parts]])
+    lower = np.concatenate([lower, *[p[2] for p in parts]])
+    upper = np.concatenate([upper, *[p[3] for p in parts]])
+    head = names
+    return G, lower, upper, LazyList(lambda: [*head, *[n for p in parts for n in p[4]]], G.shape[0])
+
+
+def _level_rows(soft_rows: list, K: int, nv: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The inequality tasks' rows stacked level by level (level k: rows istarts[k]:istarts[k+1])."""
+    istarts = np.zeros(K + 1, dtype=np.int64)
+    if not soft_rows:
+        return np.zeros((0, nv)), _NO_ROWS, _NO_ROWS, istarts
+    for level, Gs, _, _, _ in soft_rows:
+        istarts[level + 1] += Gs.shape[0]
+    np.cumsum(istarts, out=istarts)
+    order = sorted(soft_rows, key=lambda part: part[0])  # stable: task order inside a level
+    return (np.ascontiguousarray(np.concatenate([p[1] for p in order]).reshape(-1, nv)),
+            np.concatenate([p[2] for p in order]), np.concatenate([p[3] for p in order]), istarts)
+
+
+def _least_violation(G: np.ndarray, lower: np.ndarray, upper: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+                     has_box: bool, cache: WorkspaceCache) -> tuple[np.ndarray, np.ndarray]:
+    """The least-violating velocity of the rows with the bounds kept hard: ``min ½‖s‖² + ½·1e-8‖x‖²`` subject to
+    ``lower ≤ G x − s ≤ upper`` and ``lb ≤ x ≤ ub``; returns (x, mask of the rows that must be relaxed)."""
+    nv, m = G.shape[1], G.shape[0]
+    n = nv + m
+    H = np.eye(n)
+    H[np.arange(nv), np.arange(nv)] = 1e-8
+    C = np.zeros((m, n))
+    C[:, :nv] = G
+    C[:, nv:] = -np.eye(m)
+    blb = np.concatenate([lb, np.full(m, -math.inf)]) if has_box else None
+    bub = np.concatenate([ub, np.full(m, math.inf)]) if has_box else None
+    res = cache.backend.solve_once(H, np.zeros(n), C, upper, lower, blb, bub, check=False)
+    if not res.ok:  # pragma: no cover - the elastic problem is feasible whenever the bounds are
+        return np.clip(np.zeros(nv), lb, ub) if has_box else np.zeros(nv), np.ones(m, dtype=bool)
+    scale = np.maximum(np.where(np.isfinite(lower), np.abs(lower), 0.0), np.where(np.isfinite(upper),
+                                                                                  np.abs(upper), 0.0))
+    return res.x[:nv].copy(), np.abs(res.x[nv:]) > _RELAX_TOL * (1.0 + scale)
+
