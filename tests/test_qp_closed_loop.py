@@ -311,26 +311,24 @@ def penetrating_state() -> tq.State:
 
 @pytest.mark.parametrize("method", ["wqp", "hqp"])
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_collision_row_against_tiny_velocity_limits_is_reported_infeasible(method: str, backend: str) -> None:
-    """The damper asks link1 to leave the ball faster than 0.2 % of the velocity limits allow."""
+def test_collision_row_against_tiny_velocity_limits_is_relaxed_not_frozen(method: str, backend: str) -> None:
+    """The damper asks link1 to leave the ball faster than 0.2 % of the velocity limits allow: the row is relaxed
+    to its least violation, the velocity limits stay hard, and the arm moves away as fast as they allow."""
     state = penetrating_state()
     cp = state.critical_points(D_I)[0]
     assert cp.link == "link1" and cp.distance < 0
     tool = tq.PositionTask("ee", axes="xy")
     tool.set_target(state.frame_position("ee") + np.array([0.1, 0.1, 0.0]))
-    constraints = [tq.CollisionConstraint(d_s=D_S, d_i=D_I), tq.VelocityLimits(scale=2e-3)]
+    limits = tq.VelocityLimits(scale=2e-3)
+    constraints = [tq.CollisionConstraint(d_s=D_S, d_i=D_I), limits]
     sol = tq.solve(state, [[tool]] if method == "wqp" else [tool], method=method, constraints=constraints,
                    backend=backend)
-    assert sol.status == "infeasible" and not sol.ok
-    assert sol.info["level"] == (0 if method == "wqp" else "hard constraints")
-    assert "collision:link1-ball" in sol.info["rows"]
-    assert "joint1" in sol.info["rows"]  # the bound that the collision row contradicts
+    assert sol.status == "relaxed" and not sol.ok
+    assert sol.info["level"] == "hard constraints" and "collision:link1-ball" in sol.info["relaxed"]
     assert sol.info["problem"] is not None
-    # the documented fallback: the point of the velocity bounds closest to zero, here zero; never NaN
-    assert np.all(np.isfinite(sol.qdot)) and np.array_equal(sol.qdot, np.zeros(5))
-    if method == "wqp":  # the least-violating point is offered too
-        x = sol.info["least_violating"]
-        assert np.all(np.isfinite(x)) and float((cp.jacobian_1d @ x)[0]) > 0.0
+    v_max = 2e-3 * state.robot.v_max
+    assert np.all(np.isfinite(sol.qdot)) and np.all(np.abs(sol.qdot) <= v_max * (1 + 1e-6) + 1e-9)
+    assert float((cp.jacobian_1d @ sol.qdot)[0]) > 0.0  # away from the ball, not q̇ = 0
 
 
 INFEASIBLE_BOUNDS = {
@@ -354,7 +352,12 @@ def test_contradictory_bounds_of_two_constraints_are_reported_infeasible(case: s
     tool.set_target(state.frame_position("ee") + np.array([0.1, 0.0, 0.0]))
     sol = tq.solve(state, [[tool]] if method == "wqp" else [tool], method=method, constraints=constraints,
                    qdot_previous=np.full(r.nv, previous))
+    assert np.all(np.isfinite(sol.qdot))
+    if case == "outside-joint-limit":  # the joint position bounds are the ones relaxed, as the last resort
+        assert sol.status == "relaxed" and "joint_limits" in sol.info["relaxed"]
+        step = 1e-3 * 0.01  # a_max dt around q̇_prev = 1 rad/s
+        assert np.all(np.abs(sol.qdot - previous) <= step * (1 + 1e-6))
+        return
     assert sol.status == "infeasible"
     assert "level" in sol.info and sol.info["rows"]
     assert "joint1" in sol.info["rows"]
-    assert np.all(np.isfinite(sol.qdot))

@@ -282,7 +282,10 @@ def test_weighted_equals_closed_form(seed: int, n: int, n_terms: int, lam: float
     loose = LinearConstraints(G, -np.abs(G).sum(1) * big, np.abs(G).sum(1) * big, -big * np.ones(n),
                               big * np.ones(n))
     qp = solve_weighted(terms, n, lam, loose)
-    assert qp.status == "optimal" and qp.info["path"] == "qp"
+    # the unconstrained minimiser satisfies the loose rows: it is the QP's solution, no solver call
+    assert qp.status == "optimal" and qp.info["path"] == "closed_form"
+    solver = get_backend("daqp").solve(2 * N, -2 * r, G, loose.upper, loose.lower, loose.lb, loose.ub)
+    np.testing.assert_allclose(solver.x, expected, atol=1e-6 * (1 + np.abs(expected).max()))
     assert qp.objective == pytest.approx(free.objective, rel=1e-6, abs=1e-6)
     np.testing.assert_allclose(qp.x, expected, atol=1e-6 * (1 + np.abs(expected).max()))
 

@@ -106,7 +106,8 @@ def test_wqp_equals_dls_for_one_task(name: str, damping: float, weight: float) -
         closed = tq.solve(state, [[task]], method="wqp", damping=damping)
         qp = tq.solve(state, [[task]], method="wqp", damping=damping, dt=LOOSE_DT,
                       constraints=loose_constraints(state.robot.nv))
-        assert closed.info["path"] == "closed_form" and qp.info["path"] == "qp"
+        # loose rows hold at the unconstrained minimiser: no solver call (the solver identity: test_qp_core)
+        assert closed.info["path"] == qp.info["path"] == "closed_form"
         assert dls.status == closed.status == qp.status == "ok"
         assert qp.active == []
         assert np.linalg.norm(dls.qdot) > 1e-3  # a real motion, not 0 = 0
@@ -142,10 +143,16 @@ def test_pwdls_with_inverse_weights_equals_wqp(name: str, damping: float) -> Non
         closed = tq.solve(state, [tasks], method="wqp", damping=damping)
         qp = tq.solve(state, [tasks], method="wqp", damping=damping, dt=LOOSE_DT,
                       constraints=loose_constraints(state.robot.nv))
-        assert qp.info["path"] == "qp" and qp.active == []
+        # loose rows hold at the unconstrained minimiser: "wqp" needs no solver call
+        assert qp.info["path"] == "closed_form" and qp.active == []
         assert_close(pw.qdot, closed.qdot, 1e-8, f"{name} pwdls vs closed-form wqp")
         assert_close(pw.qdot, qp.qdot, 1e-8, f"{name} pwdls vs QP wqp")
         terms = [t.evaluate(state) for t in tasks]
+        nv = state.robot.nv  # the same objective handed to a QP solver (bounds that do not bind)
+        H = damping**2 * np.eye(nv) + sum((t.jacobian.T * t.weights) @ t.jacobian for t in terms)
+        g = -sum((t.jacobian.T * t.weights) @ t.velocity for t in terms)
+        solver = bk.get_backend("daqp").solve(H, g, lb=np.full(nv, -1e3), ub=np.full(nv, 1e3))
+        assert_close(pw.qdot, solver.x, 1e-7, f"{name} pwdls vs daqp on the weighted objective")
         assert_close(pwdls_printed_38(terms, damping), closed.qdot, 1e-7, f"{name} printed (38) vs wqp")
         # the printed (40) weights (p_i where 1/p_i belongs) pose another problem: the erratum matters
         for t in tasks:
