@@ -135,6 +135,9 @@ def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: 
             _no_inequalities(problem.levels, method)
             problem.write_task_rows(state)
             J, x = problem.weighted_rows()
+            if not math.isfinite(J.sum() + x.sum()):
+                bad = [t.name for t, _ in problem.tasks if not np.isfinite(t.evaluate(state).jacobian).all()]
+                raise InvalidInputError(f"dls: NaN or inf in the rows of the tasks {bad}")
             qdot = _dls(J, x, lam) if J.shape[0] else np.zeros(state.robot.nv)
             status, residuals, active, info = "ok", problem.residual_getter(qdot), [], {}
             halted = any(task.halts(state) for task in problem.avoidance)
