@@ -358,7 +358,7 @@ def test_contradictory_hard_rows_are_relaxed_and_reported(method: str) -> None:
     stack = [[ee, posture]] if method == "wqp" else [ee, posture]
     constraints = [tq.VelocityLimits(), Contradiction()]
     for _ in range(2):
-        kept, fresh = compare(state, stack, method, constraints=constraints)
+        kept, _ = compare(state, stack, method, constraints=constraints)
         assert kept.status == "relaxed" and set(kept.info["relaxed"]) >= {"up", "down"}
         assert kept.info["level"] == "hard constraints" and kept.info["problem"] is not None
         assert abs(kept.qdot[0]) < 1e-6  # the least violation of q̇_0 ≥ 1 and q̇_0 ≤ −1
