@@ -1,0 +1,107 @@
+"""Infeasible never means frozen: when the collision rows cannot all hold, "wqp" and "hqp" move the arm away.
+
+Closed loops on lwr with joint and velocity limits and a CollisionConstraint (d_s = 5 cm): a sphere placed 2 cm
+inside the elbow link, and a sphere driven into the elbow faster than the velocity limits let the arm retreat.
+While a pair is below d_s, every step's status is "relaxed" or "unprotected" (never "ok"), q̇ is never zero and
+the closest point moves away from the sphere; the distance grows within 50 ms once the sphere stops.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+import taskqp as tq
+
+D_S, D_I, DT = 0.05, 0.3, 0.005
+LINK = "lwr_link_4"
+
+
+@functools.cache
+def lwr() -> tq.Robot:
+    return tq.load_robot("lwr")
+
+
+def pair(state: tq.State, link: str = LINK) -> tq.state.CriticalPoint:
+    return next(cp for cp in state.critical_points(1.0) if cp.link == link)
+
+
+def sphere_at_depth(depth: float, direction: np.ndarray, radius: float = 0.05) -> tuple[tq.Scene, tq.State]:
+    """A sphere on ``direction`` from the elbow link whose signed distance to it is ``depth`` (m)."""
+    r = lwr()
+    start = tq.State(r, r.q_home).frame_position(LINK)
+    t = 0.3
+    for _ in range(4):  # the distance is linear in t along the normal
+        scene = tq.Scene([tq.Sphere(radius, start + t * direction, name="ball")])
+        state = tq.State(r, r.q_home, scene)
+        t -= pair(state).distance - depth
+    scene = tq.Scene([tq.Sphere(radius, start + t * direction, name="ball")])
+    return scene, tq.State(r, r.q_home, scene)
+
+
+def controller(state: tq.State, method: str) -> tuple[list, list]:
+    ee = tq.FrameTask("ee", gain=5.0)
+    ee.set_target(state.frame_pose("ee"))  # hold the tool: the avoidance must come from the constraint
+    posture = tq.PostureTask(lwr().q_home, weight=1e-2)
+    stack = [[ee, posture]] if method == "wqp" else [ee, posture]
+    constraints = [tq.JointLimits(), tq.VelocityLimits(scale=0.3), tq.CollisionConstraint(D_S, D_I, 0.5)]
+    return stack, constraints
+
+
+def step_checks(state: tq.State, sol: tq.Solution) -> None:
+    """While some pair is below d_s: not "ok", not frozen, and the deepest point moves away from the sphere."""
+    d, link, _ = state.min_distance()
+    if d >= D_S:
+        return
+    assert sol.status in ("relaxed", "unprotected"), (sol.status, d, link)
+    assert np.abs(sol.qdot).max() > 1e-4, "the arm stands still inside the safety distance"
+    cp = pair(state, link)
+    assert float((cp.jacobian_1d @ sol.qdot)[0]) > 0.0, (link, d)
+
+
+@pytest.mark.parametrize("method", ["wqp", "hqp"])
+def test_sphere_inside_the_elbow_pushes_the_arm_away(method: str) -> None:
+    """Sphere 2 cm inside the elbow link: the distance grows within 50 ms and keeps growing while below d_s."""
+    scene, state = sphere_at_depth(-0.02, np.array([0.0, 1.0, 0.0]))
+    stack, constraints = controller(state, method)
+    r = lwr()
+    q = r.q_home.copy()
+    distances = []
+    for _ in range(40):  # 200 ms
+        state.update(q)
+        distances.append(pair(state).distance)
+        sol = tq.solve(state, stack, method, constraints=constraints, dt=DT)
+        step_checks(state, sol)
+        q = r.integrate(q, sol.qdot, DT)
+    assert distances[0] == pytest.approx(-0.02, abs=1e-6)
+    assert distances[10] > distances[0] + 1e-3  # within 50 ms
+    assert distances[-1] > distances[10]
+
+
+@pytest.mark.parametrize("method", ["wqp", "hqp"])
+def test_sphere_driven_into_the_elbow_faster_than_the_arm_retreats(method: str) -> None:
+    """A sphere at 1 m/s into the elbow (the limited arm retreats more slowly) for 80 ms, then at rest: every
+    step below d_s moves away, and the distance grows within 50 ms of the sphere stopping."""
+    direction = np.array([0.0, 1.0, 0.0])
+    scene, state = sphere_at_depth(D_S + 0.03, direction)
+    stack, constraints = controller(state, method)
+    r = lwr()
+    q = r.q_home.copy()
+    ball = scene["ball"]
+    speed = 1.0
+    distances = []
+    for k in range(60):  # 300 ms
+        moving = k < 16
+        ball.velocity = -speed * direction if moving else np.zeros(3)
+        if moving:
+            ball.position = ball.position - speed * DT * direction
+        state.update(q)
+        distances.append(pair(state).distance)
+        sol = tq.solve(state, stack, method, constraints=constraints, dt=DT)
+        step_checks(state, sol)
+        q = r.integrate(q, sol.qdot, DT)
+    stop = 16
+    assert min(distances[:stop + 1]) < D_S  # the sphere did get inside the safety distance
+    assert distances[stop + 10] > distances[stop] + 1e-3  # away within 50 ms of the sphere stopping
