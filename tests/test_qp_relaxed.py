@@ -64,7 +64,7 @@ def step_checks(state: tq.State, sol: tq.Solution) -> None:
 @pytest.mark.parametrize("method", ["wqp", "hqp"])
 def test_sphere_inside_the_elbow_pushes_the_arm_away(method: str) -> None:
     """Sphere 2 cm inside the elbow link: the distance grows within 50 ms and keeps growing while below d_s."""
-    scene, state = sphere_at_depth(-0.02, np.array([0.0, 1.0, 0.0]))
+    _, state = sphere_at_depth(-0.02, np.array([0.0, 1.0, 0.0]))
     stack, constraints = controller(state, method)
     r = lwr()
     q = r.q_home.copy()
