@@ -39,4 +39,7 @@ class JointLimits(Constraint):
     def write_rows(self, state: State, context: StepContext, lb: np.ndarray, ub: np.ndarray) -> None:
         """Intersect the bounds into ``lb``/``ub`` in place (one compiled call)."""
         robot = state.robot
+        if robot.nq != robot.nv:
+            raise InvalidInputError(f"JointLimits needs one configuration value per joint velocity; this robot "
+                                    f"has nq = {robot.nq}, nv = {robot.nv}")
         position_box(state.q, robot.q_min, robot.q_max, self.gain / context.dt, lb, ub)

@@ -15,7 +15,6 @@ import numba
 import numpy as np
 
 _WIDEN = 1e-12  # a bound not containing the current point (by solver tolerance) is widened to it
-_RELAXED_MARGIN = 1e-9  # room given to a relaxed inequality row at its bound (task units/s, relative)
 _SKIP_SVD = 1e-8  # last level: no SVD when λ² ≥ _SKIP_SVD ‖√W A‖²_F (truncation changes at most ~1e-7 relative)
 #: Floor of λ² in the QP levels, relative to max(1, ‖√W A‖²_F): keeps each QP well enough conditioned for the
 #: active-set solvers (daqp reports false infeasibility below ~1e-11).
@@ -391,17 +390,15 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
 def _hqp_relax(Gi: np.ndarray, lower_i: np.ndarray, upper_i: np.ndarray, i0: int, i1: int, x: np.ndarray,
                RG: np.ndarray, Rlo: np.ndarray, Rhi: np.ndarray, meta: np.ndarray) -> None:
     """Keep a solved level's inequality rows for the levels below, relaxed by their optimal slack:
-    [min(lower, G x), max(upper, G x)], a row relaxed to G x given ``_RELAXED_MARGIN`` (1 + |G x|) of room (a
-    bound exactly at the current point makes a degenerate active set that the active-set solvers can fail on)."""
+    [min(lower, G x), max(upper, G x)]."""
     nrel = meta[M_NREL]
     for i in range(i0, i1):
         v = 0.0
         for a in range(x.shape[0]):
             v += Gi[i, a] * x[a]
             RG[nrel, a] = Gi[i, a]
-        room = _RELAXED_MARGIN * (1.0 + abs(v))
-        Rlo[nrel] = lower_i[i] if lower_i[i] <= v - room else min(lower_i[i], v - room)
-        Rhi[nrel] = upper_i[i] if upper_i[i] >= v + room else max(upper_i[i], v + room)
+        Rlo[nrel] = min(lower_i[i], v)
+        Rhi[nrel] = max(upper_i[i], v)
         nrel += 1
     meta[M_NREL] = nrel
 
