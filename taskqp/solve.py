@@ -93,6 +93,12 @@ class Solution:
             lines.append(f"  [{priority.get(name, '-')}] {name:<28s} residual {r:.3e}")
         if self.active:
             lines.append(f"  binding: {', '.join(self.active)}")
+        if self.info.get("relaxed"):
+            lines.append(f"  relaxed (least violation): {', '.join(map(str, self.info['relaxed']))}")
+        for key, what in (("breached", "inside the safety distance"), ("unprotected", "unprotected")):
+            for point in self.info.get(key, []):
+                lines.append(f"  {what}: {point.get('link', '?')}-{point.get('obstacle', '?')} at "
+                             f"{float(point.get('distance', float('nan'))):.3f} m")
         return "\n".join(lines)
 
 

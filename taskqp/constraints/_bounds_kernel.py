@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
@@ -17,12 +19,26 @@ def intersect_box(lb: np.ndarray, ub: np.ndarray, lo: np.ndarray, hi: np.ndarray
 
 
 @numba.njit(cache=True)
-def position_box(q: np.ndarray, q_min: np.ndarray, q_max: np.ndarray, scale: float, lb: np.ndarray,
-                 ub: np.ndarray) -> None:
-    """Intersect with min(s (q_min − q), 0) ≤ q̇ ≤ max(s (q_max − q), 0) (s = gain/dt, 1/s)."""
+def braking_speed(distance: float, a_max: float, dt: float) -> float:
+    """The speed (rad/s) from which steps of dt decelerating at a_max stop within ``distance`` (rad):
+    v²/(2 a) + v dt/2 = D, so v = a dt (√(1/4 + 2D/(a dt²)) − 1/2); inf when a_max is inf, 0 when D ≤ 0."""
+    if distance <= 0.0:
+        return 0.0
+    if a_max == math.inf:
+        return math.inf
+    return a_max * dt * (math.sqrt(0.25 + 2.0 * distance / (a_max * dt * dt)) - 0.5)
+
+
+@numba.njit(cache=True)
+def position_box(q: np.ndarray, q_min: np.ndarray, q_max: np.ndarray, gain: float, dt: float, a_max: np.ndarray,
+                 lb: np.ndarray, ub: np.ndarray) -> None:
+    """Intersect with the JointLimits bounds: towards a limit at distance D (rad), q̇ ≤ min(gain D/dt, braking
+    speed of D at a_max), never asking to move away (the bounds keep 0)."""
     for i in range(lb.shape[0]):
-        lo = min(scale * (q_min[i] - q[i]), 0.0)
-        hi = max(scale * (q_max[i] - q[i]), 0.0)
+        d_lo = q[i] - q_min[i]
+        d_hi = q_max[i] - q[i]
+        lo = -min(max(gain * d_lo / dt, 0.0), braking_speed(d_lo, a_max[i], dt))
+        hi = min(max(gain * d_hi / dt, 0.0), braking_speed(d_hi, a_max[i], dt))
         if lo > lb[i]:
             lb[i] = lo
         if hi < ub[i]:

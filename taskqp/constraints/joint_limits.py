@@ -16,24 +16,41 @@ if TYPE_CHECKING:
 
 
 class JointLimits(Constraint):
-    """``gain (q_min − q)/dt ≤ q̇ ≤ gain (q_max − q)/dt``: a step never crosses a limit (0 < gain ≤ 1).
+    """Joint position limits as bounds on q̇ over one step of dt (s): towards a limit at distance D (rad),
+    ``q̇ ≤ min(gain D/dt, v_brake(D))`` (0 < gain ≤ 1: a step never crosses a limit), where v_brake is the speed
+    from which the joint stops within D at its acceleration limit a_max (rad/s²), so that a limit coming into
+    force never asks for a jump. ``a_max``: scalar or per joint; None takes ``robot.a_max`` when the robot has
+    one, else no braking term (a_max = inf, the bound of the gain alone).
 
-    The bounds always contain 0 while q is inside its limits, so they never make the problem infeasible.
+    The bounds always contain 0 while q is inside its limits, so they never make the problem infeasible alone.
     """
 
     name = "joint_limits"
     bounds_relaxable = True
 
-    def __init__(self, gain: float = 0.5) -> None:
+    def __init__(self, gain: float = 0.5, a_max: float | np.ndarray | None = None) -> None:
         self.gain = positive(gain, "JointLimits.gain")
         if self.gain > 1.0:
             raise InvalidInputError(f"JointLimits.gain must be in (0, 1], received {gain}")
+        self.a_max = None if a_max is None else np.atleast_1d(np.asarray(a_max, dtype=float))
+        if self.a_max is not None and not (self.a_max > 0).all():
+            raise InvalidInputError(f"JointLimits.a_max must be > 0 rad/s^2 (inf: no braking), received {a_max}")
+
+    def _accelerations(self, robot: object, nv: int) -> np.ndarray:
+        a = self.a_max if self.a_max is not None else getattr(robot, "a_max", None)
+        if a is None:
+            return np.full(nv, np.inf)
+        a = np.asarray(a, dtype=float)
+        if a.size == 1:
+            return np.full(nv, float(a.reshape(-1)[0]))
+        if a.shape != (nv,) or not (a > 0).all():
+            raise InvalidInputError(f"JointLimits.a_max: expected 1 or {nv} values > 0 rad/s^2, received {a}")
+        return a
 
     def rows(self, state: State, context: StepContext) -> ConstraintRows:
-        robot = state.robot
-        scale = self.gain / context.dt
-        lb = np.minimum(scale * (robot.q_min - state.q), 0.0)
-        ub = np.maximum(scale * (robot.q_max - state.q), 0.0)
+        nv = state.robot.nv
+        lb, ub = np.full(nv, -np.inf), np.full(nv, np.inf)
+        self.write_rows(state, context, lb, ub)
         return bounds_only(lb, ub)
 
     def write_rows(self, state: State, context: StepContext, lb: np.ndarray, ub: np.ndarray) -> None:
@@ -42,4 +59,5 @@ class JointLimits(Constraint):
         if robot.nq != robot.nv:
             raise InvalidInputError(f"JointLimits needs one configuration value per joint velocity; this robot "
                                     f"has nq = {robot.nq}, nv = {robot.nv}")
-        position_box(state.q, robot.q_min, robot.q_max, self.gain / context.dt, lb, ub)
+        position_box(state.q, robot.q_min, robot.q_max, self.gain, float(context.dt),
+                     self._accelerations(robot, robot.nv), lb, ub)

@@ -36,8 +36,10 @@ class VelocityLimits(Constraint):
         return v
 
     def rows(self, state: State, context: StepContext) -> ConstraintRows:
-        limit = self.scale * self._limit(state)
-        return bounds_only(-limit, limit)
+        nv = state.robot.nv
+        lb, ub = np.full(nv, -np.inf), np.full(nv, np.inf)
+        self.write_rows(state, context, lb, ub)
+        return bounds_only(lb, ub)
 
     def write_rows(self, state: State, context: StepContext, lb: np.ndarray, ub: np.ndarray) -> None:
         """Intersect −s v_max ≤ q̇ ≤ s v_max into ``lb``/``ub`` in place."""

@@ -46,15 +46,20 @@ def rows_finite(G: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> bool:
     return math.isfinite(s)
 
 
+#: What :func:`box_state` finds.
+BOX_NONE, BOX_OK, BOX_EMPTY = 0, 1, 2
+
+
 @numba.njit(cache=True)
-def has_finite_bound(lb: np.ndarray, ub: np.ndarray) -> bool:
-    """Whether some entry of lb or ub is finite (a box that bounds something)."""
-    found = False
+def box_state(lb: np.ndarray, ub: np.ndarray) -> int:
+    """BOX_NONE when every bound is infinite, BOX_EMPTY when some lb > ub or a bound is NaN, else BOX_OK."""
+    state = BOX_NONE
     for i in range(lb.shape[0]):
+        if not lb[i] <= ub[i]:
+            return BOX_EMPTY
         if lb[i] > -math.inf or ub[i] < math.inf:
-            found = True
-            break
-    return found
+            state = BOX_OK
+    return state
 
 
 # -- linear algebra --------------------------------------------------------------------------------------------

@@ -151,7 +151,8 @@ class Problem:
         evaluated: list[Any] = []
         soft: list[tuple[int, Any, AvoidanceTask]] = []
         for task, k in self.tasks:
-            m = None if isinstance(task, AvoidanceTask) else task.row_count(state)
+            soft_task = isinstance(task, AvoidanceTask) and task.inequality
+            m = None if soft_task else task.row_count(state)
             terms = None
             if m is None:
                 terms = task.evaluate(state)
@@ -159,7 +160,7 @@ class Problem:
                 if np.ndim(J) != 2 or np.shape(J)[1] != nv or np.shape(v) != (np.shape(J)[0],):
                     raise InvalidInputError(f"task {task.name!r}: Jacobian {np.shape(J)} and velocity "
                                             f"{np.shape(v)} do not fit nv = {nv}")
-                if isinstance(task, AvoidanceTask) and task.inequality:
+                if soft_task:
                     soft.append((k, terms, task))
                     m = 0
                 else:
@@ -204,8 +205,8 @@ class Problem:
 
     def hard_rows(self, state: State, dt: float, qdot_previous: np.ndarray | None, skip_relaxable: bool = False
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Sequence[str], np.ndarray, np.ndarray, bool,
-                             list[dict[str, Any]]]:
-        """(G, lower, upper, names, lb, ub, has_box, unprotected) of the constraints at this step (fresh)."""
+                             list[dict[str, Any]], bool]:
+        """(G, lower, upper, names, lb, ub, has_box, unprotected, empty box) of the constraints at this step."""
         nv = self.nv
         lb = np.full(nv, -math.inf)
         ub = np.full(nv, math.inf)
@@ -221,7 +222,8 @@ class Problem:
                     parts.append(cr)
                 if cr.unprotected:
                     unprotected.extend(cr.unprotected)
-        has_box = bool(self.constraints) and kern.has_finite_bound(lb, ub)
+        box = kern.box_state(lb, ub) if self.constraints else kern.BOX_NONE
+        has_box = box != kern.BOX_NONE
         if not parts:
             G, lower, upper, names = np.zeros((0, nv)), _NO_ROWS, _NO_ROWS, []
         elif len(parts) == 1:
@@ -239,23 +241,23 @@ class Problem:
                 raise InvalidInputError(f"constraint rows: expected finite rows of {nv} columns with one lower and "
                                         f"one upper bound each, received G {G.shape}, lower {lower.shape}, upper "
                                         f"{upper.shape} (or NaN/inf)")
-        return G, lower, upper, names, lb, ub, has_box, unprotected
+        return G, lower, upper, names, lb, ub, has_box, unprotected, box == kern.BOX_EMPTY
 
     # -- one step ----------------------------------------------------------------------------------------------
     def solve(self, state: State, lam: float, dt: float, qdot_previous: np.ndarray | None) -> Outcome:
         """q̇ and the Solution parts of "wqp" or "hqp" at ``state``."""
         soft = self.write_task_rows(state)
-        G, lower, upper, names, lb, ub, has_box, unprotected = self.hard_rows(state, dt, qdot_previous)
+        G, lower, upper, names, lb, ub, has_box, unprotected, empty = self.hard_rows(state, dt, qdot_previous)
         info: dict[str, Any] = {}
         relaxed: list[str] = []
         soft_rows = [_inequality_rows(terms, k, task) for k, terms, task in soft]
         if self.method == "wqp" and soft_rows:  # "wqp" keeps the inequality tasks' rows hard, after the constraints'
             G, lower, upper, names = _append(G, lower, upper, names, soft_rows)
-        if has_box and not (lb <= ub).all():  # contradictory bounds: drop the joint position bounds if that helps
-            G, lower, upper, names, lb, ub, has_box, _ = self.hard_rows(state, dt, qdot_previous, True)
+        if empty:  # contradictory bounds: drop the joint position bounds if that helps
+            G, lower, upper, names, lb, ub, has_box, _, empty = self.hard_rows(state, dt, qdot_previous, True)
             if self.method == "wqp" and soft_rows:
                 G, lower, upper, names = _append(G, lower, upper, names, soft_rows)
-            if has_box and not (lb <= ub).all():
+            if empty:
                 bad = [self.robot.joint_names[i] for i in np.flatnonzero(~(lb <= ub))]
                 info.update(level="hard constraints", rows=bad, problem={"lb": lb, "ub": ub},
                             reason="the joint bounds of the constraints do not intersect; fallback: zero velocity")
