@@ -181,20 +181,6 @@ class DaqpWorkspace(QPWorkspace):
             self._raise_bounds()
         return self._run(True)
 
-    def solve_optimum(self, H: np.ndarray, g: np.ndarray, C: np.ndarray, u: np.ndarray, l: np.ndarray,
-                      lb: np.ndarray, ub: np.ndarray) -> np.ndarray | None:
-        """A lean control-loop call: arrays of exactly this workspace's shapes (not checked), the warm-started
-        optimum, or None when daqp reports anything else (call :meth:`solve` then, which retries and says why)."""
-        self._take(H, g, C, u, l, lb, ub)
-        model, _ = self._load()
-        if model is None:
-            return None
-        x, fval, exitflag, _ = model.solve()
-        if exitflag > 0 and math.isfinite(fval):
-            return x
-        self._model = None  # never warm start from a failed state
-        return None
-
     def _take(self, H: np.ndarray, g: np.ndarray, C: np.ndarray, u: np.ndarray, l: np.ndarray, lb: np.ndarray,
               ub: np.ndarray) -> None:
         """Hold H, g, C (daqp reads them in place) and copy the bounds into the preallocated buffers."""
