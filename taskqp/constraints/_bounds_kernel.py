@@ -20,25 +20,38 @@ def intersect_box(lb: np.ndarray, ub: np.ndarray, lo: np.ndarray, hi: np.ndarray
 
 @numba.njit(cache=True)
 def braking_speed(distance: float, a_max: float, dt: float) -> float:
-    """The speed (rad/s) from which steps of dt decelerating at a_max stop within ``distance`` (rad):
-    v²/(2 a) + v dt/2 = D, so v = a dt (√(1/4 + 2D/(a dt²)) − 1/2); inf when a_max is inf, 0 when D ≤ 0."""
+    """The largest speed v (rad/s) whose braking sequence v, v − a dt, v − 2a dt, … (its positive terms, one per
+    step of dt) covers at most ``distance`` D (rad): with y = D/(a dt²) and m the integer with m(m+1)/2 ≤ y <
+    (m+1)(m+2)/2, v = (m + y/(m+1) − m/2) a dt. On this curve each step lowers v by exactly a dt and the last
+    step lands on the limit. inf when a_max is inf, 0 when D ≤ 0."""
     if distance <= 0.0:
         return 0.0
     if a_max == math.inf:
         return math.inf
-    return a_max * dt * (math.sqrt(0.25 + 2.0 * distance / (a_max * dt * dt)) - 0.5)
+    y = distance / (a_max * dt * dt)
+    m = math.floor((math.sqrt(8.0 * y + 1.0) - 1.0) / 2.0)
+    while m * (m + 1) / 2.0 > y:  # rounding of the square root
+        m -= 1
+    while (m + 1) * (m + 2) / 2.0 <= y:
+        m += 1
+    return (m + y / (m + 1) - m / 2.0) * a_max * dt
 
 
 @numba.njit(cache=True)
 def position_box(q: np.ndarray, q_min: np.ndarray, q_max: np.ndarray, gain: float, dt: float, a_max: np.ndarray,
                  lb: np.ndarray, ub: np.ndarray) -> None:
-    """Intersect with the JointLimits bounds: towards a limit at distance D (rad), q̇ ≤ min(gain D/dt, braking
-    speed of D at a_max), never asking to move away (the bounds keep 0)."""
+    """Intersect with the JointLimits bounds: towards a limit at distance D (rad), q̇ ≤ gain D/dt without an
+    acceleration limit, q̇ ≤ braking_speed(D) with one (≤ D/dt: the joint decelerates by at most a_max dt per
+    step and stops on the limit); never asking to move away (the bounds keep 0)."""
     for i in range(lb.shape[0]):
-        d_lo = q[i] - q_min[i]
-        d_hi = q_max[i] - q[i]
-        lo = -min(max(gain * d_lo / dt, 0.0), braking_speed(d_lo, a_max[i], dt))
-        hi = min(max(gain * d_hi / dt, 0.0), braking_speed(d_hi, a_max[i], dt))
+        d_lo = max(q[i] - q_min[i], 0.0)
+        d_hi = max(q_max[i] - q[i], 0.0)
+        if a_max[i] == math.inf:
+            lo = -gain * d_lo / dt
+            hi = gain * d_hi / dt
+        else:
+            lo = -braking_speed(d_lo, a_max[i], dt)
+            hi = braking_speed(d_hi, a_max[i], dt)
         if lo > lb[i]:
             lb[i] = lo
         if hi < ub[i]:

@@ -15,12 +15,28 @@ if TYPE_CHECKING:
     from ..state import State
 
 
+_NO_BRAKING: dict[int, np.ndarray] = {}
+
+
+def _no_braking(nv: int) -> np.ndarray:
+    """nv accelerations of +inf (no braking term), shared and read-only."""
+    a = _NO_BRAKING.get(nv)
+    if a is None:
+        a = _NO_BRAKING[nv] = np.full(nv, np.inf)
+        a.flags.writeable = False
+    return a
+
+
 class JointLimits(Constraint):
-    """Joint position limits as bounds on q̇ over one step of dt (s): towards a limit at distance D (rad),
-    ``q̇ ≤ min(gain D/dt, v_brake(D))`` (0 < gain ≤ 1: a step never crosses a limit), where v_brake is the speed
-    from which the joint stops within D at its acceleration limit a_max (rad/s²), so that a limit coming into
-    force never asks for a jump. ``a_max``: scalar or per joint; None takes ``robot.a_max`` when the robot has
-    one, else no braking term (a_max = inf, the bound of the gain alone).
+    """Joint position limits as bounds on q̇ over one step of dt (s). Towards a limit at distance D (rad):
+
+    - without an acceleration limit, ``q̇ ≤ gain D/dt`` (0 < gain ≤ 1: a step never crosses a limit);
+    - with one, ``q̇ ≤ v_brake(D)``, the largest speed whose braking sequence at a_max (rad/s²), one step of dt
+      each, stays within D (≈ √(2 a D) far from the limit, D/dt on the last step): the joint slows by at most
+      a_max dt per step and stops on the limit, so a limit coming into force never asks for a jump (an
+      exponential approach with a gain below 1 would decelerate at gain·q̇/dt, above a_max at speed).
+
+    ``a_max``: scalar or per joint; None takes ``robot.a_max`` when the robot has one, else none (a_max = inf).
 
     The bounds always contain 0 while q is inside its limits, so they never make the problem infeasible alone.
     """
@@ -39,7 +55,7 @@ class JointLimits(Constraint):
     def _accelerations(self, robot: object, nv: int) -> np.ndarray:
         a = self.a_max if self.a_max is not None else getattr(robot, "a_max", None)
         if a is None:
-            return np.full(nv, np.inf)
+            return _no_braking(nv)
         a = np.asarray(a, dtype=float)
         if a.size == 1:
             return np.full(nv, float(a.reshape(-1)[0]))

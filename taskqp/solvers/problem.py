@@ -141,6 +141,7 @@ class Problem:
         for k in range(1, len(starts)):  # levels whose tasks have no rows end where the previous one ends
             starts[k] = max(starts[k], starts[k - 1])
         self.starts = starts
+        self.spans = [(task, v[0], v[1]) for (task, _), v in zip(self.tasks, self.views, strict=True)]
 
     # -- rows --------------------------------------------------------------------------------------------------
     def write_task_rows(self, state: State) -> list[tuple[int, Any, AvoidanceTask]]:
@@ -189,16 +190,16 @@ class Problem:
     def residual_getter(self, x: np.ndarray) -> Callable[[], dict[str, float]]:
         """‖J q̇ − ẋ‖ per task at x (the residual vector computed now, the norms on first access)."""
         r = self.Jr @ x - self.vel
-        spans = [(task.name, view[0], view[1], terms) for (task, _), view, terms
-                 in zip(self.tasks, self.views, self.eval_terms, strict=True)]
+        spans = self.spans
+        evaluated = self.eval_terms
 
         def residuals() -> dict[str, float]:
             out = {}
-            for name, r0, r1, terms in spans:
+            for (task, r0, r1), terms in zip(spans, evaluated, strict=True):
                 if terms is not None and r1 == r0 and terms.jacobian.shape[0]:  # soft rows: not in the buffers
-                    out[name] = float(np.linalg.norm(terms.jacobian @ x - terms.velocity))
+                    out[task.name] = float(np.linalg.norm(terms.jacobian @ x - terms.velocity))
                 else:
-                    out[name] = float(np.linalg.norm(r[r0:r1]))
+                    out[task.name] = float(np.linalg.norm(r[r0:r1]))
             return out
 
         return residuals
