@@ -130,7 +130,7 @@ def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: 
         lam = positive(damping, "damping", allow_zero=True)
     if not (type(dt) is float and 0.0 < dt < math.inf):
         dt = positive(dt, "dt")
-    if not isinstance(constraints, list | tuple):
+    if type(constraints) is not list and type(constraints) is not tuple:
         constraints = list(_check_constraints(constraints))
     if constraints and method not in QP:
         raise UnsupportedStackError(f"method {method!r} is a closed form and cannot honour constraints; "

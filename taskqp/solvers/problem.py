@@ -101,6 +101,7 @@ class Problem:
         self.collision = [c for c in self.constraints if isinstance(c, CollisionConstraint)]
         self.weighted = WeightedSolver(nv, self.cache)
         self.hierarchy = HierarchySolver(nv, len(self.levels), self.cache)
+        self._no_lb, self._no_ub = np.full(nv, -math.inf), np.full(nv, math.inf)
         self.layout: tuple[int, ...] = ()
         self._set_layout([0] * len(self.tasks))
 
@@ -109,18 +110,19 @@ class Problem:
         if robot is not self.robot:
             return False
         levels = self.levels
-        if isinstance(stack, Task):
-            if len(levels) != 1 or len(levels[0]) != 1 or levels[0][0] is not stack:
-                return False
-        else:
-            if not isinstance(stack, list | tuple) or len(stack) != len(levels):
-                return False
-            for item, level in zip(stack, levels, strict=True):
-                if isinstance(item, list | tuple):
-                    if len(item) != len(level) or any(a is not b for a, b in zip(item, level, strict=True)):
-                        return False
-                elif len(level) != 1 or level[0] is not item:
+        if type(stack) is not list and type(stack) is not tuple:
+            return isinstance(stack, Task) and len(levels) == 1 and len(levels[0]) == 1 and levels[0][0] is stack
+        if len(stack) != len(levels):
+            return False
+        for item, level in zip(stack, levels, strict=True):
+            if type(item) is list or type(item) is tuple:
+                if len(item) != len(level):
                     return False
+                for a, b in zip(item, level, strict=True):
+                    if a is not b:
+                        return False
+            elif len(level) != 1 or level[0] is not item:
+                return False
         mine = self.constraints
         return len(constraints) == len(mine) and all(a is b for a, b in zip(constraints, mine, strict=True))
 
@@ -142,6 +144,7 @@ class Problem:
             starts[k] = max(starts[k], starts[k - 1])
         self.starts = starts
         self.spans = [(task, v[0], v[1]) for (task, _), v in zip(self.tasks, self.views, strict=True)]
+        self.task_starts = np.array([0] + [v[1] for v in self.views], dtype=np.int64)
 
     # -- rows --------------------------------------------------------------------------------------------------
     def write_task_rows(self, state: State) -> list[tuple[int, Any, AvoidanceTask]]:
@@ -189,17 +192,18 @@ class Problem:
 
     def residual_getter(self, x: np.ndarray) -> Callable[[], dict[str, float]]:
         """‖J q̇ − ẋ‖ per task at x (the residual vector computed now, the norms on first access)."""
-        r = self.Jr @ x - self.vel
+        norms = np.empty(len(self.spans))
+        kern.residual_norms(self.Jr, self.vel, self.task_starts, x, norms)  # per task, now: the buffers are reused
         spans = self.spans
         evaluated = self.eval_terms
 
         def residuals() -> dict[str, float]:
             out = {}
-            for (task, r0, r1), terms in zip(spans, evaluated, strict=True):
+            for i, ((task, r0, r1), terms) in enumerate(zip(spans, evaluated, strict=True)):
                 if terms is not None and r1 == r0 and terms.jacobian.shape[0]:  # soft rows: not in the buffers
                     out[task.name] = float(np.linalg.norm(terms.jacobian @ x - terms.velocity))
                 else:
-                    out[task.name] = float(np.linalg.norm(r[r0:r1]))
+                    out[task.name] = float(norms[i])
             return out
 
         return residuals
@@ -209,8 +213,8 @@ class Problem:
                              list[dict[str, Any]], bool]:
         """(G, lower, upper, names, lb, ub, has_box, unprotected, empty box) of the constraints at this step."""
         nv = self.nv
-        lb = np.full(nv, -math.inf)
-        ub = np.full(nv, math.inf)
+        lb = self._no_lb.copy()
+        ub = self._no_ub.copy()
         context = StepContext(dt, qdot_previous)
         parts: list[ConstraintRows] = []
         unprotected: list[dict[str, Any]] = []

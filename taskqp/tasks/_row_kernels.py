@@ -44,3 +44,16 @@ def frame_rows(J6: np.ndarray, rows: np.ndarray, placement: np.ndarray, target: 
         for j in range(nv):
             J_out[i, j] = J6[a, j]
     velocity_rows(e_out, ff, gain, max_fb, v_out)
+
+
+@numba.njit(cache=True)
+def selection_rows(columns: np.ndarray, e: np.ndarray, ff: np.ndarray, gain: np.ndarray, max_fb: float,
+                   weight: float, J_out: np.ndarray, v_out: np.ndarray, w_out: np.ndarray) -> None:
+    """Rows of a joint-space task: row i of J is the unit vector of joint ``columns[i]``, ẋ = ẋ_d + K e (capped),
+    weights = the task weight (PostureTask: every joint; JointTask: the named ones)."""
+    for i in range(J_out.shape[0]):
+        for j in range(J_out.shape[1]):
+            J_out[i, j] = 0.0
+        J_out[i, columns[i]] = 1.0
+        w_out[i] = weight
+    velocity_rows(e, ff, gain, max_fb, v_out)

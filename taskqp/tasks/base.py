@@ -128,14 +128,24 @@ class Task:
             value = positive(float(value), f"{self.name}.gain", allow_zero=True)
         self._gain = value
 
+    def _feedforward_rows(self, state: State, m: int) -> np.ndarray:
+        """ẋ_d as m float values (a scalar 0 gives shared read-only zeros)."""
+        ff = self.feedforward(state)
+        if type(ff) is np.ndarray and ff.shape == (m,) and ff.dtype == np.float64:
+            return ff
+        if type(ff) is float and ff == 0.0:
+            return _zeros(m)
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(ff, dtype=float), (m,)))
+
+    def _cap(self) -> float:
+        return math.inf if self.max_feedback is None else float(self.max_feedback)
+
     def _fill_velocity(self, state: State, error: np.ndarray, v_out: np.ndarray) -> None:
         """v_out = ẋ_d + K e, ‖K e‖ capped at ``max_feedback`` (one compiled call)."""
         m = error.shape[0]
-        ff = self.feedforward(state)
-        ff_rows = np.broadcast_to(np.asarray(ff, dtype=float), (m,))
-        cap = math.inf if self.max_feedback is None else float(self.max_feedback)
-        velocity_rows(np.ascontiguousarray(error, dtype=float), np.ascontiguousarray(ff_rows), self.gain_rows(m),
-                      cap, v_out)
+        if not (type(error) is np.ndarray and error.dtype == np.float64 and error.flags.c_contiguous):
+            error = np.ascontiguousarray(error, dtype=float)
+        velocity_rows(error, self._feedforward_rows(state, m), self.gain_rows(m), self._cap(), v_out)
 
     def compute_velocity(self, state: State) -> np.ndarray:
         """Desired task velocity ẋ = ẋ_d + K e (eq. 4, 12, 13), K e capped at ``max_feedback``."""
@@ -181,6 +191,18 @@ class Task:
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r}, gain={self._gain}, weight={self.weight})"
+
+
+_ZEROS: dict[int, np.ndarray] = {}
+
+
+def _zeros(m: int) -> np.ndarray:
+    """m zeros, shared and read-only."""
+    z = _ZEROS.get(m)
+    if z is None:
+        z = _ZEROS[m] = np.zeros(m)
+        z.flags.writeable = False
+    return z
 
 
 AXES = ("x", "y", "z", "rx", "ry", "rz")

@@ -8,6 +8,7 @@ import numpy as np
 
 from .._checks import as_vector
 from ..exceptions import InvalidInputError
+from ._row_kernels import selection_rows
 from .base import Task
 
 if TYPE_CHECKING:
@@ -54,15 +55,15 @@ class JointTask(Task):
 
     def write_rows(self, state: State, J_out: np.ndarray, v_out: np.ndarray, w_out: np.ndarray) -> None:
         """Rows of the identity on the named joints, ẋ = K (q_d − q), weights = the task weight."""
-        idx, J = self._indices(state)
+        idx, _ = self._indices(state)
         targets = np.asarray(self.targets, dtype=float)
         if targets.shape != idx.shape:
             raise InvalidInputError(f"{self.name}: {targets.shape[0] if targets.ndim else 1} targets for "
                                     f"{idx.shape[0]} joints {list(self.joints)}")
         error = targets - state.q[idx]
-        J_out[...] = J
-        self._fill_velocity(state, error, v_out)
-        w_out[...] = self.weight
+        m = idx.shape[0]
+        selection_rows(idx, error, self._feedforward_rows(state, m), self.gain_rows(m), self._cap(),
+                       float(self.weight), J_out, v_out, w_out)
         self.last_error = error
 
     def row_names(self, m: int) -> list[str]:

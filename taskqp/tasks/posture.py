@@ -8,6 +8,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._checks import as_vector
+from ._row_kernels import selection_rows
 from .base import Task
 
 if TYPE_CHECKING:
@@ -25,6 +26,7 @@ class PostureTask(Task):
         self.target = as_vector(target, None, f"{name} target")
         self.target_velocity: np.ndarray | None = None
         self._identity: np.ndarray | None = None
+        self._columns: np.ndarray | None = None
         self._checked: tuple[object, np.ndarray] | None = None
 
     def set_target(self, target: np.ndarray, velocity: np.ndarray | None = None) -> None:
@@ -54,12 +56,14 @@ class PostureTask(Task):
         return state.robot.nv
 
     def write_rows(self, state: State, J_out: np.ndarray, v_out: np.ndarray, w_out: np.ndarray) -> None:
-        """J = I, ẋ = q̇_d + K (q_d ⊖ q), weights = the task weight."""
+        """J = I, ẋ = q̇_d + K (q_d ⊖ q), weights = the task weight (one compiled call)."""
         error = self.compute_error(state)
-        J_out[...] = 0.0
-        J_out.flat[:: J_out.shape[1] + 1] = 1.0
-        self._fill_velocity(state, error, v_out)
-        w_out[...] = self.weight
+        nv = error.shape[0]
+        columns = self._columns
+        if columns is None or columns.shape[0] != nv:
+            columns = self._columns = np.arange(nv, dtype=np.int64)
+        selection_rows(columns, error, self._feedforward_rows(state, nv), self.gain_rows(nv), self._cap(),
+                       float(self.weight), J_out, v_out, w_out)
         self.last_error = error
 
     def row_names(self, m: int) -> list[str]:
