@@ -102,6 +102,7 @@ class Problem:
         self.weighted = WeightedSolver(nv, self.cache)
         self.hierarchy = HierarchySolver(nv, len(self.levels), self.cache)
         self._no_lb, self._no_ub = np.full(nv, -math.inf), np.full(nv, math.inf)
+        self._no_rows = np.zeros((0, nv))
         self.layout: tuple[int, ...] = ()
         self._set_layout([0] * len(self.tasks))
 
@@ -151,39 +152,49 @@ class Problem:
         """Every task's equality rows into the buffers; returns (level, AvoidanceTerms, task) of the inequality
         AvoidanceTasks (their rows are soft rows of their level, not least-squares rows)."""
         nv = self.nv
-        sizes: list[int] = []
+        layout = self.layout
         evaluated: list[Any] = []
         soft: list[tuple[int, Any, AvoidanceTask]] = []
-        for task, k in self.tasks:
+        pending = []  # (index, terms) of rows to write once the layout is known
+        same = True
+        for i, (task, k) in enumerate(self.tasks):
             soft_task = isinstance(task, AvoidanceTask) and task.inequality
             m = None if soft_task else task.row_count(state)
             terms = None
             if m is None:
                 terms = task.evaluate(state)
                 J, v = terms.jacobian, terms.velocity
-                if np.ndim(J) != 2 or np.shape(J)[1] != nv or np.shape(v) != (np.shape(J)[0],):
-                    raise InvalidInputError(f"task {task.name!r}: Jacobian {np.shape(J)} and velocity "
-                                            f"{np.shape(v)} do not fit nv = {nv}")
+                if J.ndim != 2 or J.shape[1] != nv or v.shape != (J.shape[0],):
+                    raise InvalidInputError(f"task {task.name!r}: Jacobian {J.shape} and velocity {v.shape} do not "
+                                            f"fit nv = {nv}")
                 if soft_task:
                     soft.append((k, terms, task))
                     m = 0
                 else:
                     m = J.shape[0]
-            sizes.append(int(m))
             evaluated.append(terms)
-        if tuple(sizes) != self.layout:
-            self._set_layout(sizes)
-        self.soft_terms = soft
+            if same and m == layout[i]:
+                self._write(task, self.views[i], terms, state)
+            else:
+                same = False
+                pending.append((i, int(m)))
+        if not same:
+            sizes = list(layout[:pending[0][0]]) + [m for _, m in pending]
+            self._set_layout(sizes)  # new buffers: every task writes its rows again (only when the sizes change)
+            for i, (task, _) in enumerate(self.tasks):
+                self._write(task, self.views[i], evaluated[i], state)
         self.eval_terms = evaluated
-        for (task, _), view, terms in zip(self.tasks, self.views, evaluated, strict=True):
-            _, _, J_out, v_out, w_out = view
-            if terms is None:
-                task.write_rows(state, J_out, v_out, w_out)
-            elif J_out.shape[0]:
-                J_out[...] = terms.jacobian
-                v_out[...] = terms.velocity
-                w_out[...] = terms.weights
         return soft
+
+    @staticmethod
+    def _write(task: Task, view: tuple, terms: Any, state: State) -> None:
+        _, _, J_out, v_out, w_out = view
+        if terms is None:
+            task.write_rows(state, J_out, v_out, w_out)
+        elif J_out.shape[0]:
+            J_out[...] = terms.jacobian
+            v_out[...] = terms.velocity
+            w_out[...] = terms.weights
 
     def weighted_rows(self) -> tuple[np.ndarray, np.ndarray]:
         """The rows written by :meth:`write_task_rows` scaled by √weight (one weighted level)."""
@@ -230,7 +241,7 @@ class Problem:
         box = kern.box_state(lb, ub) if self.constraints else kern.BOX_NONE
         has_box = box != kern.BOX_NONE
         if not parts:
-            G, lower, upper, names = np.zeros((0, nv)), _NO_ROWS, _NO_ROWS, []
+            G, lower, upper, names = self._no_rows, _NO_ROWS, _NO_ROWS, []
         elif len(parts) == 1:
             G, lower, upper, names = parts[0].G, parts[0].lower, parts[0].upper, parts[0].names
         else:
@@ -255,7 +266,7 @@ class Problem:
         G, lower, upper, names, lb, ub, has_box, unprotected, empty = self.hard_rows(state, dt, qdot_previous)
         info: dict[str, Any] = {}
         relaxed: list[str] = []
-        soft_rows = [_inequality_rows(terms, k, task) for k, terms, task in soft]
+        soft_rows = [_inequality_rows(terms, k, task) for k, terms, task in soft] if soft else []
         if self.method == "wqp" and soft_rows:  # "wqp" keeps the inequality tasks' rows hard, after the constraints'
             G, lower, upper, names = _append(G, lower, upper, names, soft_rows)
         if empty:  # contradictory bounds: drop the joint position bounds if that helps
@@ -289,7 +300,7 @@ class Problem:
                 info["reason"] = f"{status} after relaxing the hard rows: the least-violating velocity"
             status = "relaxed"
         info.update(run_info)
-        breached = self._breached(state)
+        breached = self._breached(state) if self.collision else None
         if breached:
             info["breached"] = breached
             relaxed += [f"collision:{b['link']}-{b['obstacle']}" for b in breached if
