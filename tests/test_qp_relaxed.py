@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import taskqp as tq
+from taskqp.constraints import Constraint, ConstraintRows, StepContext
 
 D_S, D_I, DT = 0.05, 0.3, 0.005
 LINK = "lwr_link_4"
@@ -105,3 +106,27 @@ def test_sphere_driven_into_the_elbow_faster_than_the_arm_retreats(method: str) 
     stop = 16
     assert min(distances[:stop + 1]) < D_S  # the sphere did get inside the safety distance
     assert distances[stop + 10] > distances[stop] + 1e-3  # away within 50 ms of the sphere stopping
+
+
+class Blind(Constraint):
+    """A constraint whose rows cannot protect one point (as a CollisionConstraint on a fixed base link)."""
+
+    name = "blind"
+
+    def rows(self, state: tq.State, context: StepContext) -> ConstraintRows:
+        point = {"link": "lwr_link_0", "obstacle": "ball", "distance": 0.01}
+        return ConstraintRows(np.zeros((0, state.robot.nv)), np.zeros(0), np.zeros(0), [], unprotected=[point])
+
+
+@pytest.mark.parametrize("method", ["wqp", "hqp"])
+def test_unprotected_points_give_status_unprotected(method: str) -> None:
+    """A constraint's ``unprotected`` points turn an optimal solve into "unprotected", named in ``info`` and in
+    the report, on the kept and the fresh problem alike."""
+    r = lwr()
+    state = tq.State(r, r.q_home)
+    stack, _ = controller(state, method)
+    for reuse in (True, False):
+        sol = tq.solve(state, stack, method, constraints=[tq.VelocityLimits(), Blind()], reuse=reuse)
+        assert sol.status == "unprotected" and not sol.ok
+        assert sol.info["unprotected"][0]["link"] == "lwr_link_0"
+        assert "unprotected: lwr_link_0-ball" in sol.report()
