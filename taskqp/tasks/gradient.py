@@ -46,10 +46,12 @@ def manipulability(state: State, frame: str, q: np.ndarray | None = None,
 
 def manipulability_criterion(frame: str, step: float = 1e-6) -> Criterion:
     """Criterion: manipulability of ``frame`` and its gradient by central differences (step in rad)."""
-    scratch: dict[int, pin.Data] = {}
+    scratch: list[tuple[pin.Model, pin.Data]] = []  # (model, its scratch data): the model itself, never its id()
 
     def criterion(state: State) -> tuple[float, np.ndarray]:
-        data = scratch.setdefault(id(state.model), state.model.createData())
+        if not scratch or scratch[0][0] is not state.model:
+            scratch[:] = [(state.model, state.model.createData())]
+        data = scratch[0][1]
         grad = np.empty(state.robot.nv)
         for i in range(state.robot.nv):
             dq = np.zeros(state.robot.nv)
