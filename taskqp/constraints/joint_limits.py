@@ -8,28 +8,72 @@ import numpy as np
 
 from .._checks import positive
 from ..exceptions import InvalidInputError
+from ._bounds_kernel import position_box
 from .base import Constraint, ConstraintRows, StepContext, bounds_only
 
 if TYPE_CHECKING:
     from ..state import State
 
 
-class JointLimits(Constraint):
-    """``gain (q_min − q)/dt ≤ q̇ ≤ gain (q_max − q)/dt``: a step never crosses a limit (0 < gain ≤ 1).
+_NO_BRAKING: dict[int, np.ndarray] = {}
 
-    The bounds always contain 0 while q is inside its limits, so they never make the problem infeasible.
+
+def _no_braking(nv: int) -> np.ndarray:
+    """nv accelerations of +inf (no braking term), shared and read-only."""
+    a = _NO_BRAKING.get(nv)
+    if a is None:
+        a = _NO_BRAKING[nv] = np.full(nv, np.inf)
+        a.flags.writeable = False
+    return a
+
+
+class JointLimits(Constraint):
+    """Joint position limits as bounds on q̇ over one step of dt (s). Towards a limit at distance D (rad):
+
+    - without an acceleration limit, ``q̇ ≤ gain D/dt`` (0 < gain ≤ 1: a step never crosses a limit);
+    - with one, ``q̇ ≤ v_brake(D)``, the largest speed whose braking sequence at a_max (rad/s²), one step of dt
+      each, stays within D (≈ √(2 a D) far from the limit, D/dt on the last step): the joint slows by at most
+      a_max dt per step and stops on the limit, so a limit coming into force never asks for a jump (an
+      exponential approach with a gain below 1 would decelerate at gain·q̇/dt, above a_max at speed).
+
+    ``a_max``: scalar or per joint; None takes ``robot.a_max`` when the robot has one, else none (a_max = inf).
+
+    The bounds always contain 0 while q is inside its limits, so they never make the problem infeasible alone.
     """
 
     name = "joint_limits"
+    bounds_relaxable = True
 
-    def __init__(self, gain: float = 0.5) -> None:
+    def __init__(self, gain: float = 0.5, a_max: float | np.ndarray | None = None) -> None:
         self.gain = positive(gain, "JointLimits.gain")
         if self.gain > 1.0:
             raise InvalidInputError(f"JointLimits.gain must be in (0, 1], received {gain}")
+        self.a_max = None if a_max is None else np.atleast_1d(np.asarray(a_max, dtype=float))
+        if self.a_max is not None and not (self.a_max > 0).all():
+            raise InvalidInputError(f"JointLimits.a_max must be > 0 rad/s^2 (inf: no braking), received {a_max}")
+
+    def _accelerations(self, robot: object, nv: int) -> np.ndarray:
+        a = self.a_max if self.a_max is not None else getattr(robot, "a_max", None)
+        if a is None:
+            return _no_braking(nv)
+        a = np.asarray(a, dtype=float)
+        if a.size == 1:
+            return np.full(nv, float(a.reshape(-1)[0]))
+        if a.shape != (nv,) or not (a > 0).all():
+            raise InvalidInputError(f"JointLimits.a_max: expected 1 or {nv} values > 0 rad/s^2, received {a}")
+        return a
 
     def rows(self, state: State, context: StepContext) -> ConstraintRows:
-        robot = state.robot
-        scale = self.gain / context.dt
-        lb = np.minimum(scale * (robot.q_min - state.q), 0.0)
-        ub = np.maximum(scale * (robot.q_max - state.q), 0.0)
+        nv = state.robot.nv
+        lb, ub = np.full(nv, -np.inf), np.full(nv, np.inf)
+        self.write_rows(state, context, lb, ub)
         return bounds_only(lb, ub)
+
+    def write_rows(self, state: State, context: StepContext, lb: np.ndarray, ub: np.ndarray) -> None:
+        """Intersect the bounds into ``lb``/``ub`` in place (one compiled call)."""
+        robot = state.robot
+        if robot.nq != robot.nv:
+            raise InvalidInputError(f"JointLimits needs one configuration value per joint velocity; this robot "
+                                    f"has nq = {robot.nq}, nv = {robot.nv}")
+        position_box(state.q, robot.q_min, robot.q_max, self.gain, float(context.dt),
+                     self._accelerations(robot, robot.nv), lb, ub)
