@@ -18,6 +18,12 @@ import pinocchio as pin
 
 from ._checks import as_vector
 from .exceptions import InvalidInputError, UnknownNameError, URDFError
+from .geometry.hulls import ConvexPart, convex_part, convex_parts, mesh_is_convex
+from .urdf import read_urdf, srdf_disabled_pairs
+
+#: How mesh links enter the distances: their convex hull (exact for convex meshes), the hulls of a few
+#: clusters of their triangles, or only the capsules that contain them (fastest, conservative).
+MESH_MODES = ("hull", "parts", "capsules")
 
 
 @dataclass(frozen=True)
@@ -30,7 +36,8 @@ class LinkShape:
     a_local: np.ndarray    # one end of the capsule axis, parent joint frame, m
     b_local: np.ndarray    # the other end, m
     radius: float          # m
-    primitive: bool        # True for spheres and capsules (batched distances), False for boxes/meshes
+    primitive: bool        # True: the capsule is the shape (URDF sphere or cylinder); False: it contains it
+    hull: ConvexPart | None = None  # the exact convex shape (box, convex mesh or part), joint frame; None: capsule
 
 
 def _bundled_dir() -> Path:
@@ -61,6 +68,7 @@ def load_robot(name: str) -> Robot:
         raise UnknownNameError("robot", name, list(BUNDLED))
     spec = BUNDLED[name]
     robot = Robot.from_urdf(_bundled_dir() / spec["file"], name=name)
+    robot.ignored_pairs = None
     robot.q_home = robot.clip(np.array(spec["q_home"], dtype=float))
     return robot
 
@@ -74,7 +82,7 @@ class Robot:
 
     def __init__(self, model: pin.Model, collision_model: pin.GeometryModel, name: str = "robot",
                  end_effectors: list[str] | None = None, q_home: np.ndarray | None = None,
-                 v_max: np.ndarray | None = None) -> None:
+                 v_max: np.ndarray | None = None, mesh: str = "hull", mesh_parts: int = 4) -> None:
         self.model = model
         self.collision_model = collision_model
         self.name = name
@@ -91,7 +99,14 @@ class Robot:
         self.end_effectors = end_effectors if end_effectors is not None else self._find_tool_frames()
         for frame in self.end_effectors:
             self.frame_id(frame)
+        self.mesh, self.mesh_parts = mesh, mesh_parts
         self.links = self._link_shapes()
+        #: Distances of mesh links are exact within this range (m); farther pairs keep the distance of the
+        #: link's containing capsule (smaller: conservative). Influence distances should not exceed it.
+        self.exact_within = 0.5
+        #: Link-name pairs skipped by self-collision (None: the bundled robots' rule, see self_collision_pairs).
+        self.ignored_pairs: set[frozenset[str]] | None = None
+        self._locked: dict[str, float] = {}  # joints locked by from_urdf -> their values
         self.link_names = sorted({shape.name for shape in self.links})
         neutral = pin.neutral(model)
         self.q_home = self.clip(neutral) if q_home is None else self.check_q(q_home)
@@ -99,22 +114,75 @@ class Robot:
     # -- construction ------------------------------------------------------------------------------------
     @classmethod
     def from_urdf(cls, path: str | Path, name: str | None = None, end_effectors: list[str] | None = None,
-                  q_home: np.ndarray | None = None, package_dirs: list[str] | None = None) -> Robot:
-        """Load any URDF with its ``<collision>`` geometry (cylinders are read as capsules)."""
-        path = Path(path)
+                  q_home: np.ndarray | None = None, package_dirs: list[str | Path] | None = None, *,
+                  joints: list[str] | None = None, locked: dict[str, float] | None = None,
+                  srdf: str | Path | None = None, mesh: str = "hull", mesh_parts: int = 4) -> Robot:
+        """Load any URDF with its ``<collision>`` geometry (cylinders are read as capsules, meshes and boxes as
+        convex hulls with a containing capsule, see ``mesh``).
+
+        ``package_dirs``: folders holding ``package://`` packages (the URDF's folder and its parents are searched
+        too); ``name``: default ``<robot name=...>``; ``end_effectors``: tool frames (default a frame named
+        ``ee``/``*_ee``, else the last body); ``joints``: the joints to control, the others locked at ``locked``
+        (joint name -> rad or m; default the neutral value clipped into the limits), e.g. a gripper's fingers;
+        ``srdf``: its ``<disable_collisions>`` pairs are skipped by self-collision (adjacent links always are);
+        ``mesh``: ``"hull"`` (exact for convex meshes, the hull of a non-convex one: never farther),
+        ``"parts"`` (hulls of ``mesh_parts`` clusters of a non-convex mesh's triangles) or ``"capsules"``.
+        ``q_home``: checked not to be singular for the first tool frame (InvalidInputError); by default the
+        least singular of the clipped neutral configuration, the middle of the limits and their average (if all
+        three are singular, of 16 seeded random configurations in the middle half of the limits).
+        """
+        path = Path(path).expanduser()
         if not path.is_file():
             raise URDFError(f"URDF file not found: {path}")
+        if mesh not in MESH_MODES:
+            raise InvalidInputError(f"mesh={mesh!r}: valid values are {', '.join(MESH_MODES)}")
+        text = read_urdf(path, package_dirs)
+        dirs = [str(f) for f in text.folders]
         try:
-            model = pin.buildModelFromUrdf(str(path))
-            if package_dirs is None:
-                geometry = pin.buildGeomFromUrdf(model, str(path), pin.COLLISION)
-            else:
-                geometry = pin.buildGeomFromUrdf(model, str(path), pin.COLLISION, package_dirs)
-        except (RuntimeError, ValueError, OSError) as exc:
+            model = pin.buildModelFromXML(text.xml)
+        except (RuntimeError, ValueError) as exc:
             raise URDFError(f"cannot parse URDF {path}: {exc}") from None
+        try:
+            geometry = pin.buildGeomFromUrdfString(model, text.xml, pin.COLLISION, package_dirs=dirs)
+        except (RuntimeError, ValueError, OSError) as exc:
+            raise URDFError(f"cannot load the collision geometry of {path.name}: {_unreadable_mesh(text.meshes)}"
+                            f" ({exc})") from None
+        model, geometry, fixed = _lock_joints(model, geometry, joints, locked, path)
         if model.nv == 0:
             raise URDFError(f"URDF {path} has no movable joint")
-        return cls(model, _capsules_from_cylinders(geometry), name or path.stem, end_effectors, q_home)
+        frames = [f.name for f in model.frames]
+        for frame in end_effectors or []:
+            if frame not in frames:
+                raise URDFError(f"{path.name}: tool frame {frame!r} does not exist; frames: {', '.join(frames)}")
+        ignored = _adjacent_links(model)
+        if srdf is not None:
+            ignored |= srdf_disabled_pairs(srdf)
+        robot = cls(model, _capsules_from_cylinders(geometry), name or text.name, end_effectors, None,
+                    mesh=mesh, mesh_parts=mesh_parts)
+        robot.ignored_pairs = ignored
+        robot._locked = fixed
+        robot.urdf_xml, robot.package_dirs = text.xml, dirs
+        robot.q_home = _least_singular_home(robot) if q_home is None else _checked_home(robot, q_home)
+        return robot
+
+    def visual_model(self) -> pin.GeometryModel | None:
+        """The URDF's ``<visual>`` geometry (meshes for drawing), on this robot's joints; None for a robot
+        not loaded from a file."""
+        xml = getattr(self, "urdf_xml", None)
+        if xml is None:
+            return None
+        full = pin.buildModelFromXML(xml)
+        visual = pin.buildGeomFromUrdfString(full, xml, pin.VISUAL, package_dirs=self.package_dirs)
+        if full.nq == self.nq:
+            return visual
+        lock = [j for j in range(1, full.njoints) if full.names[j] not in self.joint_names]
+        reference = pin.neutral(full)
+        for j in range(1, full.njoints):  # the locked values: read off this model's fixed joint placements
+            if full.names[j] in self.joint_names:
+                continue
+            idx = full.joints[j].idx_q
+            reference[idx] = self._locked.get(full.names[j], reference[idx])
+        return pin.buildReducedModel(full, visual, lock, reference)[1]
 
     def _find_tool_frames(self) -> list[str]:
         tools = [n for n in self.frame_names if n == "ee" or n.endswith("_ee")]
@@ -128,21 +196,40 @@ class Robot:
         for index, obj in enumerate(self.collision_model.geometryObjects):
             geometry = obj.geometry
             placement = obj.placement
-            if isinstance(geometry, coal.Capsule):
-                half = np.array([0.0, 0.0, geometry.halfLength])
-                a, b = placement.act(-half), placement.act(half)
-                radius, primitive = float(geometry.radius), True
-            elif isinstance(geometry, coal.Sphere):
-                a = b = placement.translation.copy()
-                radius, primitive = float(geometry.radius), True
-            else:
-                a = b = placement.translation.copy()
-                radius, primitive = 0.0, False
             link = self.model.frames[obj.parentFrame].name if obj.parentFrame < len(self.model.frames) \
                 else self.model.names[obj.parentJoint]
-            shapes.append(LinkShape(link, index, int(obj.parentJoint), np.array(a), np.array(b), radius,
-                                    primitive))
+            joint = int(obj.parentJoint)
+            if isinstance(geometry, coal.Capsule | coal.Sphere):
+                half = np.array([0.0, 0.0, geometry.halfLength if isinstance(geometry, coal.Capsule) else 0.0])
+                shapes.append(LinkShape(link, index, joint, placement.act(-half), placement.act(half),
+                                        float(geometry.radius), True))
+                continue
+            for part in self._convex_parts(obj):
+                local = np.array([placement.act(p) for p in part.points])
+                hull = convex_part(local, part.exact, obj.name)
+                shapes.append(LinkShape(link, index, joint, hull.a, hull.b, hull.radius, False,
+                                        None if self.mesh == "capsules" else hull))
         return shapes
+
+    def _convex_parts(self, obj: pin.GeometryObject) -> list[ConvexPart]:
+        """Convex parts of a box or mesh in its own frame (see ``mesh``)."""
+        geometry = obj.geometry
+        if isinstance(geometry, coal.Box):
+            h = np.asarray(geometry.halfSide, dtype=float)
+            corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
+            return [convex_part(corners, True, obj.name)]
+        if isinstance(geometry, coal.BVHModelBase):
+            vertices = np.array(geometry.vertices(), dtype=float).reshape(-1, 3)
+            convex = mesh_is_convex(vertices)
+            if convex or self.mesh != "parts":
+                return [convex_part(vertices, convex, obj.name)]
+            triangles = np.array([[t[0], t[1], t[2]] for t in (geometry.tri_indices(i)
+                                                               for i in range(geometry.num_tris))])
+            return [convex_part(v, False, obj.name) for v in convex_parts(vertices, triangles, self.mesh_parts)]
+        if isinstance(geometry, coal.ConvexBase):
+            return [convex_part(np.array(geometry.points(), dtype=float), True, obj.name)]
+        raise InvalidInputError(f"collision shape {obj.name!r}: {type(geometry).__name__} is not supported "
+                                "(spheres, cylinders, capsules, boxes and meshes are)")
 
     # -- names and checks --------------------------------------------------------------------------------
     def frame_id(self, name: str) -> int:
@@ -178,8 +265,9 @@ class Robot:
         return pin.integrate(self.model, q, qdot * dt)
 
     def self_collision_pairs(self) -> list[tuple[int, int]]:
-        """Pairs of robot shapes that may collide (indices into ``links``): shapes on moving links more than two
-        joints apart in the chain, or on different branches (the two arms of dual_lwr)."""
+        """Pairs of robot shapes that may collide (indices into ``links``), on moving links. Robots loaded by
+        ``from_urdf``: links not adjacent in the chain (nor on the same joint) and not in ``ignored_pairs`` (the
+        SRDF's). Bundled robots: more than two joints apart, or on different branches (the arms of dual_lwr)."""
         def chain_gap(a: int, b: int) -> int:  # joints between a and b along the tree, large if unrelated
             for start, goal in ((a, b), (b, a)):
                 steps, j = 0, start
@@ -189,8 +277,13 @@ class Robot:
                     return steps
             return 1_000_000
 
-        return [(i, j) for i, a in enumerate(self.links) for j in range(i + 1, len(self.links))
-                if a.joint > 0 and self.links[j].joint > 0 and chain_gap(a.joint, self.links[j].joint) > 2]
+        links, ignored = self.links, self.ignored_pairs
+        if ignored is None:  # the bundled robots: more than two joints apart
+            return [(i, j) for i, a in enumerate(links) for j in range(i + 1, len(links))
+                    if a.joint > 0 and links[j].joint > 0 and chain_gap(a.joint, links[j].joint) > 2]
+        return [(i, j) for i, a in enumerate(links) for j in range(i + 1, len(links))
+                if a.joint > 0 and links[j].joint > 0 and chain_gap(a.joint, links[j].joint) > 1
+                and frozenset((a.name, links[j].name)) not in ignored]
 
     def __repr__(self) -> str:
         return (f"Robot({self.name!r}, nq={self.nq}, end_effectors={self.end_effectors}, "
@@ -206,3 +299,101 @@ def _capsules_from_cylinders(geometry: pin.GeometryModel) -> pin.GeometryModel:
         elif isinstance(shape, coal.Sphere | coal.Capsule) and shape.radius <= 0:
             raise InvalidInputError(f"collision shape {obj.name!r} has a non-positive radius")
     return geometry
+
+
+def _unreadable_mesh(meshes: list[Path]) -> str:
+    """The first collision mesh coal cannot read, named (or a general message)."""
+    loader = coal.MeshLoader()
+    for mesh in meshes:
+        try:
+            loader.load(str(mesh), np.ones(3))
+        except (RuntimeError, ValueError, OSError) as exc:
+            return f"mesh {str(mesh)!r} cannot be read: {exc}"
+    return "a collision shape cannot be built"
+
+
+def _lock_joints(model: pin.Model, geometry: pin.GeometryModel, joints: list[str] | None,
+                 locked: dict[str, float] | None, path: Path
+                 ) -> tuple[pin.Model, pin.GeometryModel, dict[str, float]]:
+    """The reduced model in which only ``joints`` move; the others fixed at ``locked`` (or the clipped neutral)."""
+    names = [model.names[j] for j in range(1, model.njoints)]
+    locked = dict(locked or {})
+    for joint in [*(joints or []), *locked]:
+        if joint not in names:
+            raise URDFError(f"{path.name}: joint {joint!r} does not exist; joints: {', '.join(names)}")
+    if joints is None and not locked:
+        return model, geometry, {}
+    moving = set(joints) if joints is not None else set(names) - set(locked)
+    reference = np.clip(pin.neutral(model), model.lowerPositionLimit, model.upperPositionLimit)
+    fixed: dict[str, float] = {}
+    for j in range(1, model.njoints):
+        name = model.names[j]
+        if name in moving:
+            continue
+        jm = model.joints[j]
+        if jm.nq != 1:
+            raise URDFError(f"{path.name}: joint {name!r} has {jm.nq} coordinates: only 1-DOF joints can be locked")
+        value = float(locked.get(name, reference[jm.idx_q]))
+        lo, hi = model.lowerPositionLimit[jm.idx_q], model.upperPositionLimit[jm.idx_q]
+        if not lo - 1e-12 <= value <= hi + 1e-12:
+            raise URDFError(f"{path.name}: locked value {value} of joint {name!r} is outside its limits [{lo}, {hi}]")
+        reference[jm.idx_q] = fixed[name] = value
+    ids = [model.getJointId(n) for n in fixed]
+    reduced, reduced_geometry = pin.buildReducedModel(model, geometry, ids, reference)
+    return reduced, reduced_geometry, fixed
+
+
+def _adjacent_links(model: pin.Model) -> set[frozenset[str]]:
+    """Body-frame name pairs on the same joint or on a joint and its parent (never checked for self-collision)."""
+    bodies: dict[int, list[str]] = {}
+    for frame in model.frames:
+        if frame.type == pin.FrameType.BODY:
+            bodies.setdefault(int(frame.parentJoint), []).append(frame.name)
+    pairs = set()
+    for joint, names in bodies.items():
+        near = names + bodies.get(int(model.parents[joint]), []) if joint > 0 else names
+        pairs |= {frozenset((a, b)) for a in names for b in near if a != b}
+    return pairs
+
+
+def _singularity(robot: Robot, q: np.ndarray) -> float:
+    """Smallest of the min(6, nv) singular values of the first tool frame's Jacobian at q (m/rad and 1)."""
+    data = robot.model.createData()
+    frame = robot.frame_id(robot.end_effectors[0])
+    J = pin.computeFrameJacobian(robot.model, data, q, frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+    return float(np.linalg.svd(J, compute_uv=False)[min(6, robot.nv) - 1])
+
+
+#: Smallest singular value of the tool Jacobian below which a home configuration counts as singular.
+SINGULAR_HOME = 1e-3
+
+
+def _home_candidates(robot: Robot) -> list[np.ndarray]:
+    neutral = robot.clip(pin.neutral(robot.model))
+    middle = np.where(np.isfinite(robot.q_min) & np.isfinite(robot.q_max), 0.5 * (robot.q_min + robot.q_max),
+                      neutral)
+    return [neutral, middle, 0.5 * (neutral + middle)]
+
+
+def _least_singular_home(robot: Robot) -> np.ndarray:
+    """The default q_home: the least singular candidate (``_home_candidates``) for the first tool frame; when all
+    are singular, the least singular of 16 seeded random configurations in the middle half of the limits
+    (limits wider than ±π taken as ±π)."""
+    best = max(_home_candidates(robot), key=lambda q: _singularity(robot, q))
+    if _singularity(robot, best) >= SINGULAR_HOME:
+        return best
+    lo, hi = np.maximum(robot.q_min, -np.pi), np.minimum(robot.q_max, np.pi)
+    centre, half = 0.5 * (lo + hi), 0.25 * (hi - lo)
+    rng = np.random.default_rng(0)
+    samples = [robot.clip(centre + half * rng.uniform(-1.0, 1.0, robot.nq)) for _ in range(16)]
+    return max(samples, key=lambda q: _singularity(robot, q))
+
+
+def _checked_home(robot: Robot, q_home: object) -> np.ndarray:
+    q = robot.check_q(q_home, "q_home")
+    sigma = _singularity(robot, q)
+    if sigma < SINGULAR_HOME:
+        raise InvalidInputError(f"q_home is singular for tool frame {robot.end_effectors[0]!r}: smallest singular "
+                                f"value of its Jacobian {sigma:.2e} < {SINGULAR_HOME}; bend a joint (e.g. the elbow), "
+                                "or pass q_home=None for taskqp's choice")
+    return q

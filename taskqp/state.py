@@ -2,8 +2,10 @@
 
 One update is one pass of pinocchio forward kinematics with joint Jacobians and frame placements, and one
 compiled pass over every pair of a robot capsule/sphere with an obstacle (sphere, point cloud, capsule, box)
-or with another robot capsule (self-collision). Only non-primitive robot shapes (meshes) go through coal.
-Critical points (eq. 9–14) are built from these arrays only for the pairs within the requested influence.
+or with another robot capsule (self-collision). Mesh and box links enter as the capsule that contains them;
+a second compiled pass replaces their rows closer than ``robot.exact_within`` by the exact distance of their
+convex hulls (GJK, ``geometry.hull_table``). Critical points (eq. 9–14) are built from these arrays only for
+the pairs within the requested influence.
 """
 
 from __future__ import annotations
@@ -12,16 +14,16 @@ import copy
 import ctypes
 from collections.abc import Sequence
 
-import coal
 import numpy as np
 import pinocchio as pin
 
 from ._checks import LazyList, as_vector
 from .exceptions import InvalidInputError
+from .geometry import hull_table
 from .geometry import pair_kernels as kernels
 from .geometry import solid_kernels as solid_kernels
 from .robot import Robot
-from .scene import Box, Capsule, Obstacle, PointCloud, Scene, Sphere
+from .scene import Box, Capsule, PointCloud, Scene, Sphere
 
 _WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -128,13 +130,14 @@ class State:
         self.self_collision = self_collision
         self.model = robot.model
         self.data = robot.model.createData()
-        shapes = [s for s in robot.links if s.primitive]
+        shapes = robot.links
         self._capsule_names = [s.name for s in shapes]
         self._capsule_joint = np.array([s.joint for s in shapes], dtype=np.int64)
         self._capsules = np.zeros((len(shapes), kernels.CAPSULE_COLUMNS))
         for row, s in zip(self._capsules, shapes, strict=True):
             length2 = float(np.sum((s.b_local - s.a_local) ** 2))
             row[:] = [*s.a_local, *s.b_local, s.radius, 1.0 / length2 if length2 > 1e-18 else 0.0]
+        self._hulls = _hull_arrays(shapes)
         # support[j, v] = 1 where velocity v moves the body of joint j (row 0, the world, stays 0)
         self._support = np.zeros((self.model.njoints, robot.nv))
         for j in range(1, self.model.njoints):
@@ -254,7 +257,7 @@ class State:
     def _rebuild_obstacles(self) -> None:
         """The pair table's layout: robot capsules × point-like obstacles (spheres, clouds), × solid obstacles
         (capsules, boxes), the robot's capsule pairs (self-collision), then pairs with non-primitive robot
-        shapes (coal). Names and joints per row are fixed here; the kernels fill the numbers per update."""
+        shapes. Names and joints per row are fixed here; the kernels fill the numbers per update."""
         self._structure_version = self.scene.structure_version
         self._motion_version = -1
         obstacles = list(self.scene)
@@ -263,16 +266,8 @@ class State:
                 raise InvalidInputError(f"obstacle {o.name!r}: unsupported type {type(o).__name__}")
         self._point_obstacles = [o for o in obstacles if isinstance(o, Sphere | PointCloud)]
         self._solid_obstacles = [o for o in obstacles if isinstance(o, Capsule | Box)]
-        links = self.robot.links
-        capsule_of = {i: k for k, i in enumerate(i for i, s in enumerate(links) if s.primitive)}
         self_pairs = self.robot.self_collision_pairs() if self.self_collision else []
-        self._self_capsules = np.array([(capsule_of[i], capsule_of[j]) for i, j in self_pairs
-                                        if i in capsule_of and j in capsule_of], dtype=np.int64).reshape(-1, 2)
-        # coal: the pairs with a non-primitive robot shape (meshes, boxes of user URDFs)
-        self._coal_links = [i for i, s in enumerate(links) if not s.primitive]
-        self._coal_self_pairs = [(i, j) for i, j in self_pairs if not (i in capsule_of and j in capsule_of)]
-        self._coal_obstacle_geoms = {o.name: _coal_shape(o) for o in self._solid_obstacles}
-        self._needs_coal = bool((self._coal_links and obstacles) or self._coal_self_pairs)
+        self._self_capsules = np.array(self_pairs, dtype=np.int64).reshape(-1, 2)
         n_caps = len(self._capsule_names)
         names_p = [o.name for o in self._point_obstacles]
         names_s = [o.name for o in self._solid_obstacles]
@@ -291,9 +286,7 @@ class State:
                             + [cap[i] for i, _ in self._self_capsules])
         self._base_obstacles = names_p * n_caps + names_s * n_caps + [cap[j] for _, j in self._self_capsules]
         self._has_points, self._has_solids = bool(sizes[0]), bool(sizes[1])
-        self._use_base_table()
-
-    def _use_base_table(self) -> None:
+        self._warm = np.zeros((sum(sizes), 2), dtype=np.int64)  # GJK support vertices, kept between updates
         self._table, self._table_joints = self._base_table, self._base_joints
         self._pair_links, self._pair_obstacles = self._base_links, self._base_obstacles
 
@@ -322,7 +315,7 @@ class State:
         self._solids = solids
 
     def _fill_table(self, placements: np.ndarray) -> None:
-        """The kernels' rows of the pair table at this update, then the coal rows when there are any."""
+        """The capsule kernels' rows of the pair table at this update, then the exact rows of hull links."""
         if self._has_points:
             kernels.pair_table(placements, self._capsules, self._capsule_joint, self._points, self._groups,
                                self._point_table)
@@ -332,61 +325,43 @@ class State:
         if len(self._self_capsules):
             solid_kernels.self_table(placements, self._capsules, self._capsule_joint, self._self_capsules,
                                      self._self_table)
-        if self._needs_coal:
-            self._append_coal_pairs()
-
-    def _append_coal_pairs(self) -> None:
-        """Pairs with a non-primitive robot shape (coal), appended to the kernels' rows."""
-        self._use_base_table()
-        entries = self._coal_entries()
-        if not entries:
+        hull_of, ranges, points, nb_start, nb = self._hulls
+        if not len(ranges):
             return
-        rows = np.array([e[0] for e in entries])
-        joints = np.array([e[1] for e in entries], dtype=np.int64)
-        self._table = np.concatenate([self._base_table, rows])
-        self._table_joints = np.concatenate([self._base_joints, joints])
-        self._pair_links = self._base_links + [e[2] for e in entries]
-        self._pair_obstacles = self._base_obstacles + [e[3] for e in entries]
+        within = float(self.robot.exact_within)
+        n_p, n_s = len(self._point_table), len(self._solid_table)
+        if self._has_points:
+            hull_table.refine_points(placements, self._capsules, self._capsule_joint, hull_of, ranges, points,
+                                     nb_start, nb, self._points, self._groups, self._point_table,
+                                     self._warm[:n_p], within)
+        if self._has_solids:
+            hull_table.refine_solids(placements, self._capsule_joint, hull_of, ranges, points, nb_start, nb,
+                                     self._solids, self._solid_table, self._warm[n_p:n_p + n_s], within)
+        if len(self._self_capsules):
+            hull_table.refine_self(placements, self._capsules, self._capsule_joint, hull_of, ranges, points,
+                                   nb_start, nb, self._self_capsules, self._self_table, self._warm[n_p + n_s:],
+                                   within)
 
-    def _coal_entries(self) -> list[tuple]:
-        request = coal.DistanceRequest()
-        links = self.robot.links
-        geoms = self.robot.collision_model.geometryObjects
-        shapes = [geoms[s.geometry_index].geometry for s in links]
-        placements = [coal.Transform3s(self.data.oMi[s.joint] * geoms[s.geometry_index].placement) for s in links]
-        entries = []
-        for i in self._coal_links:
-            for o in self._solid_obstacles:
-                tf = coal.Transform3s(o.rotation, o.position)
-                entries.append(self._coal_entry(i, shapes[i], placements[i], self._coal_obstacle_geoms[o.name], tf,
-                                                o.name, o.velocity, request))
-            for o in self._point_obstacles:
-                pts = o.points if isinstance(o, PointCloud) else o.position[None]
-                sphere = coal.Sphere(max(o.radius, 1e-9))
-                candidates = [self._coal_entry(i, shapes[i], placements[i], sphere,
-                                               coal.Transform3s(np.eye(3), p), o.name, o.velocity, request)
-                              for p in pts]
-                entries.append(min(candidates, key=lambda e: e[0][0]))
-        for i, j in self._coal_self_pairs:
-            entries.append(self._coal_entry(i, shapes[i], placements[i], shapes[j], placements[j],
-                                            links[j].name, np.zeros(3), request, other_joint=links[j].joint))
-        return entries
 
-    def _coal_entry(self, i: int, shape: object, tf_robot: coal.Transform3s, other_shape: object,
-                    tf_other: coal.Transform3s, other: str, velocity: np.ndarray,
-                    request: coal.DistanceRequest, other_joint: int = 0) -> tuple:
-        """One coal distance query between robot shape ``i`` and another shape: (table row, joints, link,
-        other name)."""
-        result = coal.DistanceResult()
-        d = coal.distance(shape, tf_robot, other_shape, tf_other, request, result)
-        p_robot = np.array(result.getNearestPoint1())
-        p_other = np.array(result.getNearestPoint2())
-        normal = -np.array(result.normal)  # coal's normal points from shape 1 (robot) to shape 2
-        if np.linalg.norm(normal) < 1e-12:
-            normal = _unit(p_robot - p_other)
-        link = self.robot.links[i]
-        row = np.concatenate([[d], normal, p_robot, p_other, np.asarray(velocity, float)])
-        return row, (link.joint, other_joint), link.name, other
+def _hull_arrays(shapes: Sequence) -> tuple[np.ndarray, ...]:
+    """The robot's convex hulls as the hull kernels read them: per shape its hull index (−1: none), per hull
+    (first vertex, count), the vertices (joint frames, m) and the vertex graph (CSR, global indices)."""
+    hull_of = np.full(len(shapes), -1, dtype=np.int64)
+    ranges, points, starts, neighbours = [], [], [np.zeros(1, dtype=np.int64)], []
+    first = 0
+    for k, shape in enumerate(shapes):
+        part = shape.hull
+        if part is None:
+            continue
+        hull_of[k] = len(ranges)
+        ranges.append((first, len(part.points)))
+        points.append(part.points)
+        starts.append(part.neighbours_start[1:] + starts[-1][-1])
+        neighbours.append(part.neighbours + first)
+        first += len(part.points)
+    return (hull_of, np.array(ranges, dtype=np.int64).reshape(-1, 2),
+            np.ascontiguousarray(np.concatenate(points) if points else np.zeros((0, 3))),
+            np.concatenate(starts), np.concatenate(neighbours) if neighbours else np.zeros(0, dtype=np.int64))
 
 
 def _placement_rows(placements: object, count: int) -> np.ndarray | None:
@@ -406,16 +381,3 @@ def _placement_rows(placements: object, count: int) -> np.ndarray | None:
 
 def _copy_placement_rows(placements: object) -> np.ndarray:
     return np.array([np.concatenate([m.rotation.ravel(order="F"), m.translation]) for m in placements])
-
-
-def _coal_shape(obstacle: Obstacle) -> object:
-    if isinstance(obstacle, Capsule):
-        return coal.Capsule(obstacle.radius, obstacle.length)
-    if isinstance(obstacle, Box):
-        return coal.Box(*obstacle.size)
-    raise InvalidInputError(f"obstacle {obstacle.name!r}: no coal shape for {type(obstacle).__name__}")
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v)
-    return v / n if n > 1e-12 else np.array([1.0, 0.0, 0.0])
