@@ -75,7 +75,7 @@ def read_urdf(path: Path, package_dirs: list[str | Path] | None = None) -> URDFT
     try:
         tree = ET.parse(path)
     except (ET.ParseError, OSError) as exc:
-        raise URDFError(f"cannot read URDF {path}: {exc}") from None
+        raise URDFError(f"cannot parse URDF {path}: {exc}") from None
     robot = tree.getroot()
     if robot.tag != "robot":
         raise URDFError(f"{path.name}: the root element is <{robot.tag}>, expected <robot>")
