@@ -691,6 +691,11 @@ def build_scene_tree(vis: meshcat.Visualizer, robot: Robot, scene: Scene | None 
             child.set_object(mg.Mesh(mg.Box(list(2.0 * np.asarray(primitive.halfSide))), _material(color)))
         elif isinstance(primitive, coal.Cylinder):
             child.set_object(_capsule_object(primitive.radius, 2.0 * primitive.halfLength, color))
+        elif isinstance(primitive, coal.BVHModelBase):  # a mesh link: its triangles, in the geometry's frame
+            vertices = np.array(primitive.vertices(), dtype=float).reshape(-1, 3)
+            faces = np.array([[t[0], t[1], t[2]] for t in (primitive.tri_indices(i)
+                                                           for i in range(primitive.num_tris))], dtype=np.int64)
+            child.set_object(mg.Mesh(mg.TriangularMeshGeometry(vertices, faces), _material(color)))
         else:
             warnings.warn(f"MeshcatView: collision shape {geom_obj.name!r} ({type(primitive).__name__}) "
                           "is not drawn", stacklevel=3)

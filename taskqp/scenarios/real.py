@@ -1,0 +1,104 @@
+"""Real arms from example-robot-data (test extra) and the ``panda-shelf`` scenario.
+
+``load_example_robot`` loads the Franka Panda (fingers locked, SRDF pairs skipped), the UR5 or the xArm7 with
+their collision meshes. ``panda-shelf``: the Panda's tool moves from above a shelf board to below it, past a
+sphere in front of the shelf; the distances are those of the Panda's convex collision meshes (exact).
+"""
+
+from __future__ import annotations
+
+import site
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..exceptions import TaskqpError, UnknownNameError
+from ..robot import Robot
+from ..scene import Box, Scene
+from ..solvers.ik import inverse_kinematics
+from ..tasks import PositionTask
+from .base import ObstacleSpec, Scenario, register
+
+#: URDF, SRDF, tool frame and controlled joints of the arms used here (paths below the package's robots/).
+ARMS: dict[str, dict[str, Any]] = {
+    "panda": {"urdf": "panda_description/urdf/panda.urdf", "srdf": "panda_description/srdf/panda.srdf",
+              "tool": "panda_hand_tcp", "joints": [f"panda_joint{i}" for i in range(1, 8)]},
+    "ur5": {"urdf": "ur_description/urdf/ur5_robot.urdf", "srdf": "ur_description/srdf/ur5.srdf", "tool": "tool0"},
+    "xarm7": {"urdf": "xarm_description/urdf/xarm7.urdf", "tool": "link_eef"},
+}
+
+
+def example_robot_data_dir() -> Path:
+    """The ``share`` folder holding ``example-robot-data/robots`` (pip package example-robot-data)."""
+    roots = [Path(sys.prefix), *(Path(p) for p in site.getsitepackages())]
+    for root in roots:
+        for candidate in (root / "share", root / "cmeel.prefix" / "share",
+                          *root.glob("lib/python*/site-packages/cmeel.prefix/share")):
+            if (candidate / "example-robot-data" / "robots").is_dir():
+                return candidate
+    raise TaskqpError("example-robot-data is not installed: pip install example-robot-data (or taskqp[test])")
+
+
+def load_example_robot(name: str, **options: Any) -> Robot:
+    """An arm of ``ARMS`` from example-robot-data; ``options`` go to ``Robot.from_urdf`` (e.g. ``mesh=``)."""
+    if name not in ARMS:
+        raise UnknownNameError("example robot", name, list(ARMS))
+    spec, share = ARMS[name], example_robot_data_dir()
+    robots = share / "example-robot-data" / "robots"
+    kwargs: dict[str, Any] = {"package_dirs": [share], "end_effectors": [spec["tool"]]}
+    if "srdf" in spec:
+        kwargs["srdf"] = robots / spec["srdf"]
+    if "joints" in spec:
+        kwargs["joints"] = spec["joints"]
+    kwargs.update(options)
+    return Robot.from_urdf(robots / spec["urdf"], **kwargs)
+
+
+@dataclass
+class RealArmScenario(Scenario):
+    """A ``Scenario`` on an example-robot-data arm: its tool frame, sphere and box obstacles."""
+
+    tool: str = "panda_hand_tcp"
+    boxes: list[tuple[str, tuple[float, float, float], tuple[float, float, float]]] = field(default_factory=list)
+
+    def setup(self) -> tuple[Robot, Scene]:
+        robot = load_example_robot(self.robot)
+        boxes = [Box(size, position, name=name) for name, size, position in self.boxes]
+        return robot, Scene([o.make() for o in self.obstacles] + boxes)
+
+    def start_configuration(self, robot: Robot) -> np.ndarray:
+        task = PositionTask(self.tool, gain=1.0, axes=self.axes)
+        task.set_target(self.p1)
+        return inverse_kinematics(robot, np.array(self.q_seed), [task])
+
+    def stack(self, method: str, robot: Robot) -> tuple[PositionTask, list[Any], list[Any], dict[str, Any]]:
+        ee, stack, constraints, options = super().stack(method, robot)
+        ee.frame = self.tool
+        return ee, stack, constraints, options
+
+
+register(RealArmScenario(
+    name="panda-shelf",
+    description="Franka Panda (example-robot-data meshes): tool from above a shelf board to below it, past a ball.",
+    robot="panda",
+    q_seed=(0.0, 0.3, 0.0, -1.9, 0.0, 2.2, 0.8),
+    p1=(0.55, 0.0, 0.55),
+    p2=(0.55, 0.0, 0.2),
+    obstacles=[ObstacleSpec("ball", 0.05, (0.62, 0.16, 0.38))],
+    boxes=[("board", (0.3, 0.5, 0.02), (0.85, 0.0, 0.38)), ("side", (0.3, 0.02, 0.5), (0.8, -0.3, 0.3))],
+    axes="xyz",
+    d_m=0.1,
+    d_i=0.3,
+    d_s=0.03,
+    v_max=0.25,
+    a_max=1.0,
+    dt=0.01,
+    gain=10.0,
+    qp_damping=0.01,
+    methods=("dls", "wqp", "hqp"),
+    notes=["Distances of the Panda's collision meshes are exact (convex hulls, GJK); the board and side wall are "
+           "boxes, the ball a sphere."],
+))
