@@ -361,7 +361,7 @@ def _singularity(robot: Robot, q: np.ndarray) -> float:
     data = robot.model.createData()
     frame = robot.frame_id(robot.end_effectors[0])
     J = pin.computeFrameJacobian(robot.model, data, q, frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-    return float(np.linalg.svd(J, compute_uv=False)[min(6, robot.nv) - 1])
+    return float(np.linalg.svd(np.reshape(J, (6, robot.nv)), compute_uv=False)[min(6, robot.nv) - 1])
 
 
 #: Smallest singular value of the tool Jacobian below which a home configuration counts as singular.
