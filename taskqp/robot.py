@@ -101,9 +101,6 @@ class Robot:
             self.frame_id(frame)
         self.mesh, self.mesh_parts = mesh, mesh_parts
         self.links = self._link_shapes()
-        #: Distances of mesh links are exact within this range (m); farther pairs keep the distance of the
-        #: link's containing capsule (smaller: conservative). Influence distances should not exceed it.
-        self.exact_within = 0.5
         #: Link-name pairs skipped by self-collision (None: the bundled robots' rule, see self_collision_pairs).
         self.ignored_pairs: set[frozenset[str]] | None = None
         self._locked: dict[str, float] = {}  # joints locked by from_urdf -> their values

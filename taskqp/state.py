@@ -3,9 +3,10 @@
 One update is one pass of pinocchio forward kinematics with joint Jacobians and frame placements, and one
 compiled pass over every pair of a robot capsule/sphere with an obstacle (sphere, point cloud, capsule, box)
 or with another robot capsule (self-collision). Mesh and box links enter as the capsule that contains them;
-a second compiled pass replaces their rows closer than ``robot.exact_within`` by the exact distance of their
-convex hulls (GJK, ``geometry.hull_table``). Critical points (eq. 9–14) are built from these arrays only for
-the pairs within the requested influence.
+when a caller reads the pairs within some distance (critical points, collision rows, the minimum), a second
+compiled pass replaces the rows of those links within that distance by the exact distance of their convex hulls
+(GJK, ``geometry.hull_table``), once per update; rows no caller reads keep the capsule's (smaller) distance.
+Critical points (eq. 9–14) are built from these arrays only for the pairs within the requested influence.
 """
 
 from __future__ import annotations
@@ -210,6 +211,7 @@ class State:
         cached = self._cache.get(influence)
         if cached is not None:
             return cached
+        self._refine(float(influence))
         block = kernels.critical_rows(self._table, self._table_joints, self._support, self.data.J, float(influence))
         k, nv = kernels, self.robot.nv
         rows = block[:, k.ROW_INDEX]
@@ -229,6 +231,7 @@ class State:
         (G (size x nv), lower (size,), the K active rows' pair indices, and the pair link and obstacle names
         they index); rows K..size−1 relaxed. ``size`` must be at least ``pair_count()``. See
         ``CollisionConstraint``."""
+        self._refine(float(d_i))
         G = np.empty((size, self.robot.nv))
         lower = np.empty(size)
         rows = np.empty(self._table.shape[0], dtype=np.int64)
@@ -243,7 +246,8 @@ class State:
         return LazyList(critical.points, len(critical))
 
     def pair_count(self) -> int:
-        """Number of candidate (link, obstacle) pairs at this update (all distances computed)."""
+        """Number of candidate (link, obstacle) pairs at this update (each with a distance: exact, or for a mesh
+        link not read within any range yet, its containing capsule's)."""
         return int(self._table.shape[0])
 
     def min_distance(self) -> tuple[float, str, str]:
@@ -251,6 +255,9 @@ class State:
         if self._table.shape[0] == 0:
             return np.inf, "", ""
         k = int(np.argmin(self._table[:, kernels.DISTANCE]))
+        while not self._done[k]:  # a capsule row: make the rows up to it exact, then look again
+            self._refine(float(np.nextafter(self._table[k, kernels.DISTANCE], np.inf)))
+            k = int(np.argmin(self._table[:, kernels.DISTANCE]))
         return float(self._table[k, kernels.DISTANCE]), self._pair_links[k], self._pair_obstacles[k]
 
     # -- internals ---------------------------------------------------------------------------------------------
@@ -287,6 +294,12 @@ class State:
         self._base_obstacles = names_p * n_caps + names_s * n_caps + [cap[j] for _, j in self._self_capsules]
         self._has_points, self._has_solids = bool(sizes[0]), bool(sizes[1])
         self._warm = np.zeros((sum(sizes), 2), dtype=np.int64)  # GJK support vertices, kept between updates
+        # rows that are exact without GJK (no hull on either side): done from the start of every update
+        hull_of = self._hulls[0]
+        exact = np.concatenate([np.repeat(hull_of < 0, len(names_p)), np.repeat(hull_of < 0, len(names_s)),
+                                (hull_of[self._self_capsules[:, 0]] < 0) & (hull_of[self._self_capsules[:, 1]] < 0)])
+        self._exact_rows = exact.astype(np.uint8)
+        self._done = self._exact_rows.copy()
         self._table, self._table_joints = self._base_table, self._base_joints
         self._pair_links, self._pair_obstacles = self._base_links, self._base_obstacles
 
@@ -315,7 +328,7 @@ class State:
         self._solids = solids
 
     def _fill_table(self, placements: np.ndarray) -> None:
-        """The capsule kernels' rows of the pair table at this update, then the exact rows of hull links."""
+        """The capsule kernels' rows of the pair table at this update (hull rows are refined on demand)."""
         if self._has_points:
             kernels.pair_table(placements, self._capsules, self._capsule_joint, self._points, self._groups,
                                self._point_table)
@@ -325,22 +338,29 @@ class State:
         if len(self._self_capsules):
             solid_kernels.self_table(placements, self._capsules, self._capsule_joint, self._self_capsules,
                                      self._self_table)
+        if len(self._hulls[1]):
+            np.copyto(self._done, self._exact_rows)
+            self._refine_placements = placements
+
+    def _refine(self, upto: float) -> None:
+        """Exact hull distances for the rows with a capsule distance below ``upto`` (m) not yet refined."""
         hull_of, ranges, points, nb_start, nb = self._hulls
         if not len(ranges):
             return
-        within = float(self.robot.exact_within)
+        placements = self._refine_placements
         n_p, n_s = len(self._point_table), len(self._solid_table)
         if self._has_points:
             hull_table.refine_points(placements, self._capsules, self._capsule_joint, hull_of, ranges, points,
                                      nb_start, nb, self._points, self._groups, self._point_table,
-                                     self._warm[:n_p], within)
+                                     self._warm[:n_p], self._done[:n_p], upto)
         if self._has_solids:
             hull_table.refine_solids(placements, self._capsule_joint, hull_of, ranges, points, nb_start, nb,
-                                     self._solids, self._solid_table, self._warm[n_p:n_p + n_s], within)
+                                     self._solids, self._solid_table, self._warm[n_p:n_p + n_s],
+                                     self._done[n_p:n_p + n_s], upto)
         if len(self._self_capsules):
             hull_table.refine_self(placements, self._capsules, self._capsule_joint, hull_of, ranges, points,
                                    nb_start, nb, self._self_capsules, self._self_table, self._warm[n_p + n_s:],
-                                   within)
+                                   self._done[n_p + n_s:], upto)
 
 
 def _hull_arrays(shapes: Sequence) -> tuple[np.ndarray, ...]:

@@ -72,7 +72,7 @@ def test_hull_distances_equal_coal_on_the_meshes(arms, name):
     for _ in range(4):
         state.update(robot.random_configuration(rng))
         per_link: dict[tuple[str, str], tq.CriticalPoint] = {}
-        for cp in state.critical_points(robot.exact_within):
+        for cp in state.critical_points(0.6):
             key = (cp.link, cp.obstacle)
             if key not in per_link or cp.distance < per_link[key].distance:
                 per_link[key] = cp

@@ -1,9 +1,8 @@
 """Exact distances of robot convex hulls (mesh links) by GJK, compiled: one call per update for every pair.
 
 The pair-table kernels first fill every row with the distance of the link's containing capsule (a lower bound
-of the hull's distance). ``refine_points``, ``refine_solids`` and ``refine_self`` then replace the rows of hull
-links whose capsule distance is below ``exact_within`` (m) by the exact hull distance; the others keep their
-capsule row (conservative: never farther than the mesh). No Python runs per pair.
+of the hull's distance); the kernels of ``hull_table`` then replace the rows of hull links within the range a
+caller needs by the exact hull distance computed here. No Python runs per pair.
 
 GJK (Gilbert–Johnson–Keerthi) finds the point of the Minkowski difference A − B closest to the origin from
 support points only; here A is a hull (support: climb the hull's vertex graph from the last support vertex) and

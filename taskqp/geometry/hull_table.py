@@ -2,10 +2,12 @@
 
 Every robot shape has a capsule that contains it (``hulls.ConvexPart``); the kernels of ``pair_kernels`` and
 ``solid_kernels`` fill the table with the capsules' distances. The three kernels here revisit the rows of the
-links that also have a hull (``capsule_hull[link] >= 0``) and whose capsule distance is below ``exact_within``
-(m): the capsule distance is a lower bound of the hull's, so the other rows cannot be within that range (bounding
-volume culling). Those rows get the exact hull distance by GJK (``convex_kernels.gjk``), with the same columns:
-distance, unit normal from the other shape to the robot, robot point, other point, other point's velocity.
+links that also have a hull (``capsule_hull[link] >= 0``), not yet ``done`` at this update, and whose capsule
+distance is below ``upto`` (m): the capsule distance is a lower bound of the hull's, so the other rows cannot be
+within that range (bounding-volume culling). ``State`` asks for the range its caller needs (an influence
+distance), so rows no one reads stay capsule rows (conservative). The rows refined get the exact hull distance
+by GJK (``convex_kernels.gjk``), with the same columns: distance, unit normal from the other shape to the robot,
+robot point, other point, other point's velocity.
 Rows whose core shapes overlap keep their capsule values (a deeper penetration than the hull's: conservative).
 
 Hull data: ``hull_range`` (H, 2) first vertex and count in ``hull_points`` (V, 3, joint frames, m), the vertex
@@ -38,8 +40,8 @@ def _write(row: np.ndarray, d: float, out: np.ndarray, r_a: float, r_b: float) -
 @numba.njit(cache=True)
 def refine_points(placements: np.ndarray, capsules: np.ndarray, capsule_joint: np.ndarray, capsule_hull: np.ndarray,
                   hull_range: np.ndarray, hull_points: np.ndarray, nb_start: np.ndarray, nb: np.ndarray,
-                  points: np.ndarray, groups: np.ndarray, table: np.ndarray, warm: np.ndarray,
-                  exact_within: float) -> None:
+                  points: np.ndarray, groups: np.ndarray, table: np.ndarray, warm: np.ndarray, done: np.ndarray,
+                  upto: float) -> None:
     """Hull link × point group rows (layout of ``pair_kernels.pair_table``): per group the point with the
     smallest exact distance, skipping points whose capsule distance already exceeds the best found."""
     n_groups = groups.shape[0]
@@ -60,8 +62,9 @@ def refine_points(placements: np.ndarray, capsules: np.ndarray, capsule_joint: n
         for g in range(n_groups):
             r = link * n_groups + g
             row = table[r]
-            if not row[0] < exact_within:
+            if done[r] or not row[0] < upto:
                 continue
+            done[r] = 1
             best = math.inf
             for p in range(groups[g, 0], groups[g, 0] + groups[g, 1]):
                 t = ((points[p, 0] - ax) * ux + (points[p, 1] - ay) * uy + (points[p, 2] - az) * uz) * inv_len2
@@ -98,7 +101,7 @@ def refine_points(placements: np.ndarray, capsules: np.ndarray, capsule_joint: n
 @numba.njit(cache=True)
 def refine_solids(placements: np.ndarray, capsule_joint: np.ndarray, capsule_hull: np.ndarray,
                   hull_range: np.ndarray, hull_points: np.ndarray, nb_start: np.ndarray, nb: np.ndarray,
-                  solids: np.ndarray, table: np.ndarray, warm: np.ndarray, exact_within: float) -> None:
+                  solids: np.ndarray, table: np.ndarray, warm: np.ndarray, done: np.ndarray, upto: float) -> None:
     """Hull link × solid obstacle rows (layout of ``solid_kernels.solid_table``; capsule or box obstacles)."""
     n_solids = solids.shape[0]
     work = np.zeros(86)
@@ -113,8 +116,9 @@ def refine_solids(placements: np.ndarray, capsule_joint: np.ndarray, capsule_hul
         for k in range(n_solids):
             r = link * n_solids + k
             row = table[r]
-            if not row[0] < exact_within:
+            if done[r] or not row[0] < upto:
                 continue
+            done[r] = 1
             solid = solids[k]
             if solid[0] == 0.0:  # capsule obstacle: its axis along local z, then the radius
                 half, r_b, kind = solid[13], solid[14], SEGMENT
@@ -134,7 +138,7 @@ def refine_solids(placements: np.ndarray, capsule_joint: np.ndarray, capsule_hul
 @numba.njit(cache=True)
 def refine_self(placements: np.ndarray, capsules: np.ndarray, capsule_joint: np.ndarray, capsule_hull: np.ndarray,
                 hull_range: np.ndarray, hull_points: np.ndarray, nb_start: np.ndarray, nb: np.ndarray,
-                pairs: np.ndarray, table: np.ndarray, warm: np.ndarray, exact_within: float) -> None:
+                pairs: np.ndarray, table: np.ndarray, warm: np.ndarray, done: np.ndarray, upto: float) -> None:
     """Self-collision rows (layout of ``solid_kernels.self_table``) where either shape has a hull: hull or
     capsule axis against hull or capsule axis, radii subtracted after."""
     work = np.zeros(86)
@@ -146,8 +150,9 @@ def refine_self(placements: np.ndarray, capsules: np.ndarray, capsule_joint: np.
         i, j = pairs[k, 0], pairs[k, 1]
         hi, hj = capsule_hull[i], capsule_hull[j]
         row = table[k]
-        if (hi < 0 and hj < 0) or not row[0] < exact_within:
+        if done[k] or (hi < 0 and hj < 0) or not row[0] < upto:
             continue
+        done[k] = 1
         kind_a, r_a, sa, ca = _core(placements[capsule_joint[i]], capsules[i], hi, hull_range, geo_a)
         kind_b, r_b, sb, cb = _core(placements[capsule_joint[j]], capsules[j], hj, hull_range, geo_b)
         d = gjk(kind_a, geo_a, sa, ca, kind_b, geo_b, sb, cb, hull_points, nb_start, nb, warm[k], row[1], row[2],
