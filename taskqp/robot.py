@@ -189,7 +189,11 @@ class Robot:
         return [bodies[-1]] if bodies else [self.frame_names[-1]]
 
     def _link_shapes(self) -> list[LinkShape]:
-        shapes = []
+        """The collision shapes: spheres and capsules as they are; meshes as their convex parts; the boxes of
+        one link (e.g. a finger's pads) merged into one hull (conservative: it contains them), each with the
+        capsule that contains it."""
+        shapes: list[LinkShape] = []
+        boxes: dict[tuple[str, int], list[tuple[int, np.ndarray]]] = {}
         for index, obj in enumerate(self.collision_model.geometryObjects):
             geometry = obj.geometry
             placement = obj.placement
@@ -203,10 +207,20 @@ class Robot:
                 continue
             for part in self._convex_parts(obj):
                 local = np.array([placement.act(p) for p in part.points])
-                hull = convex_part(local, part.exact, obj.name)
-                shapes.append(LinkShape(link, index, joint, hull.a, hull.b, hull.radius, False,
-                                        None if self.mesh == "capsules" else hull))
+                if isinstance(geometry, coal.Box):
+                    boxes.setdefault((link, joint), []).append((index, local))
+                    continue
+                shapes.append(self._hull_shape(link, index, joint, local, part.exact, obj.name))
+        for (link, joint), group in boxes.items():
+            corners = np.concatenate([c for _, c in group])
+            shapes.append(self._hull_shape(link, group[0][0], joint, corners, len(group) == 1, link))
         return shapes
+
+    def _hull_shape(self, link: str, index: int, joint: int, points: np.ndarray, exact: bool,
+                    name: str) -> LinkShape:
+        hull = convex_part(points, exact, name)
+        return LinkShape(link, index, joint, hull.a, hull.b, hull.radius, False,
+                         None if self.mesh == "capsules" else hull)
 
     def _convex_parts(self, obj: pin.GeometryObject) -> list[ConvexPart]:
         """Convex parts of a box or mesh in its own frame (see ``mesh``)."""

@@ -256,7 +256,7 @@ class State:
             return np.inf, "", ""
         k = int(np.argmin(self._table[:, kernels.DISTANCE]))
         while not self._done[k]:  # a capsule row: make the rows up to it exact, then look again
-            self._refine(float(np.nextafter(self._table[k, kernels.DISTANCE], np.inf)))
+            self._refine(float(np.nextafter(self._table[k, kernels.DISTANCE], np.inf)), np.inf)
             k = int(np.argmin(self._table[:, kernels.DISTANCE]))
         return float(self._table[k, kernels.DISTANCE]), self._pair_links[k], self._pair_obstacles[k]
 
@@ -342,8 +342,10 @@ class State:
             np.copyto(self._done, self._exact_rows)
             self._refine_placements = placements
 
-    def _refine(self, upto: float) -> None:
-        """Exact hull distances for the rows with a capsule distance below ``upto`` (m) not yet refined."""
+    def _refine(self, upto: float, stop_above: float | None = None) -> None:
+        """Exact hull distances for the rows with a distance below ``upto`` (m) not yet refined; rows found
+        beyond ``stop_above`` (default ``upto``) get that lower bound only."""
+        stop_above = upto if stop_above is None else stop_above
         hull_of, ranges, points, nb_start, nb = self._hulls
         if not len(ranges):
             return
@@ -352,15 +354,15 @@ class State:
         if self._has_points:
             hull_table.refine_points(placements, self._capsules, self._capsule_joint, hull_of, ranges, points,
                                      nb_start, nb, self._points, self._groups, self._point_table,
-                                     self._warm[:n_p], self._done[:n_p], upto)
+                                     self._warm[:n_p], self._done[:n_p], upto, stop_above)
         if self._has_solids:
             hull_table.refine_solids(placements, self._capsule_joint, hull_of, ranges, points, nb_start, nb,
                                      self._solids, self._solid_table, self._warm[n_p:n_p + n_s],
-                                     self._done[n_p:n_p + n_s], upto)
+                                     self._done[n_p:n_p + n_s], upto, stop_above)
         if len(self._self_capsules):
             hull_table.refine_self(placements, self._capsules, self._capsule_joint, hull_of, ranges, points,
                                    nb_start, nb, self._self_capsules, self._self_table, self._warm[n_p + n_s:],
-                                   self._done[n_p + n_s:], upto)
+                                   self._done[n_p + n_s:], upto, stop_above)
 
 
 def _hull_arrays(shapes: Sequence) -> tuple[np.ndarray, ...]:

@@ -33,7 +33,10 @@ def test_loader_conventions(arms):
     assert panda.name == "panda" and arms["ur5"].name == "ur5"
     assert panda.nq == 7 and "panda_finger_joint1" not in panda.joint_names  # fingers locked
     assert panda.end_effectors == ["panda_hand_tcp"]
-    assert all(s.hull is not None and s.hull.exact for s in panda.links)  # convex meshes and boxes: exact
+    meshes = [s for s in panda.links if "finger" not in s.name]
+    assert len(meshes) == 9 and all(s.hull is not None and s.hull.exact for s in meshes)  # convex meshes: exact
+    fingers = [s for s in panda.links if "finger" in s.name]
+    assert len(fingers) == 2 and not any(s.hull.exact for s in fingers)  # 4 boxes each, merged into one hull
     assert frozenset(("panda_link5", "panda_link7")) in panda.ignored_pairs  # read from the SRDF
     for robot in arms.values():  # the default home is not singular for the tool
         J = pin.computeFrameJacobian(robot.model, robot.model.createData(), robot.q_home,

@@ -10,7 +10,8 @@ B a point, a segment (capsule axis), a box or another hull. Radii are subtracted
 its core shape grown by its radius, so the signed distance stays exact while the core shapes are apart. When
 the cores touch or overlap GJK gives no depth: the row keeps its capsule value (a deeper, conservative
 penetration). The closest simplex point uses the Voronoi-region tests of Ericson's "Real-Time Collision
-Detection" (ch. 5.1), with the origin as the query point.
+Detection" (ch. 5.1), with the origin as the query point. The helpers are inlined into ``gjk`` (numba
+``inline="always"``): as separate calls, their array arguments' reference counting made ``gjk`` 4–5× slower.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ _RELATIVE_GAP = 1e-12   # stop when ‖v‖² − v·w ≤ this · ‖v‖² (di
 _TOUCH = 1e-20          # m²: cores closer than 1e-10 m are treated as touching (no GJK depth)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _support(kind: int, geo: np.ndarray, start: int, count: int, points: np.ndarray, nb_start: np.ndarray,
              nb: np.ndarray, warm: np.ndarray, side: int, dx: float, dy: float, dz: float,
              out: np.ndarray) -> None:
@@ -82,12 +83,12 @@ def _support(kind: int, geo: np.ndarray, start: int, count: int, points: np.ndar
         out[2] = geo[2] * x + geo[5] * y + geo[8] * z + geo[11]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _dot(S: np.ndarray, i: int, j: int) -> float:
     return S[0, i, 0] * S[0, j, 0] + S[0, i, 1] * S[0, j, 1] + S[0, i, 2] * S[0, j, 2]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _triangle(S: np.ndarray, a: int, b: int, c: int, keep: np.ndarray, lam: np.ndarray) -> int:
     """Closest point of triangle (S[0,a], S[0,b], S[0,c]) to the origin: the kept vertices (``keep``) and
     their barycentric weights (``lam``); returns how many are kept (Ericson 5.1.5, query point 0)."""
@@ -129,7 +130,7 @@ def _triangle(S: np.ndarray, a: int, b: int, c: int, keep: np.ndarray, lam: np.n
     return 3
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _combine(S: np.ndarray, keep: np.ndarray, lam: np.ndarray, m: int) -> float:
     """‖Σ lam_i S[0, keep_i]‖²."""
     x = y = z = 0.0
@@ -140,7 +141,7 @@ def _combine(S: np.ndarray, keep: np.ndarray, lam: np.ndarray, m: int) -> float:
     return x * x + y * y + z * z
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _outside(S: np.ndarray, a: int, b: int, c: int, d: int) -> bool:
     """True when the origin and vertex d lie on different sides of the plane (a, b, c) (or d is on it)."""
     ux, uy, uz = S[0, b, 0] - S[0, a, 0], S[0, b, 1] - S[0, a, 1], S[0, b, 2] - S[0, a, 2]
@@ -151,7 +152,7 @@ def _outside(S: np.ndarray, a: int, b: int, c: int, d: int) -> bool:
     return side_o * side_d <= 0.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _reduce(S: np.ndarray, T: np.ndarray, n: int, lam: np.ndarray, keep: np.ndarray, trial: np.ndarray,
             trial_lam: np.ndarray) -> int:
     """Replace the simplex S[:, :n] (rows: Minkowski points, A points, B points) by its smallest face that
@@ -206,9 +207,11 @@ def _reduce(S: np.ndarray, T: np.ndarray, n: int, lam: np.ndarray, keep: np.ndar
 @numba.njit(cache=True)
 def gjk(kind_a: int, geo_a: np.ndarray, start_a: int, count_a: int, kind_b: int, geo_b: np.ndarray, start_b: int,
         count_b: int, points: np.ndarray, nb_start: np.ndarray, nb: np.ndarray, warm: np.ndarray,
-        nx: float, ny: float, nz: float, work: np.ndarray, iwork: np.ndarray, out: np.ndarray) -> float:
+        nx: float, ny: float, nz: float, stop_above: float, work: np.ndarray, iwork: np.ndarray,
+        out: np.ndarray) -> float:
     """Distance (m) between the core shapes A and B, their closest points in out[0:3] (A) and out[3:6] (B);
-    −1 when they touch or overlap. (nx, ny, nz): a guess of the direction from B to A. ``work``: scratch
+    −1 when they touch or overlap; −2 as soon as the distance is known to exceed ``stop_above`` (m), with that
+    lower bound in out[6]. (nx, ny, nz): a guess of the direction from B to A. ``work``, ``iwork``: scratch
     from ``gjk_workspace``."""
     S = work[:36].reshape(3, 4, 3)
     T = work[36:72].reshape(3, 4, 3)
@@ -232,7 +235,11 @@ def gjk(kind_a: int, geo_a: np.ndarray, start_a: int, count_a: int, kind_b: int,
         _support(kind_a, geo_a, start_a, count_a, points, nb_start, nb, warm, 0, -vx, -vy, -vz, sa)
         _support(kind_b, geo_b, start_b, count_b, points, nb_start, nb, warm, 1, vx, vy, vz, sb)
         wx, wy, wz = sa[0] - sb[0], sa[1] - sb[1], sa[2] - sb[2]
-        if vv - (vx * wx + vy * wy + vz * wz) <= _RELATIVE_GAP * vv:
+        vw = vx * wx + vy * wy + vz * wz
+        if vw > 0.0 and vw * vw > stop_above * stop_above * vv:  # v·w/‖v‖ bounds the distance from below
+            out[6] = vw / math.sqrt(vv)
+            return -2.0
+        if vv - vw <= _RELATIVE_GAP * vv:
             break
         for c in range(3):
             S[0, n, c], S[1, n, c], S[2, n, c] = sa[c] - sb[c], sa[c], sb[c]
@@ -261,3 +268,7 @@ def gjk(kind_a: int, geo_a: np.ndarray, start_a: int, count_a: int, kind_b: int,
 def gjk_workspace() -> tuple[np.ndarray, np.ndarray]:
     """Scratch memory of ``gjk`` (floats, integers), reused across calls."""
     return np.zeros(86), np.zeros(8, dtype=np.int64)
+
+
+#: Size of ``gjk``'s output array: closest points of A and B, then the lower bound of an early stop.
+OUT_SIZE = 7

@@ -5,7 +5,9 @@ Every robot shape has a capsule that contains it (``hulls.ConvexPart``); the ker
 links that also have a hull (``capsule_hull[link] >= 0``), not yet ``done`` at this update, and whose capsule
 distance is below ``upto`` (m): the capsule distance is a lower bound of the hull's, so the other rows cannot be
 within that range (bounding-volume culling). ``State`` asks for the range its caller needs (an influence
-distance), so rows no one reads stay capsule rows (conservative). The rows refined get the exact hull distance
+distance), so rows no one reads stay capsule rows (conservative); GJK stops early on pairs it proves to be
+beyond ``stop_above`` (their row's distance is raised to that lower bound, and they stay not done, still
+consistent with every range asked so far). The rows refined get the exact hull distance
 by GJK (``convex_kernels.gjk``), with the same columns: distance, unit normal from the other shape to the robot,
 robot point, other point, other point's velocity.
 Rows whose core shapes overlap keep their capsule values (a deeper penetration than the hull's: conservative).
@@ -22,7 +24,7 @@ import math
 import numba
 import numpy as np
 
-from .convex_kernels import BOX, HULL, POINT, SEGMENT, gjk
+from .convex_kernels import BOX, HULL, OUT_SIZE, POINT, SEGMENT, gjk
 from .pair_kernels import _perpendicular, _to_world
 
 
@@ -38,16 +40,28 @@ def _write(row: np.ndarray, d: float, out: np.ndarray, r_a: float, r_b: float) -
 
 
 @numba.njit(cache=True)
+def _store(row: np.ndarray, d: float, out: np.ndarray, r_a: float, r_b: float, done: np.ndarray, r: int) -> None:
+    """A GJK answer into a row: exact (done), beyond the range (the lower bound, not done: a larger range
+    refines it) or overlapping cores (the capsule row stays, done)."""
+    if d == -2.0:
+        row[0] = max(row[0], out[6] - r_a - r_b)
+        return
+    if d >= 0.0:
+        _write(row, d, out, r_a, r_b)
+    done[r] = 1
+
+
+@numba.njit(cache=True)
 def refine_points(placements: np.ndarray, capsules: np.ndarray, capsule_joint: np.ndarray, capsule_hull: np.ndarray,
                   hull_range: np.ndarray, hull_points: np.ndarray, nb_start: np.ndarray, nb: np.ndarray,
                   points: np.ndarray, groups: np.ndarray, table: np.ndarray, warm: np.ndarray, done: np.ndarray,
-                  upto: float) -> None:
+                  upto: float, stop_above: float) -> None:
     """Hull link × point group rows (layout of ``pair_kernels.pair_table``): per group the point with the
     smallest exact distance, skipping points whose capsule distance already exceeds the best found."""
     n_groups = groups.shape[0]
     work = np.zeros(86)
     iwork = np.zeros(8, dtype=np.int64)
-    out = np.empty(6)
+    out = np.empty(OUT_SIZE)
     geo_b = np.zeros(15)
     for link in range(capsules.shape[0]):
         h = capsule_hull[link]
@@ -64,8 +78,7 @@ def refine_points(placements: np.ndarray, capsules: np.ndarray, capsule_joint: n
             row = table[r]
             if done[r] or not row[0] < upto:
                 continue
-            done[r] = 1
-            best = math.inf
+            best, bound = math.inf, math.inf
             for p in range(groups[g, 0], groups[g, 0] + groups[g, 1]):
                 t = ((points[p, 0] - ax) * ux + (points[p, 1] - ay) * uy + (points[p, 2] - az) * uz) * inv_len2
                 t = min(max(t, 0.0), 1.0)
@@ -77,7 +90,10 @@ def refine_points(placements: np.ndarray, capsules: np.ndarray, capsule_joint: n
                 geo_b[0], geo_b[1], geo_b[2] = points[p, 0], points[p, 1], points[p, 2]
                 s = norm if norm > 1e-12 else 1.0
                 d = gjk(HULL, placement, start, count, POINT, geo_b, 0, 0, hull_points, nb_start, nb, warm[r],
-                        ex / s, ey / s, ez / s, work, iwork, out)
+                        ex / s, ey / s, ez / s, min(best, stop_above) + r_p, work, iwork, out)
+                if d == -2.0:  # farther than the best point or the range asked for
+                    bound = min(bound, out[6] - r_p)
+                    continue
                 if d >= 0.0:
                     if d - r_p < best:
                         best = d - r_p
@@ -96,17 +112,22 @@ def refine_points(placements: np.ndarray, capsules: np.ndarray, capsule_joint: n
                     continue
                 for i in range(3):
                     row[10 + i] = points[p, 4 + i]
+            if best < math.inf:
+                done[r] = 1
+            else:  # every point beyond the range: a lower bound, refined if a larger range is asked for
+                row[0] = max(row[0], bound)
 
 
 @numba.njit(cache=True)
 def refine_solids(placements: np.ndarray, capsule_joint: np.ndarray, capsule_hull: np.ndarray,
                   hull_range: np.ndarray, hull_points: np.ndarray, nb_start: np.ndarray, nb: np.ndarray,
-                  solids: np.ndarray, table: np.ndarray, warm: np.ndarray, done: np.ndarray, upto: float) -> None:
+                  solids: np.ndarray, table: np.ndarray, warm: np.ndarray, done: np.ndarray, upto: float,
+                  stop_above: float) -> None:
     """Hull link × solid obstacle rows (layout of ``solid_kernels.solid_table``; capsule or box obstacles)."""
     n_solids = solids.shape[0]
     work = np.zeros(86)
     iwork = np.zeros(8, dtype=np.int64)
-    out = np.empty(6)
+    out = np.empty(OUT_SIZE)
     geo_b = np.zeros(15)
     for link in range(capsule_hull.shape[0]):
         h = capsule_hull[link]
@@ -118,7 +139,6 @@ def refine_solids(placements: np.ndarray, capsule_joint: np.ndarray, capsule_hul
             row = table[r]
             if done[r] or not row[0] < upto:
                 continue
-            done[r] = 1
             solid = solids[k]
             if solid[0] == 0.0:  # capsule obstacle: its axis along local z, then the radius
                 half, r_b, kind = solid[13], solid[14], SEGMENT
@@ -130,20 +150,20 @@ def refine_solids(placements: np.ndarray, capsule_joint: np.ndarray, capsule_hul
                 for i in range(15):
                     geo_b[i] = solid[1 + i]
             d = gjk(HULL, placement, hull_range[h, 0], hull_range[h, 1], kind, geo_b, 0, 0, hull_points, nb_start,
-                    nb, warm[r], row[1], row[2], row[3], work, iwork, out)
-            if d >= 0.0:
-                _write(row, d, out, 0.0, r_b)
+                    nb, warm[r], row[1], row[2], row[3], stop_above + r_b, work, iwork, out)
+            _store(row, d, out, 0.0, r_b, done, r)
 
 
 @numba.njit(cache=True)
 def refine_self(placements: np.ndarray, capsules: np.ndarray, capsule_joint: np.ndarray, capsule_hull: np.ndarray,
                 hull_range: np.ndarray, hull_points: np.ndarray, nb_start: np.ndarray, nb: np.ndarray,
-                pairs: np.ndarray, table: np.ndarray, warm: np.ndarray, done: np.ndarray, upto: float) -> None:
+                pairs: np.ndarray, table: np.ndarray, warm: np.ndarray, done: np.ndarray, upto: float,
+                stop_above: float) -> None:
     """Self-collision rows (layout of ``solid_kernels.self_table``) where either shape has a hull: hull or
     capsule axis against hull or capsule axis, radii subtracted after."""
     work = np.zeros(86)
     iwork = np.zeros(8, dtype=np.int64)
-    out = np.empty(6)
+    out = np.empty(OUT_SIZE)
     geo_a = np.zeros(15)
     geo_b = np.zeros(15)
     for k in range(pairs.shape[0]):
@@ -152,13 +172,11 @@ def refine_self(placements: np.ndarray, capsules: np.ndarray, capsule_joint: np.
         row = table[k]
         if done[k] or (hi < 0 and hj < 0) or not row[0] < upto:
             continue
-        done[k] = 1
         kind_a, r_a, sa, ca = _core(placements[capsule_joint[i]], capsules[i], hi, hull_range, geo_a)
         kind_b, r_b, sb, cb = _core(placements[capsule_joint[j]], capsules[j], hj, hull_range, geo_b)
         d = gjk(kind_a, geo_a, sa, ca, kind_b, geo_b, sb, cb, hull_points, nb_start, nb, warm[k], row[1], row[2],
-                row[3], work, iwork, out)
-        if d >= 0.0:
-            _write(row, d, out, r_a, r_b)
+                row[3], stop_above + r_a + r_b, work, iwork, out)
+        _store(row, d, out, r_a, r_b, done, k)
 
 
 @numba.njit(cache=True)
