@@ -59,7 +59,7 @@ class TaskqpLoop:
         self.constraints = constraints if constraints is not None else []
         self.feedforward = feedforward
         self.k = 0
-        self.ee = tq.FrameTask("ee", gain=scen.GAIN_EE)
+        self.ee = tq.FrameTask(sc.tool, gain=scen.GAIN_EE)
         self.posture = tq.PostureTask(sc.q_home, gain=scen.GAIN_POSTURE, weight=scen.WEIGHT_POSTURE)
         self.position = self.orientation = None
         if stack == "pose+posture":
@@ -71,8 +71,8 @@ class TaskqpLoop:
         elif stack == "hqp2":
             self.stack = [self.ee, self.posture]
         elif stack == "hqp3":
-            self.position = tq.PositionTask("ee", gain=scen.GAIN_EE)
-            self.orientation = tq.OrientationTask("ee", gain=scen.GAIN_EE)
+            self.position = tq.PositionTask(sc.tool, gain=scen.GAIN_EE)
+            self.orientation = tq.OrientationTask(sc.tool, gain=scen.GAIN_EE)
             self.orientation.set_target(sc.home.rotation)
             self.stack = [self.position, self.orientation, self.posture]
         elif stack == "hqp3-avoid":  # hard-ish avoidance above the pose above the posture
@@ -103,8 +103,9 @@ class TaskqpLoop:
 class StateLoop:
     """``State.update(q)`` + ``critical_points(influence)`` along recorded configurations."""
 
-    def __init__(self, robot: tq.Robot, scene: tq.Scene, qs: np.ndarray, influence: float = 0.4) -> None:
-        self.state = tq.State(robot, qs[0], scene)
+    def __init__(self, robot: tq.Robot, scene: tq.Scene, qs: np.ndarray, influence: float = 0.4,
+                 self_collision: bool = False) -> None:
+        self.state = tq.State(robot, qs[0], scene, self_collision=self_collision)
         self.qs = list(qs)
         self.influence = influence
         self.k = 0
@@ -185,7 +186,7 @@ class MinkLoop:
         self._mink = mink
         self.sc = sc
         self.backend = backend
-        self.model = scen.mujoco_model(sc.spheres[:n_spheres])
+        self.model = scen.mujoco_model(sc.spheres[:n_spheres], sc.urdf)
         self.conf = mink.Configuration(self.model)
         self.q = sc.q_home.copy()
         self.conf.update(self.q)
@@ -193,13 +194,14 @@ class MinkLoop:
         self.limits: list = [mink.ConfigurationLimit(self.model, gain=scen.LIMIT_GAIN),
                              mink.VelocityLimit(self.model, dict(zip(joints, sc.robot.v_max, strict=True)))]
         if n_spheres:
-            robot_geoms = [f"robot_{i}" for i in range(len(sc.robot.links))]
+            robot_geoms = [self.model.geom(g).name for g in range(self.model.ngeom)
+                           if self.model.geom(g).name.startswith("robot_")]
             spheres = [f"sphere_{k}" for k in range(n_spheres)]
             self.collision = mink.CollisionAvoidanceLimit(
                 self.model, [(robot_geoms, spheres)], gain=scen.XI * scen.DT ** 2 / (scen.D_I - scen.D_S),
                 minimum_distance_from_collisions=scen.D_S, collision_detection_distance=scen.D_I)
             self.limits.append(self.collision)
-        self.ee = mink.FrameTask("ee", "body", position_cost=1.0, orientation_cost=1.0, gain=scen.GAIN_EE * scen.DT)
+        self.ee = mink.FrameTask(sc.tool, "body", position_cost=1.0, orientation_cost=1.0, gain=scen.GAIN_EE * scen.DT)
         self.posture = mink.PostureTask(self.model, cost=float(np.sqrt(scen.WEIGHT_POSTURE)),
                                         gain=scen.GAIN_POSTURE * scen.DT)
         self.posture.set_target(sc.q_home)

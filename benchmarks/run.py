@@ -24,6 +24,7 @@ import numpy as np
 
 from . import cases as loops
 from . import scenario as scen
+from .panda import panda_cases, panda_goals, panda_ratios
 
 FULL_STEPS, FULL_ROUNDS, FULL_WARMUP = 2000, 10, 200
 QUICK_STEPS, QUICK_ROUNDS, QUICK_WARMUP = 200, 4, 30
@@ -157,6 +158,11 @@ def build_cases(sc: scen.Scenario, qs: np.ndarray, peers: bool = True) -> tuple[
                             "planar5", "influence 0.4 m", extra={"ratio": "state_critical_points_planar5_over_floor"}))
     cases.append(taskqp_case("f", "ex", 10, "ex", stack="ex-pose", floor="b10", note="[ee, avoidance]",
                              ratio="ex_pose_avoid10_over_floor_b10"))
+
+    # (p) the Franka Panda with its meshes, against the lwr and mink
+    panda, panda_notes = panda_cases(sc, qs, peers, recorded_configurations)
+    cases.extend(panda)
+    notes.extend(panda_notes)
 
     # peers
     if peers and _available("pink"):
@@ -310,6 +316,7 @@ def ratios(rows: list[dict[str, Any]]) -> dict[str, float | None]:
     for r in rows:
         if r["_ratio"]:
             out[r["_ratio"]] = _ratio(r["median_us"], floor.get(r["_floor"]))
+    out.update(panda_ratios(rows))
     return out
 
 
@@ -369,7 +376,7 @@ def markdown(rows: list[dict[str, Any]], ratio: dict[str, float | None], info: d
         ("taskqp wqp within 5× of the native floor on (a)", ratio.get("taskqp_over_floor_a"), 5.0, False),
         ("\"hqp\" with 3 levels within 5× of its floor", ratio.get("hqp3_over_floor"), 5.0, False),
         ("\"wqp\" + CollisionConstraint, 10 spheres, within 5× of its floor", ratio.get("taskqp_over_floor_b10"),
-         5.0, False)]
+         5.0, False), *panda_goals(ratio)]
     for text, value, goal, at_least in goals:
         met = None if value is None else (value >= goal if at_least else value <= goal)
         status = "n/a" if met is None else ("met" if met else "NOT met")

@@ -59,6 +59,8 @@ class Scenario:
     spheres: np.ndarray         # (20, 3) sphere centres near the arm, m
     poses: list[pin.SE3] = field(default_factory=list)
     twists: list[np.ndarray] = field(default_factory=list)
+    tool: str = "ee"            # the tool frame
+    urdf: Path | None = None    # the URDF MuJoCo (mink) loads; None: the bundled lwr
 
     @property
     def samples(self) -> int:
@@ -70,17 +72,18 @@ class Scenario:
         return tq.Scene([tq.Sphere(SPHERE_RADIUS, c, name=f"sphere_{k}") for k, c in enumerate(centres)])
 
 
-def build_scenario() -> Scenario:
-    """lwr at home, the tool target on a circle (radius 0.1 m, period 2 s) and 20 spheres close to the arm."""
-    robot = tq.load_robot("lwr")
+def build_scenario(robot: tq.Robot | None = None, tool: str = "ee", urdf: Path | None = None) -> Scenario:
+    """lwr (or ``robot``) at home, the tool target on a circle (radius 0.1 m, period 2 s) and 20 spheres close
+    to the arm."""
+    robot = robot if robot is not None else tq.load_robot("lwr")
     q_home = robot.q_home.copy()
     state = tq.State(robot, q_home)
-    home = state.frame_pose("ee")
+    home = state.frame_pose(tool)
     traj = CircleTrajectory(home.translation, RADIUS, NORMAL, PERIOD)
     times = np.arange(round(PERIOD / DT)) * DT
     positions, velocities = traj.sample(times)
     spheres = place_spheres(robot, q_home, positions, 20)
-    sc = Scenario(robot, q_home, home, np.asarray(positions), np.asarray(velocities), spheres)
+    sc = Scenario(robot, q_home, home, np.asarray(positions), np.asarray(velocities), spheres, tool=tool, urdf=urdf)
     for p, v in zip(sc.positions, sc.velocities, strict=True):
         sc.poses.append(pin.SE3(home.rotation.copy(), p.copy()))
         sc.twists.append(np.concatenate([v, np.zeros(3)]))
@@ -156,13 +159,14 @@ def pin_collision_model(model: pin.Model, spheres: np.ndarray, urdf: str | Path 
 
 
 # -- MuJoCo model for mink -----------------------------------------------------------------------------------
-def mujoco_model(spheres: np.ndarray) -> object:
-    """The same URDF in MuJoCo (cylinders as capsules of the same size, geoms named ``robot_i``) plus one
+def mujoco_model(spheres: np.ndarray, urdf: Path | None = None) -> object:
+    """The same URDF in MuJoCo (cylinders as capsules of the same size, meshes as MuJoCo's convex hulls, geoms
+    named ``robot_i``) plus one
     mocap body per sphere (a mocap body is its own weld, so mink pairs every robot geom with it; a geom on the
     world body would skip link 1, whose parent is welded to the world)."""
     import mujoco
 
-    spec = mujoco.MjSpec.from_file(str(urdf_path()))
+    spec = mujoco.MjSpec.from_file(str(urdf if urdf is not None else urdf_path()))
     for i, g in enumerate(spec.geoms):
         if g.type == mujoco.mjtGeom.mjGEOM_CYLINDER:
             g.type = mujoco.mjtGeom.mjGEOM_CAPSULE
@@ -171,3 +175,31 @@ def mujoco_model(spheres: np.ndarray) -> object:
         body = spec.worldbody.add_body(name=f"obstacle_{k}", pos=list(map(float, c)), mocap=True)
         body.add_geom(name=f"sphere_{k}", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[SPHERE_RADIUS, 0.0, 0.0])
     return spec.compile()
+
+
+# -- the Franka Panda (example-robot-data) ---------------------------------------------------------------------
+def panda_urdf_for_mujoco(robot: tq.Robot, folder: Path) -> Path:
+    """The Panda's URDF as taskqp read it (absolute mesh paths), its finger joints made fixed (taskqp locks
+    them at 0) and MuJoCo's compiler options (fixed tool links stay bodies, visuals discarded), in ``folder``."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(robot.urdf_xml)
+    for joint in root.iter("joint"):
+        if joint.get("name") not in robot.joint_names and joint.get("type") != "fixed":
+            joint.set("type", "fixed")
+            for child in list(joint):
+                if child.tag in ("limit", "axis", "mimic", "dynamics"):
+                    joint.remove(child)
+    ET.SubElement(ET.SubElement(root, "mujoco"), "compiler", discardvisual="true", fusestatic="false",
+                  angle="radian")
+    path = folder / "panda_mujoco.urdf"
+    path.write_text(ET.tostring(root, encoding="unicode"))
+    return path
+
+
+def build_panda_scenario(folder: Path, mesh: str = "hull") -> Scenario:
+    """The same circle and 20 spheres around the Panda's tool (panda_hand_tcp); meshes as ``mesh``."""
+    from taskqp.scenarios.real import load_example_robot
+
+    robot = load_example_robot("panda", mesh=mesh)
+    return build_scenario(robot, "panda_hand_tcp", panda_urdf_for_mujoco(robot, folder))
