@@ -28,6 +28,7 @@ EXPECTED = {
     "planar3_reduced": _three("planar3_reduced", ("dls", "ex", "nullspace")),
     "lwr_moving": [*_three("lwr_moving", ("dls", "ex", "hqp"), arm=False), "lwr_moving_hqp_arm.png",
                    "lwr_moving_hqp.html"],
+    "own_robot": ["own_robot_three_panel.png", "own_robot.html"],
 }
 
 
