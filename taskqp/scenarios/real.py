@@ -1,8 +1,8 @@
 """Real arms from example-robot-data (test extra) and the ``panda-shelf`` scenario.
 
 ``load_example_robot`` loads the Franka Panda (fingers locked, SRDF pairs skipped), the UR5 or the xArm7 with
-their collision meshes. ``panda-shelf``: the Panda's tool moves from above a shelf board to below it, past a
-sphere in front of the shelf; the distances are those of the Panda's convex collision meshes (exact).
+their collision meshes. ``panda-shelf``: the Panda's tool moves in under a shelf board, between a side wall and
+a ball; the distances are those of the Panda's convex collision meshes (exact).
 """
 
 from __future__ import annotations
@@ -82,23 +82,25 @@ class RealArmScenario(Scenario):
 
 register(RealArmScenario(
     name="panda-shelf",
-    description="Franka Panda (example-robot-data meshes): tool from above a shelf board to below it, past a ball.",
+    description="Franka Panda (example-robot-data meshes): the tool reaches under a shelf board, between a side "
+                "wall and a ball.",
     robot="panda",
-    q_seed=(0.0, 0.3, 0.0, -1.9, 0.0, 2.2, 0.8),
-    p1=(0.55, 0.0, 0.55),
-    p2=(0.55, 0.0, 0.2),
-    obstacles=[ObstacleSpec("ball", 0.05, (0.62, 0.16, 0.38))],
-    boxes=[("board", (0.3, 0.5, 0.02), (0.85, 0.0, 0.38)), ("side", (0.3, 0.02, 0.5), (0.8, -0.3, 0.3))],
+    q_seed=(0.0, 0.2, 0.0, -2.2, 0.0, 2.4, 0.8),
+    p1=(0.35, 0.0, 0.30),
+    p2=(0.65, 0.0, 0.28),
+    obstacles=[ObstacleSpec("ball", 0.05, (0.5, 0.17, 0.33))],
+    boxes=[("board", (0.3, 0.5, 0.02), (0.8, 0.0, 0.52)), ("wall", (0.4, 0.02, 0.5), (0.6, -0.28, 0.25))],
     axes="xyz",
     d_m=0.1,
-    d_i=0.3,
-    d_s=0.03,
-    v_max=0.25,
+    d_i=0.25,
+    d_s=0.04,
+    v_max=0.2,
     a_max=1.0,
     dt=0.01,
     gain=10.0,
-    qp_damping=0.01,
+    qp_damping=0.05,
     methods=("dls", "wqp", "hqp"),
-    notes=["Distances of the Panda's collision meshes are exact (convex hulls, GJK); the board and side wall are "
-           "boxes, the ball a sphere."],
+    plane="xz",
+    notes=["Distances of the Panda's collision meshes are exact (convex hulls, GJK); the board and the wall are "
+           "boxes, the ball a sphere; the fingers are locked (closed)."],
 ))
