@@ -178,28 +178,9 @@ def mujoco_model(spheres: np.ndarray, urdf: Path | None = None) -> object:
 
 
 # -- the Franka Panda (example-robot-data) ---------------------------------------------------------------------
-def panda_urdf_for_mujoco(robot: tq.Robot, folder: Path) -> Path:
-    """The Panda's URDF as taskqp read it (absolute mesh paths), its finger joints made fixed (taskqp locks
-    them at 0) and MuJoCo's compiler options (fixed tool links stay bodies, visuals discarded), in ``folder``."""
-    import xml.etree.ElementTree as ET
-
-    root = ET.fromstring(robot.urdf_xml)
-    for joint in root.iter("joint"):
-        if joint.get("name") not in robot.joint_names and joint.get("type") != "fixed":
-            joint.set("type", "fixed")
-            for child in list(joint):
-                if child.tag in ("limit", "axis", "mimic", "dynamics"):
-                    joint.remove(child)
-    ET.SubElement(ET.SubElement(root, "mujoco"), "compiler", discardvisual="true", fusestatic="false",
-                  angle="radian")
-    path = folder / "panda_mujoco.urdf"
-    path.write_text(ET.tostring(root, encoding="unicode"))
-    return path
-
-
 def build_panda_scenario(folder: Path, mesh: str = "hull") -> Scenario:
     """The same circle and 20 spheres around the Panda's tool (panda_hand_tcp); meshes as ``mesh``."""
-    from taskqp.scenarios.real import load_example_robot
+    from taskqp.scenarios.real import load_example_robot, write_mujoco_urdf
 
     robot = load_example_robot("panda", mesh=mesh)
-    return build_scenario(robot, "panda_hand_tcp", panda_urdf_for_mujoco(robot, folder))
+    return build_scenario(robot, "panda_hand_tcp", write_mujoco_urdf(robot, folder / "panda_mujoco.urdf"))

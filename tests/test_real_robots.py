@@ -180,3 +180,46 @@ def test_capsule_approximation_contains_the_mesh():
 
 def test_data_folder_found():
     assert (example_robot_data_dir() / "example-robot-data" / "robots" / "panda_description").is_dir()
+
+
+def test_panda_in_mujoco_and_mink_agree(arms, tmp_path):
+    """MuJoCo loads the same Panda URDF: same joints, limits, tool pose and Jacobian as pinocchio; taskqp's
+    "wqp" with mink's frame-task conventions returns mink's ``solve_ik`` velocity (the unique QP solution,
+    limits included). Conventions: tests/test_against_mink.py."""
+    mink = pytest.importorskip("mink")
+    mujoco = pytest.importorskip("mujoco")
+    from test_against_mink import MinkFrameTask, to_mink_se3
+
+    from taskqp.scenarios.real import write_mujoco_urdf
+
+    robot = arms["panda"]
+    tool = robot.end_effectors[0]
+    model = mujoco.MjModel.from_xml_path(str(write_mujoco_urdf(robot, tmp_path / "panda.urdf")))
+    assert [model.joint(j).name for j in range(model.njnt)] == robot.joint_names
+    np.testing.assert_allclose(model.jnt_range, np.column_stack([robot.q_min, robot.q_max]), atol=1e-12)
+    configuration = mink.Configuration(model)
+    rng = np.random.default_rng(5)
+    dt = 0.01
+    for _ in range(8):
+        q = robot.random_configuration(rng, margin=0.05)
+        configuration.update(q)
+        state = tq.State(robot, q)
+        pose = state.frame_pose(tool)
+        np.testing.assert_allclose(configuration.get_transform_frame_to_world(tool, "body").as_matrix(),
+                                   pose.homogeneous, atol=1e-10)
+        target = pin.SE3(pin.exp3(rng.uniform(-0.3, 0.3, 3)) @ pose.rotation,
+                         pose.translation + rng.uniform(-0.1, 0.1, 3))
+        frame = mink.FrameTask(tool, "body", position_cost=1.0, orientation_cost=0.5, gain=0.5)
+        frame.set_target(to_mink_se3(target))
+        posture = mink.PostureTask(model, cost=0.1, gain=0.2)
+        posture.set_target(robot.q_home)
+        limits = [mink.ConfigurationLimit(model, gain=0.5),
+                  mink.VelocityLimit(model, dict(zip(robot.joint_names, robot.v_max, strict=True)))]
+        theirs = mink.solve_ik(configuration, [frame, posture], dt, solver="daqp", damping=1e-8, limits=limits,
+                               primal_tol=1e-12)
+        ours = tq.solve(state, [[MinkFrameTask(tool, target, np.ones(3), 0.5 * np.ones(3), 0.5, dt),
+                                 tq.PostureTask(robot.q_home, gain=0.2 / dt, weight=0.01)]],
+                        method="wqp", damping=1e-4, dt=dt, backend="daqp",
+                        constraints=[tq.JointLimits(gain=0.5), tq.VelocityLimits()])
+        assert ours.status == "ok"
+        assert np.max(np.abs(ours.qdot - theirs)) <= 1e-6 * max(1.0, float(np.max(np.abs(theirs))))

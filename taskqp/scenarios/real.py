@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import site
 import sys
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -55,6 +56,23 @@ def load_example_robot(name: str, **options: Any) -> Robot:
         kwargs["joints"] = spec["joints"]
     kwargs.update(options)
     return Robot.from_urdf(robots / spec["urdf"], **kwargs)
+
+
+def write_mujoco_urdf(robot: Robot, path: Path) -> Path:
+    """``robot``'s URDF as taskqp read it (absolute mesh paths) for MuJoCo: its locked joints made fixed and
+    MuJoCo's compiler options (fixed tool links stay bodies, visuals discarded, radians) added; written to
+    ``path``. MuJoCo then has the same joints as ``robot`` (e.g. for a mink comparison)."""
+    root = ET.fromstring(robot.urdf_xml)
+    for joint in root.iter("joint"):
+        if joint.get("name") not in robot.joint_names and joint.get("type") != "fixed":
+            joint.set("type", "fixed")
+            for child in list(joint):
+                if child.tag in ("limit", "axis", "mimic", "dynamics"):
+                    joint.remove(child)
+    ET.SubElement(ET.SubElement(root, "mujoco"), "compiler", discardvisual="true", fusestatic="false",
+                  angle="radian")
+    path.write_text(ET.tostring(root, encoding="unicode"))
+    return path
 
 
 @dataclass
