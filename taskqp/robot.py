@@ -231,11 +231,11 @@ class Robot:
             return [convex_part(corners, True, obj.name)]
         if isinstance(geometry, coal.BVHModelBase):
             vertices = np.array(geometry.vertices(), dtype=float).reshape(-1, 3)
-            convex = mesh_is_convex(vertices)
+            triangles = np.array([[t[0], t[1], t[2]] for t in (geometry.tri_indices(i)
+                                                               for i in range(geometry.num_tris))], dtype=np.int64)
+            convex = mesh_is_convex(vertices, triangles)
             if convex or self.mesh != "parts":
                 return [convex_part(vertices, convex, obj.name)]
-            triangles = np.array([[t[0], t[1], t[2]] for t in (geometry.tri_indices(i)
-                                                               for i in range(geometry.num_tris))])
             return [convex_part(v, False, obj.name) for v in convex_parts(vertices, triangles, self.mesh_parts)]
         if isinstance(geometry, coal.ConvexBase):
             return [convex_part(np.array(geometry.points(), dtype=float), True, obj.name)]

@@ -99,8 +99,10 @@ def _segment_distances(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.n
     return np.linalg.norm(points - (a + t[:, None] * ab), axis=1)
 
 
-def mesh_is_convex(vertices: np.ndarray, tolerance: float = 1e-6) -> bool:
-    """True when every mesh vertex lies on its convex hull's surface (within ``tolerance`` times its size)."""
+def mesh_is_convex(vertices: np.ndarray, triangles: np.ndarray | None = None, tolerance: float = 1e-6) -> bool:
+    """True when every mesh vertex lies on its convex hull's surface (within ``tolerance`` times its size) and,
+    given the triangles, the mesh encloses the hull's volume (to 1e-4): a prism with a notch passes the first
+    test only."""
     vertices = np.asarray(vertices, dtype=float).reshape(-1, 3)
     try:
         hull = ConvexHull(vertices)
@@ -109,7 +111,13 @@ def mesh_is_convex(vertices: np.ndarray, tolerance: float = 1e-6) -> bool:
     size = float(np.ptp(vertices, axis=0).max())
     # signed plane distances (negative inside); a vertex on the surface has max over the facets ≈ 0
     depth = vertices @ hull.equations[:, :3].T + hull.equations[:, 3]
-    return bool(np.all(depth.max(axis=1) > -tolerance * size))
+    if not np.all(depth.max(axis=1) > -tolerance * size):
+        return False
+    if triangles is None or len(triangles) == 0:
+        return True
+    a, b, c = (vertices[np.asarray(triangles, dtype=np.int64)[:, k]] for k in range(3))
+    volume = abs(float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum()) / 6.0)  # divergence theorem
+    return volume >= (1.0 - 1e-4) * float(hull.volume)
 
 
 def convex_parts(vertices: np.ndarray, triangles: np.ndarray, count: int, seed: int = 0) -> list[np.ndarray]:
