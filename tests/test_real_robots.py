@@ -65,13 +65,13 @@ def _coal_link_distance(robot: tq.Robot, state: tq.State, link: str, sphere: tq.
 @pytest.mark.parametrize("name", ["panda", "ur5"])
 def test_hull_distances_equal_coal_on_the_meshes(arms, name):
     """Outside contact, each link's distance and closest robot point equal coal's on the original mesh (the
-    Panda's and UR5's meshes are convex; a non-convex mesh's hull is never farther, checked too)."""
+    Panda's meshes are convex; the UR5's are not, and their hulls are checked never to be farther)."""
     robot = arms[name]
     rng = np.random.default_rng(3)
     spheres = [tq.Sphere(0.05, [rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), rng.uniform(0.0, 0.9)],
                          name=f"s{k}") for k in range(6)]
     state = tq.State(robot, robot.q_home, tq.Scene(spheres))
-    checked = 0
+    checked = checked_exact = 0
     for _ in range(4):
         state.update(robot.random_configuration(rng))
         per_link: dict[tuple[str, str], tq.CriticalPoint] = {}
@@ -95,10 +95,11 @@ def test_hull_distances_equal_coal_on_the_meshes(arms, name):
                 assert np.linalg.norm(cp.point_robot - sphere.position) - sphere.radius == pytest.approx(cp.distance,
                                                                                                      abs=1e-9)
             assert cp.distance <= expected + 1e-9  # never farther than the mesh
+            checked_exact += exact
             assert np.linalg.norm(cp.point_robot - cp.point_obstacle) == pytest.approx(max(cp.distance, 0), abs=1e-9)
             assert np.linalg.norm(cp.normal) == pytest.approx(1.0)
             checked += 1
-    assert checked > 20
+    assert checked > 20 and (checked_exact > 20 or name == "ur5")
 
 
 def test_critical_jacobians_against_finite_differences(arms):

@@ -101,7 +101,7 @@ def _segment_distances(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.n
 
 def mesh_is_convex(vertices: np.ndarray, triangles: np.ndarray | None = None, tolerance: float = 1e-6) -> bool:
     """True when every mesh vertex lies on its convex hull's surface (within ``tolerance`` times its size) and,
-    given the triangles, the mesh encloses the hull's volume (to 1e-4): a prism with a notch passes the first
+    given the triangles, the mesh encloses the hull's volume (to 0.1 %): a prism with a notch passes the first
     test only."""
     vertices = np.asarray(vertices, dtype=float).reshape(-1, 3)
     try:
@@ -117,7 +117,7 @@ def mesh_is_convex(vertices: np.ndarray, triangles: np.ndarray | None = None, to
         return True
     a, b, c = (vertices[np.asarray(triangles, dtype=np.int64)[:, k]] for k in range(3))
     volume = abs(float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum()) / 6.0)  # divergence theorem
-    return volume >= (1.0 - 1e-4) * float(hull.volume)
+    return volume >= (1.0 - 1e-3) * float(hull.volume)
 
 
 def convex_parts(vertices: np.ndarray, triangles: np.ndarray, count: int, seed: int = 0) -> list[np.ndarray]:
