@@ -77,7 +77,9 @@ class Robot:
     """A kinematic chain (pinocchio ``Model``) with its collision ``GeometryModel``, limits and tool frames.
 
     Attributes: ``nq``, ``nv``, ``joint_names``, ``q_min``/``q_max`` (rad or m), ``v_max`` (rad/s or m/s),
-    ``q_home``, ``end_effectors`` (tool frame names), ``links`` (the collision shapes as capsules).
+    ``q_home``, ``end_effectors`` (tool frame names), ``links`` (the collision shapes: capsules, and for boxes
+    and meshes the convex hull with a capsule containing it), ``ignored_pairs`` (link pairs never checked for
+    self-collision), ``locked`` (joints held fixed by ``from_urdf``).
     """
 
     def __init__(self, model: pin.Model, collision_model: pin.GeometryModel, name: str = "robot",
@@ -103,7 +105,9 @@ class Robot:
         self.links = self._link_shapes()
         #: Link-name pairs skipped by self-collision (None: the bundled robots' rule, see self_collision_pairs).
         self.ignored_pairs: set[frozenset[str]] | None = None
-        self._locked: dict[str, float] = {}  # joints locked by from_urdf -> their values
+        self.locked: dict[str, float] = {}  # joints locked by from_urdf -> their values (rad or m)
+        self.urdf_xml: str | None = None     # the URDF as from_urdf read it (absolute mesh paths)
+        self.package_dirs: list[str] = []    # the folders from_urdf searched for package:// meshes
         self.link_names = sorted({shape.name for shape in self.links})
         neutral = pin.neutral(model)
         self.q_home = self.clip(neutral) if q_home is None else self.check_q(q_home)
@@ -157,29 +161,10 @@ class Robot:
         robot = cls(model, _capsules_from_cylinders(geometry), name or text.name, end_effectors, None,
                     mesh=mesh, mesh_parts=mesh_parts)
         robot.ignored_pairs = ignored
-        robot._locked = fixed
+        robot.locked = fixed
         robot.urdf_xml, robot.package_dirs = text.xml, dirs
         robot.q_home = _least_singular_home(robot) if q_home is None else _checked_home(robot, q_home)
         return robot
-
-    def visual_model(self) -> pin.GeometryModel | None:
-        """The URDF's ``<visual>`` geometry (meshes for drawing), on this robot's joints; None for a robot
-        not loaded from a file."""
-        xml = getattr(self, "urdf_xml", None)
-        if xml is None:
-            return None
-        full = pin.buildModelFromXML(xml)
-        visual = pin.buildGeomFromUrdfString(full, xml, pin.VISUAL, package_dirs=self.package_dirs)
-        if full.nq == self.nq:
-            return visual
-        lock = [j for j in range(1, full.njoints) if full.names[j] not in self.joint_names]
-        reference = pin.neutral(full)
-        for j in range(1, full.njoints):  # the locked values: read off this model's fixed joint placements
-            if full.names[j] in self.joint_names:
-                continue
-            idx = full.joints[j].idx_q
-            reference[idx] = self._locked.get(full.names[j], reference[idx])
-        return pin.buildReducedModel(full, visual, lock, reference)[1]
 
     def _find_tool_frames(self) -> list[str]:
         tools = [n for n in self.frame_names if n == "ee" or n.endswith("_ee")]

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ..exceptions import TaskqpError, UnknownNameError
+from ..exceptions import InvalidInputError, TaskqpError, UnknownNameError
 from ..robot import Robot
 from ..scene import Box, Scene
 from ..solvers.ik import inverse_kinematics
@@ -62,6 +62,8 @@ def write_mujoco_urdf(robot: Robot, path: Path) -> Path:
     """``robot``'s URDF as taskqp read it (absolute mesh paths) for MuJoCo: its locked joints made fixed and
     MuJoCo's compiler options (fixed tool links stay bodies, visuals discarded, radians) added; written to
     ``path``. MuJoCo then has the same joints as ``robot`` (e.g. for a mink comparison)."""
+    if robot.urdf_xml is None:
+        raise InvalidInputError(f"robot {robot.name!r} was not loaded by Robot.from_urdf: no URDF to write")
     root = ET.fromstring(robot.urdf_xml)
     for joint in root.iter("joint"):
         if joint.get("name") not in robot.joint_names and joint.get("type") != "fixed":
