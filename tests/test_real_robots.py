@@ -94,6 +94,8 @@ def test_hull_distances_equal_coal_on_the_meshes(arms, name):
                 sphere = state.scene[obstacle]
                 assert np.linalg.norm(cp.point_robot - sphere.position) - sphere.radius == pytest.approx(cp.distance,
                                                                                                      abs=1e-9)
+                towards = (cp.point_robot - sphere.position) / np.linalg.norm(cp.point_robot - sphere.position)
+                assert np.allclose(cp.normal, towards, atol=1e-9)  # from the obstacle to the robot point
             assert cp.distance <= expected + 1e-9  # never farther than the mesh
             checked_exact += exact
             assert np.linalg.norm(cp.point_robot - cp.point_obstacle) == pytest.approx(max(cp.distance, 0), abs=1e-9)
