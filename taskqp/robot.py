@@ -178,7 +178,8 @@ class Robot:
         one link (e.g. a finger's pads) merged into one hull (conservative: it contains them), each with the
         capsule that contains it."""
         shapes: list[LinkShape] = []
-        boxes: dict[tuple[str, int], list[tuple[int, np.ndarray]]] = {}
+        boxes: dict[tuple[str, int], list[np.ndarray]] = {}  # a link's box corners
+        placeholders: list[int] = []
         for index, obj in enumerate(self.collision_model.geometryObjects):
             geometry = obj.geometry
             placement = obj.placement
@@ -193,12 +194,18 @@ class Robot:
             for part in self._convex_parts(obj):
                 local = np.array([placement.act(p) for p in part.points])
                 if isinstance(geometry, coal.Box):
-                    boxes.setdefault((link, joint), []).append((index, local))
+                    group = boxes.setdefault((link, joint), [])
+                    group.append(local)
+                    if len(group) == 1:  # the link's first box: its place in the list, filled below
+                        placeholders.append(len(shapes))
+                        shapes.append(LinkShape(link, index, joint, local[0], local[0], 0.0, False))
                     continue
                 shapes.append(self._hull_shape(link, index, joint, local, part.exact, obj.name))
-        for (link, joint), group in boxes.items():
-            corners = np.concatenate([c for _, c in group])
-            shapes.append(self._hull_shape(link, group[0][0], joint, corners, len(group) == 1, link))
+        for k in placeholders:  # one hull over all the link's boxes
+            shape = shapes[k]
+            group = boxes[(shape.name, shape.joint)]
+            shapes[k] = self._hull_shape(shape.name, shape.geometry_index, shape.joint, np.concatenate(group),
+                                         len(group) == 1, shape.name)
         return shapes
 
     def _hull_shape(self, link: str, index: int, joint: int, points: np.ndarray, exact: bool,
