@@ -255,7 +255,8 @@ class State:
         if self._table.shape[0] == 0:
             return np.inf, "", ""
         k = int(np.argmin(self._table[:, kernels.DISTANCE]))
-        while not self._done[k]:  # a capsule row: make the rows up to it exact, then look again
+        # a capsule row: make the rows up to it exact, then look again (an empty point cloud's row stays at inf)
+        while not self._done[k] and np.isfinite(self._table[k, kernels.DISTANCE]):
             self._refine(float(np.nextafter(self._table[k, kernels.DISTANCE], np.inf)), np.inf)
             k = int(np.argmin(self._table[:, kernels.DISTANCE]))
         return float(self._table[k, kernels.DISTANCE]), self._pair_links[k], self._pair_obstacles[k]
