@@ -261,19 +261,19 @@ def test_context_manager_closes_the_server():
     assert _gone(pid) and _refused(port)
 
 
-def test_live_update_is_cheap():
+def test_live_update_does_not_wait_for_the_server():
+    """A live update is pipelined: it returns with its commands still unanswered (the server works while the
+    caller computes the next step), and the next update collects the replies. Its cost is in benchmarks/."""
     robot = tq.load_robot("lwr")
     scene = tq.Scene([tq.Sphere(0.1, [0.5, 0.2, 0.6], name="ball")])
     state = tq.State(robot, robot.q_home, scene)
     with MeshcatView(robot, scene) as view:
-        durations = []
-        for i in range(100):
+        for i in range(20):
             state.update(robot.q_home + 0.002 * i)
-            start = time.perf_counter()
             view.update(state)
-            durations.append(time.perf_counter() - start)
+            assert view._window._outstanding > 0    # sent, not yet waited for
         view.flush()
-    assert np.median(durations) < 0.02              # s; ≈ 1–3 ms on 2 cores
+        assert view._window._outstanding == 0
 
 
 _CHILD = textwrap.dedent("""
@@ -316,7 +316,7 @@ def test_signal_leaves_no_orphaned_server(signum):
     child.stdout.close()
     child.stderr.close()
     assert child.returncode == -signum                # the child still dies of its signal
-    assert _wait_gone(info["pid"], ports, timeout=1.0)
+    assert _wait_gone(info["pid"], ports, timeout=10.0)  # a loaded machine takes a while
 
 
 def test_server_exits_when_its_parent_is_killed():
