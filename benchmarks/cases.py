@@ -42,7 +42,7 @@ class Case:
 
 
 def _limits() -> list[tq.constraints.Constraint]:
-    return [tq.JointLimits(scen.LIMIT_GAIN), tq.VelocityLimits()]
+    return [tq.JointLimits(scen.LIMIT_GAIN, a_max=np.inf), tq.VelocityLimits()]  # no braking: as mink, pink, placo
 
 
 # -- taskqp --------------------------------------------------------------------------------------------------

@@ -221,7 +221,7 @@ def agreement(sc: scen.Scenario, steps: int = 200) -> list[str]:
     state = tq.State(sc.robot, sc.q_home)
     ee = tq.FrameTask("ee", gain=scen.GAIN_EE)
     posture = tq.PostureTask(sc.q_home, gain=scen.GAIN_POSTURE, weight=scen.WEIGHT_POSTURE)
-    constraints = [tq.JointLimits(m.joint_limit_gain), tq.VelocityLimits()]
+    constraints = [tq.JointLimits(m.joint_limit_gain, a_max=np.inf), tq.VelocityLimits()]
     soft, hard = PlacoLoop(sc), PlacoLoop(sc, hard=True)
     hard.solver.problem.regularization = mapping(damping=0.0).regularization
     samples = check._samples(sc, 0, steps)

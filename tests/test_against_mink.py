@@ -21,10 +21,10 @@ limits/velocity_limit.py):
   Levenberg-Marquardt term depends on the error); taskqp adds λ² I. Dividing mink's objective by dt² maps
   both to the same λ² = damping + Σ lm terms, so ``damping=sqrt(that)`` is passed to ``tq.solve``.
 - **Limits.** mink's ``ConfigurationLimit(gain g)``: −g (q − q_min) ≤ Δq ≤ g (q_max − q), min distance 0;
-  taskqp's ``JointLimits(g)``: g (q_min − q)/dt ≤ q̇ ≤ g (q_max − q)/dt (the same inside the limits; taskqp
-  clips its bounds to contain 0 outside them, where mink's would be infeasible). mink's ``VelocityLimit``:
-  |Δq| ≤ v_max dt; taskqp's ``VelocityLimits(v_max)``: |q̇| ≤ v_max. The URDF's velocity limits, which MuJoCo
-  does not read, are passed to mink by joint name (the names match).
+  taskqp's ``JointLimits(g, a_max=inf)`` (no braking, as mink): g (q_min − q)/dt ≤ q̇ ≤ g (q_max − q)/dt (the
+  same inside the limits; taskqp clips its bounds to contain 0 outside them, where mink's would be
+  infeasible). mink's ``VelocityLimit``: |Δq| ≤ v_max dt; taskqp's ``VelocityLimits(v_max)``: |q̇| ≤ v_max.
+  The URDF's velocity limits, which MuJoCo does not read, are passed to mink by joint name (the names match).
 - **Solvers.** daqp on both sides; mink's through qpsolvers with primal_tol = 1e-12 (daqp's default 1e-6 would
   allow 1e-6 rad of bound violation in Δq, 1e-4 rad/s in v at dt = 0.01 s).  The QP is strictly convex, so
   its solution is unique and both must return it.
@@ -143,7 +143,8 @@ def taskqp_solution(robot: tq.Robot, case: dict, frame: tq.Task | None) -> tq.So
         np.sum(pin.difference(robot.model, case["q"], case["posture"]) ** 2))
     if isinstance(frame, MinkFrameTask):
         lam2 += case["frame_lm"] * float(np.sum((frame.cost * case["frame_gain"] * frame.mink_error(state)) ** 2))
-    constraints = [tq.JointLimits(gain=case["limit_gain"]), tq.VelocityLimits(v_max=case["v_scale"] * robot.v_max)]
+    constraints = [tq.JointLimits(gain=case["limit_gain"], a_max=np.inf),
+                   tq.VelocityLimits(v_max=case["v_scale"] * robot.v_max)]
     return tq.solve(state, [tasks], method="wqp", damping=np.sqrt(lam2), dt=dt, constraints=constraints,
                     backend="daqp")
 
@@ -236,7 +237,7 @@ def test_taskqp_frame_task_equals_mink_at_zero_error(models: tuple[mujoco.MjMode
         lam2 = case["damping"] + case["posture_lm"] * case["posture_cost"] ** 2 * case["posture_gain"] ** 2 * float(
             np.sum(pin.difference(robot.model, case["q"], case["posture"]) ** 2))
         posture = tq.PostureTask(case["posture"], gain=case["posture_gain"] / dt, weight=case["posture_cost"] ** 2)
-        constraints = [tq.JointLimits(gain=case["limit_gain"]),
+        constraints = [tq.JointLimits(gain=case["limit_gain"], a_max=np.inf),
                        tq.VelocityLimits(v_max=case["v_scale"] * robot.v_max)]
         ours = tq.solve(state, [[*tool, posture]], method="wqp", damping=np.sqrt(lam2), dt=dt,
                         constraints=constraints)

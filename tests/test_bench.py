@@ -97,7 +97,7 @@ def test_placo_mapping_gives_taskqp_velocity() -> None:
     ee.set_target(sc.poses[0])
     posture = tq.PostureTask(sc.q_home, gain=scenario.GAIN_POSTURE, weight=scenario.WEIGHT_POSTURE)
     sol = tq.solve(state, [[ee, posture]], "wqp", damping=scenario.DAMPING, dt=scenario.DT,
-                   constraints=[tq.JointLimits(m.joint_limit_gain), tq.VelocityLimits()])
+                   constraints=[tq.JointLimits(m.joint_limit_gain, a_max=math.inf), tq.VelocityLimits()])
     assert sol.status == "ok" and sol.active  # a limit binds: the limits' mapping is exercised too
     task = ee.evaluate(state)
     J, e = task.jacobian, task.velocity / scenario.GAIN_EE  # the whole pose error (no feed-forward)

@@ -223,6 +223,6 @@ def test_panda_in_mujoco_and_mink_agree(arms, tmp_path):
         ours = tq.solve(state, [[MinkFrameTask(tool, target, np.ones(3), 0.5 * np.ones(3), 0.5, dt),
                                  tq.PostureTask(robot.q_home, gain=0.2 / dt, weight=0.01)]],
                         method="wqp", damping=1e-4, dt=dt, backend="daqp",
-                        constraints=[tq.JointLimits(gain=0.5), tq.VelocityLimits()])
+                        constraints=[tq.JointLimits(gain=0.5, a_max=np.inf), tq.VelocityLimits()])
         assert ours.status == "ok"
         assert np.max(np.abs(ours.qdot - theirs)) <= 1e-6 * max(1.0, float(np.max(np.abs(theirs))))
