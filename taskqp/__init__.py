@@ -1,6 +1,7 @@
 """taskqp: velocity-level task control of redundant arms with obstacle avoidance (closed forms and QPs)."""
 
 from .constraints import AccelerationLimits, CollisionConstraint, JointLimits, VelocityLimits
+from .controller import Controller
 from .exceptions import (
     BackendNotInstalledError,
     InfeasibleError,
@@ -39,6 +40,7 @@ __all__ = [
     "Box",
     "Capsule",
     "CollisionConstraint",
+    "Controller",
     "CriticalPoint",
     "CriticalSet",
     "DMPRollout",

@@ -1,0 +1,228 @@
+"""The fused "wqp" control step in one compiled call: frame placements and world-aligned frame Jacobians from
+pinocchio's joint kinematics, the task rows, the joint bounds, the normal equations and an exact box QP solver.
+
+Inputs are what ``pin.computeJointJacobians`` leaves in ``data``: ``oMi`` as (njoints, 12) placement rows
+(rotation column-major, then translation, m) and ``data.J`` (6 x nv, spatial velocity [v; ω] of each joint axis
+at the world origin). The rows are written by the same kernels as ``Task.write_rows`` (``frame_rows``,
+``selection_rows``), the bounds by those of the constraints (``position_box``, ``symmetric_box``) and the
+unconstrained minimiser by ``wqp_solve``, so the fused step and ``tq.solve`` compute the same arithmetic.
+
+When the unconstrained minimiser leaves the box, a primal active-set method on the box bounds finds the exact
+minimiser of the strictly convex QP (Nocedal & Wright, Algorithm 16.3, with bounds only): it starts from the
+minimiser clipped into the box, solves the equality QP of the free variables by Cholesky, steps to the first
+blocking bound, and releases the bound of most negative multiplier; it ends with the KKT conditions satisfied.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from ..constraints._bounds_kernel import position_box, symmetric_box
+from ..tasks._row_kernels import frame_rows, selection_rows
+from ._kernels import BOX_EMPTY, NEED_QP, NOT_FINITE, NOT_PD, SOLVED, box_state, wqp_solve
+
+#: Result codes of :func:`fused_wqp` (SOLVED, NOT_FINITE and NOT_PD as in ``_kernels``).
+SOLVED_ACTIVE_SET = 2  # x solves the box QP (active-set method)
+BAD_Q = -3  # q holds NaN or inf
+EMPTY_BOX = -4  # some lower bound is above its upper bound: the caller relaxes (tq.solve)
+UNDECIDED = -5  # the active-set method did not conclude: the caller solves the QP (tq.solve, daqp)
+
+#: Task kinds of the ``task_kind`` array.
+KIND_FRAME, KIND_SELECTION = 0, 1
+#: Constraint kinds of the ``con_kind`` array.
+CON_JOINT_LIMITS, CON_VELOCITY_LIMITS = 0, 1
+
+
+
+@numba.njit(cache=True)
+def frame_kinematics(oMi: np.ndarray, Jw: np.ndarray, joint: int, local: np.ndarray, support: np.ndarray,
+                     placement: np.ndarray, J6: np.ndarray) -> None:
+    """placement = oMi[joint] · local (12 numbers: rotation column-major, translation m); J6 = the frame's
+    LOCAL_WORLD_ALIGNED Jacobian: per supporting column, [v + ω × p; ω] from the world-frame column [v; ω]."""
+    M = oMi[joint]
+    for c in range(3):  # rotation column c of R_i R_f
+        for r in range(3):
+            placement[3 * c + r] = (M[r] * local[3 * c] + M[3 + r] * local[3 * c + 1] + M[6 + r] * local[3 * c + 2])
+    for r in range(3):
+        placement[9 + r] = M[9 + r] + M[r] * local[9] + M[3 + r] * local[10] + M[6 + r] * local[11]
+    px, py, pz = placement[9], placement[10], placement[11]
+    for j in range(J6.shape[1]):
+        if support[j]:
+            wx, wy, wz = Jw[3, j], Jw[4, j], Jw[5, j]
+            J6[0, j] = Jw[0, j] + wy * pz - wz * py
+            J6[1, j] = Jw[1, j] + wz * px - wx * pz
+            J6[2, j] = Jw[2, j] + wx * py - wy * px
+            J6[3, j], J6[4, j], J6[5, j] = wx, wy, wz
+        else:
+            for r in range(6):
+                J6[r, j] = 0.0
+
+
+@numba.njit(cache=True)
+def _cholesky(A: np.ndarray, n: int) -> bool:
+    """In place: the lower Cholesky factor of the leading n x n block of A; False when not positive definite."""
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= A[j, k] * A[j, k]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        A[j, j] = d
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= A[i, k] * A[j, k]
+            A[i, j] = t / d
+    return True
+
+
+@numba.njit(cache=True)
+def _cholesky_solve_in_place(L: np.ndarray, n: int, b: np.ndarray) -> None:
+    for i in range(n):
+        t = b[i]
+        for k in range(i):
+            t -= L[i, k] * b[k]
+        b[i] = t / L[i, i]
+    for i in range(n - 1, -1, -1):
+        t = b[i]
+        for k in range(i + 1, n):
+            t -= L[k, i] * b[k]
+        b[i] = t / L[i, i]
+
+
+@numba.njit(cache=True)
+def box_qp(H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray, x: np.ndarray, side: np.ndarray,
+           max_iter: int) -> bool:
+    """min ½xᵀHx + fᵀx subject to lb ≤ x ≤ ub (H positive definite) by a primal active-set method from
+    x clipped into the box. On True, x is the minimiser and side[i] is −1 / +1 for a variable at its lower / upper
+    bound, 0 when free; False when the method did not conclude within ``max_iter`` iterations."""
+    n = x.shape[0]
+    for i in range(n):
+        side[i] = 0
+        if x[i] <= lb[i]:
+            x[i], side[i] = lb[i], -1
+        elif x[i] >= ub[i]:
+            x[i], side[i] = ub[i], 1
+    scale = 1.0
+    for i in range(n):
+        scale = max(scale, abs(f[i]))
+        for j in range(n):
+            scale = max(scale, abs(H[i, j]) * (1.0 + abs(x[j])))
+    tol = 1e-13 * scale
+    free = np.empty(n, dtype=np.int64)
+    L = np.empty((n, n))
+    xs = np.empty(n)
+    for _ in range(max_iter):
+        nf = 0
+        for i in range(n):
+            if side[i] == 0:
+                free[nf] = i
+                nf += 1
+        for a in range(nf):  # equality QP of the free variables, the others at their bounds
+            i = free[a]
+            t = -f[i]
+            for j in range(n):
+                if side[j] != 0:
+                    t -= H[i, j] * x[j]
+            xs[a] = t
+            for b in range(nf):
+                L[a, b] = H[i, free[b]]
+        if not _cholesky(L, nf):
+            return False
+        _cholesky_solve_in_place(L, nf, xs)
+        alpha, block, block_side = 1.0, -1, 0
+        for a in range(nf):  # ratio test: the first bound met on the way to the equality-QP point
+            i = free[a]
+            d = xs[a] - x[i]
+            if d < 0.0 and lb[i] > -math.inf:
+                step = (lb[i] - x[i]) / d
+                if step < alpha:
+                    alpha, block, block_side = step, i, -1
+            elif d > 0.0 and ub[i] < math.inf:
+                step = (ub[i] - x[i]) / d
+                if step < alpha:
+                    alpha, block, block_side = step, i, 1
+        if block < 0:
+            for a in range(nf):
+                x[free[a]] = xs[a]
+        else:
+            for a in range(nf):
+                i = free[a]
+                x[i] += alpha * (xs[a] - x[i])
+            x[block] = lb[block] if block_side < 0 else ub[block]
+            side[block] = block_side
+            continue
+        worst, worst_value = -1, -tol  # multipliers of the fixed bounds: g_i ≥ 0 at a lower, ≤ 0 at an upper
+        for i in range(n):
+            if side[i] != 0 and lb[i] < ub[i]:
+                g = f[i]
+                for j in range(n):
+                    g += H[i, j] * x[j]
+                mu = g if side[i] < 0 else -g
+                if mu < worst_value:
+                    worst, worst_value = i, mu
+        if worst < 0:
+            return True
+        side[worst] = 0
+    return False
+
+
+@numba.njit(cache=True)
+def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray,
+              task_kind: np.ndarray, task_index: np.ndarray, task_r0: np.ndarray, task_r1: np.ndarray,
+              task_weight: np.ndarray, task_cap: np.ndarray, row_axis: np.ndarray, row_gain: np.ndarray,
+              row_ff: np.ndarray, row_target: np.ndarray,
+              frame_joint: np.ndarray, frame_local: np.ndarray, frame_support: np.ndarray,
+              frame_position: np.ndarray, frame_rotation: np.ndarray, frame_ff: np.ndarray,
+              frame_needs_rotation: np.ndarray,
+              con_kind: np.ndarray, con_scalar: np.ndarray, con_vector: np.ndarray, q_min: np.ndarray,
+              q_max: np.ndarray, dt: float, lam2: float,
+              Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, err: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+              H: np.ndarray, f: np.ndarray, x: np.ndarray, side: np.ndarray, placements: np.ndarray) -> int:
+    """One "wqp" step: rows of every task (``Task.write_rows``' kernels), bounds of every constraint, then
+    ``min Σ w (J q̇ − ẋ)² + λ² ‖q̇‖²`` subject to lb ≤ q̇ ≤ ub into x (rad/s). Returns SOLVED (the unconstrained
+    minimiser), SOLVED_ACTIVE_SET, or BAD_Q / NOT_FINITE / NOT_PD / EMPTY_BOX / UNDECIDED for the caller."""
+    nv = x.shape[0]
+    for i in range(q.shape[0]):
+        if not math.isfinite(q[i]):
+            return BAD_Q
+    J6 = np.empty((6, nv))
+    for t in range(task_kind.shape[0]):
+        r0, r1 = task_r0[t], task_r1[t]
+        k = task_index[t]
+        if task_kind[t] == KIND_FRAME:
+            frame_kinematics(oMi, Jw, frame_joint[k], frame_local[k], frame_support[k], placements[k], J6)
+            frame_rows(J6, row_axis[r0:r1], placements[k], frame_position[k], frame_rotation[k],
+                       frame_needs_rotation[k], frame_ff[k], row_gain[r0:r1], task_cap[t], task_weight[t],
+                       Jr[r0:r1], vel[r0:r1], w[r0:r1], err[r0:r1])
+        else:
+            for r in range(r0, r1):
+                err[r] = row_target[r] - q[row_axis[r]]
+            selection_rows(row_axis[r0:r1], err[r0:r1], row_ff[r0:r1], row_gain[r0:r1], task_cap[t],
+                           task_weight[t], Jr[r0:r1], vel[r0:r1], w[r0:r1])
+    for i in range(nv):
+        lb[i], ub[i] = -math.inf, math.inf
+    for c in range(con_kind.shape[0]):
+        if con_kind[c] == CON_JOINT_LIMITS:
+            position_box(q, q_min, q_max, con_scalar[c], dt, con_vector[c], lb, ub)
+        else:
+            symmetric_box(con_vector[c], con_scalar[c], lb, ub)
+    box = box_state(lb, ub) if con_kind.shape[0] else 0
+    if box == BOX_EMPTY:
+        return EMPTY_BOX
+    G = np.zeros((0, nv))
+    no_rows = np.zeros(0)
+    code = wqp_solve(Jr, vel, w, lam2, lb, ub, box != 0, G, no_rows, no_rows, H, f, x)
+    if code != NEED_QP:
+        return code  # SOLVED, NOT_FINITE or NOT_PD
+    if box_qp(H, f, lb, ub, x, side, 4 * nv + 8):
+        return SOLVED_ACTIVE_SET
+    return UNDECIDED
+
+
+__all__ = ["BAD_Q", "EMPTY_BOX", "NOT_FINITE", "NOT_PD", "SOLVED", "SOLVED_ACTIVE_SET", "UNDECIDED", "box_qp",
+           "frame_kinematics", "fused_wqp"]
