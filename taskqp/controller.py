@@ -29,7 +29,7 @@ from ._checks import positive
 from .constraints.base import Constraint
 from .constraints.joint_limits import JointLimits
 from .constraints.velocity_limits import VelocityLimits
-from .exceptions import InvalidInputError
+from .exceptions import InvalidInputError, UnknownNameError
 from .robot import Robot
 from .scene import Scene
 from .solve import DEFAULT_DAMPING, Solution, solve
@@ -58,13 +58,15 @@ class Controller:
         damping: λ of λ²‖q̇‖² (default ``tq.solve``'s for "wqp").
         backend: QP backend of the fallback ``tq.solve`` calls.
         scene: obstacles, used by the fallback State only.
+        method: "wqp" (fused) or "hqp" (``tq.solve`` every step for now).
     """
-
-    method = "wqp"
 
     def __init__(self, robot: Robot, stack: Sequence[Any], constraints: Sequence[Constraint] = (),
                  dt: float = 0.01, damping: float | None = None, backend: str | None = None,
-                 scene: Scene | None = None) -> None:
+                 scene: Scene | None = None, method: str = "wqp") -> None:
+        if method not in ("wqp", "hqp"):
+            raise UnknownNameError("method", method, ["wqp", "hqp"])
+        self.method = method
         if not isinstance(robot, Robot):
             raise InvalidInputError(f"Controller: expected a taskqp Robot, received {type(robot).__name__}")
         self.robot = robot
@@ -77,6 +79,7 @@ class Controller:
         self.dt = positive(dt, "dt")
         self.damping = DEFAULT_DAMPING if damping is None else positive(damping, "damping", allow_zero=True)
         self.backend, self.scene = backend, scene
+        self._lam2 = self.damping * self.damping
         self.tasks: list[Task] = [task for level in self.levels for task in level]
         self._state: State | None = None
         self._last: tuple[np.ndarray, str, dict[str, Any], float] | None = None
@@ -105,7 +108,7 @@ class Controller:
         pin.computeJointJacobians(self._model, self._data, q)
         oMi = self._oMi if self._oMi is not None else np.array(
             [np.concatenate([m.rotation.ravel(order="F"), m.translation]) for m in self._data.oMi])
-        code = fk.fused_wqp(q, oMi, self._Jw, *self._static, *self._params, self.dt, self.damping ** 2, *self._bufs)
+        code = fk.fused_wqp(q, oMi, self._Jw, self._ints, self._floats, self._work, self.dt, self._lam2)
         if code == kern.SOLVED or code == fk.SOLVED_ACTIVE_SET:
             x = self._x.copy()
             path = "closed_form" if code == kern.SOLVED else "active_set"
@@ -166,6 +169,8 @@ class Controller:
         return sol.qdot
 
     def _unfusable_reason(self) -> str | None:
+        if self.method != "wqp":
+            return f"method {self.method!r} has no fused kernel yet (only 'wqp')"
         if self.robot.nq != self.robot.nv:
             return f"the robot has nq = {self.robot.nq} != nv = {self.robot.nv}"
         for task in self.tasks:
@@ -205,50 +210,58 @@ class Controller:
         starts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
         M, T = int(starts[-1]), len(self.tasks)
         frames = [t for t in self.tasks if isinstance(t, FrameTask)]
-        F = max(len(frames), 1)
+        F, C = len(frames), len(self.constraints)
+        shapes = fk.block_shapes(T, M, F, C, nv)
+        header = np.zeros(fk.HEADER, dtype=np.int64)
+        header[:4] = T, M, F, C
+        views: dict[str, np.ndarray] = {}
+        packed = []
+        slot = 4
+        for names, dtype in ((fk.INT_BLOCKS, np.int64), (fk.FLOAT_BLOCKS, float), (fk.WORK_BLOCKS, float)):
+            offset = fk.HEADER if dtype is np.int64 else 0
+            for name in names:
+                header[slot] = offset
+                offset += int(np.prod(shapes[name]))
+                slot += 1
+            array = np.zeros(offset, dtype=dtype)
+            for i, name in enumerate(names):
+                o = int(header[slot - len(names) + i])
+                views[name] = array[o:o + int(np.prod(shapes[name]))].reshape(shapes[name])
+            packed.append(array)
+        packed[0][:fk.HEADER] = header
+        self._ints, self._floats, self._work = packed
+        v = views
         self._task_starts = starts
-        self._kind = np.array([fk.KIND_FRAME if isinstance(t, FrameTask) else fk.KIND_SELECTION
-                               for t in self.tasks], dtype=np.int64)
-        self._index = np.zeros(T, dtype=np.int64)
-        self._frame_slot = {}
-        for k, t in enumerate(frames):
-            self._index[self.tasks.index(t)] = k
-            self._frame_slot[id(t)] = k
-        self._axis = np.zeros(M, dtype=np.int64)
+        self._kind, self._index, self._axis = v["task_kind"], v["task_index"], v["row_axis"]
+        v["task_r0"][:] = starts[:-1]
+        v["task_r1"][:] = starts[1:]
+        self._frame_joint, self._frame_local, self._frame_support = (v["frame_joint"], v["frame_local"],
+                                                                      v["frame_support"])
         self._frame_names: list[str | None] = [None] * F
-        self._frame_joint = np.zeros(F, dtype=np.int64)
-        self._frame_local = np.zeros((F, 12))
-        self._frame_support = np.zeros((F, nv), dtype=np.bool_)
-        self._frame_needs_rotation = np.zeros(F, dtype=np.bool_)
         self._joint_names: list[tuple[str, ...] | None] = [None] * T
+        self._gain_source: list[np.ndarray | None] = [None] * T
+        k = 0
         for i, t in enumerate(self.tasks):
             r0, r1 = starts[i], starts[i + 1]
             if isinstance(t, FrameTask):
+                self._kind[i], self._index[i] = fk.KIND_FRAME, k
                 self._axis[r0:r1] = t._rows
-                self._frame_needs_rotation[self._index[i]] = bool((t._rows >= 3).any())
-            elif isinstance(t, PostureTask):
-                self._axis[r0:r1] = np.arange(nv)
-        self._weight, self._cap = np.zeros(T), np.zeros(T)
-        self._gain, self._ff, self._target = np.zeros(M), np.zeros(M), np.zeros(M)
-        self._fpos, self._frot, self._fff = np.zeros((F, 3)), np.zeros((F, 3, 3)), np.zeros((F, 6))
-        C = len(self.constraints)
-        self._con_kind = np.array([fk.CON_JOINT_LIMITS if isinstance(c, JointLimits) else fk.CON_VELOCITY_LIMITS
-                                   for c in self.constraints], dtype=np.int64)
-        self._con_scalar, self._con_vector = np.zeros(C), np.zeros((C, nv))
-        self._q_min = np.ascontiguousarray(robot.q_min, dtype=float)
-        self._q_max = np.ascontiguousarray(robot.q_max, dtype=float)
-        self._Jr, self._vel, self._w, self._err = np.zeros((M, nv)), np.zeros(M), np.zeros(M), np.zeros(M)
-        self._lb, self._ub = np.zeros(nv), np.zeros(nv)
-        self._H, self._f, self._x = np.zeros((nv, nv)), np.zeros(nv), np.zeros(nv)
-        self._side = np.zeros(nv, dtype=np.int64)
-        self._placements = np.zeros((F, 12))
-        self._static = (self._kind, self._index, starts[:-1].copy(), starts[1:].copy(), self._weight, self._cap,
-                        self._axis, self._gain, self._ff, self._target, self._frame_joint, self._frame_local,
-                        self._frame_support)
-        self._params = (self._fpos, self._frot, self._fff, self._frame_needs_rotation, self._con_kind,
-                        self._con_scalar, self._con_vector, self._q_min, self._q_max)
-        self._bufs = (self._Jr, self._vel, self._w, self._err, self._lb, self._ub, self._H, self._f, self._x,
-                      self._side, self._placements)
+                v["frame_needs_rotation"][k] = bool((t._rows >= 3).any())
+                k += 1
+            else:
+                self._kind[i] = fk.KIND_SELECTION
+                if isinstance(t, PostureTask):
+                    self._axis[r0:r1] = np.arange(nv)
+        self._weight, self._cap = v["task_weight"], v["task_cap"]
+        self._gain, self._ff, self._target = v["row_gain"], v["row_ff"], v["row_target"]
+        self._fpos, self._frot, self._fff = v["frame_position"], v["frame_rotation"], v["frame_ff"]
+        v["con_kind"][:] = [fk.CON_JOINT_LIMITS if isinstance(c, JointLimits) else fk.CON_VELOCITY_LIMITS
+                            for c in self.constraints]
+        self._con_kind, self._con_scalar, self._con_vector = v["con_kind"], v["con_scalar"], v["con_vector"]
+        v["q_min"][:] = robot.q_min
+        v["q_max"][:] = robot.q_max
+        self._Jr, self._vel, self._lb, self._ub, self._x = v["Jr"], v["vel"], v["lb"], v["ub"], v["x"]
+        self._plan()
 
     def _span(self, task: Task) -> slice:
         i = self.tasks.index(task)
@@ -268,67 +281,84 @@ class Controller:
         self._frame_support[k] = support
         self._frame_names[k] = task.frame
 
+    def _plan(self) -> None:
+        """Per task, the views of the packed arrays its parameters go to (Python ints and views: cheap per step)."""
+        starts, nv = self._task_starts, self.robot.nv
+        self._frame_plan, self._posture_plan, self._joint_plan, self._common_plan = [], [], [], []
+        for i, task in enumerate(self.tasks):
+            r0, r1 = int(starts[i]), int(starts[i + 1])
+            self._common_plan.append((i, task, r1 - r0, self._gain[r0:r1]))
+            if isinstance(task, FrameTask):
+                k = int(self._index[i])
+                self._frame_plan.append((k, task, self._fpos[k], self._frot[k], self._fff[k]))
+            elif isinstance(task, PostureTask):
+                self._posture_plan.append((task, r1 - r0, self._target[r0:r1], self._ff[r0:r1]))
+            else:
+                self._joint_plan.append((i, task, r1 - r0, self._target[r0:r1], self._axis[r0:r1]))
+        self._con_plan = [(c, con, isinstance(con, JointLimits), self._con_vector[c])
+                          for c, con in enumerate(self.constraints)]
+        self._nv = nv
+
     def _refresh(self, q: np.ndarray) -> str | None:
         """Copy the tasks' and constraints' current parameters into the kernel's arrays (read every step, so no
         change can go stale); a reason string when one is not in its canonical form (the step goes to tq.solve)."""
-        starts = self._task_starts
-        for i, task in enumerate(self.tasks):
-            r0, r1 = starts[i], starts[i + 1]
-            m = r1 - r0
-            self._weight[i] = task.weight
-            self._cap[i] = math.inf if task.max_feedback is None else task.max_feedback
-            self._gain[r0:r1] = task.gain_rows(m)
-            if self._kind[i] == fk.KIND_FRAME:
-                k = self._index[i]
-                if task.frame != self._frame_names[k]:
-                    self._resolve_frame(k, task)
-                p, R, v = task.target_position, task.target_rotation, task.target_velocity
-                if p is None or R is None:
-                    self._hold_pose(k, task, q)
-                    p, R = task.target_position, task.target_rotation
-                if not (type(p) is np.ndarray and p.shape == (3,) and type(R) is np.ndarray and R.shape == (3, 3)
-                        and type(v) is np.ndarray and v.shape == (6,)):
-                    return f"task {task.name!r}: a target not in array form"
-                self._fpos[k] = p
-                self._frot[k] = R
-                self._fff[k] = v
-            elif isinstance(task, PostureTask):
-                target, ff = task.target, task.target_velocity
-                if not (type(target) is np.ndarray and target.shape == (m,)):
-                    return f"task {task.name!r}: a target of shape {np.shape(target)} for nv = {m}"
-                self._target[r0:r1] = target
-                if ff is None:
-                    self._ff[r0:r1] = 0.0
-                elif type(ff) is np.ndarray and ff.shape == (m,):
-                    self._ff[r0:r1] = ff
-                else:
-                    return f"task {task.name!r}: a feed-forward velocity not of {m} values"
+        weight, cap, sources = self._weight, self._cap, self._gain_source
+        for i, task, m, gain_view in self._common_plan:
+            weight[i] = task.weight
+            cap[i] = math.inf if task.max_feedback is None else task.max_feedback
+            gain = task.gain_rows(m)  # read-only and cached by the task: the same object means the same values
+            if gain is not sources[i]:
+                gain_view[:] = gain
+                sources[i] = gain
+        for k, task, pos, rot, ff in self._frame_plan:
+            if task.frame != self._frame_names[k]:
+                self._resolve_frame(k, task)
+            p, R, v = task.target_position, task.target_rotation, task.target_velocity
+            if p is None or R is None:
+                self._hold_pose(task, q)
+                p, R = task.target_position, task.target_rotation
+            if not (type(p) is np.ndarray and p.shape == (3,) and type(R) is np.ndarray and R.shape == (3, 3)
+                    and type(v) is np.ndarray and v.shape == (6,)):
+                return f"task {task.name!r}: a target not in array form"
+            pos[:] = p
+            rot[:] = R
+            ff[:] = v
+        for task, m, target_view, ff_view in self._posture_plan:
+            target, ff = task.target, task.target_velocity
+            if not (type(target) is np.ndarray and target.shape == (m,)):
+                return f"task {task.name!r}: a target of shape {np.shape(target)} for nv = {m}"
+            target_view[:] = target
+            if ff is None:
+                ff_view[:] = 0.0
+            elif type(ff) is np.ndarray and ff.shape == (m,):
+                ff_view[:] = ff
             else:
-                names = tuple(task.joints)
-                if names != self._joint_names[i]:
-                    if len(names) != m:
-                        return f"task {task.name!r}: {len(names)} joints for a layout of {m}"
-                    self._axis[r0:r1] = [self.robot.joint_index(j) for j in names]
-                    self._joint_names[i] = names
-                targets = task.targets
-                if not (type(targets) is np.ndarray and targets.shape == (m,)):
-                    return f"task {task.name!r}: targets not of {m} values"
-                self._target[r0:r1] = targets
-                self._ff[r0:r1] = 0.0
-        robot = self.robot
-        for c, con in enumerate(self.constraints):
-            if self._con_kind[c] == fk.CON_JOINT_LIMITS:
-                self._con_scalar[c] = con.gain
-                self._con_vector[c] = con._accelerations(robot, robot.nv)
+                return f"task {task.name!r}: a feed-forward velocity not of {m} values"
+        for i, task, m, target_view, axis_view in self._joint_plan:
+            names = tuple(task.joints)
+            if names != self._joint_names[i]:
+                if len(names) != m:
+                    return f"task {task.name!r}: {len(names)} joints for a layout of {m}"
+                axis_view[:] = [self.robot.joint_index(j) for j in names]
+                self._joint_names[i] = names
+            targets = task.targets
+            if not (type(targets) is np.ndarray and targets.shape == (m,)):
+                return f"task {task.name!r}: targets not of {m} values"
+            target_view[:] = targets
+        robot, scalar = self.robot, self._con_scalar
+        for c, con, is_joint_limits, vector in self._con_plan:
+            if is_joint_limits:
+                scalar[c] = con.gain
+                vector[:] = con._accelerations(robot, self._nv)
             else:
-                self._con_scalar[c] = con.scale
+                scalar[c] = con.scale
                 v_max = robot.v_max if con.v_max is None else con.v_max
-                if not (type(v_max) is np.ndarray and v_max.shape == (robot.nv,)):
-                    return f"VelocityLimits: v_max of shape {np.shape(v_max)} for nv = {robot.nv}"
-                self._con_vector[c] = v_max
+                if not (type(v_max) is np.ndarray and v_max.shape == (self._nv,)):
+                    return f"VelocityLimits: v_max of shape {np.shape(v_max)} for nv = {self._nv}"
+                vector[:] = v_max
         return None
 
-    def _hold_pose(self, k: int, task: FrameTask, q: np.ndarray) -> None:
+    def _hold_pose(self, task: FrameTask, q: np.ndarray) -> None:
         """An unset target becomes the frame's current pose (as FrameTask does)."""
         pin.framesForwardKinematics(self._model, self._data, q)
         pose = self._data.oMf[self.robot.frame_id(task.frame)]

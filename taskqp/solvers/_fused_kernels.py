@@ -171,33 +171,86 @@ def box_qp(H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray, x: np.n
     return False
 
 
+#: The packed layout of :func:`fused_wqp`: ``ints[:HEADER]`` holds the sizes (T tasks, M rows, F frame tasks,
+#: C constraints) and then the offset of every block, in the order of INT_BLOCKS, FLOAT_BLOCKS, WORK_BLOCKS.
+INT_BLOCKS = ("task_kind", "task_index", "task_r0", "task_r1", "row_axis", "frame_joint", "frame_support",
+              "frame_needs_rotation", "con_kind", "side")
+FLOAT_BLOCKS = ("task_weight", "task_cap", "row_gain", "row_ff", "row_target", "frame_local", "frame_position",
+                "frame_rotation", "frame_ff", "con_scalar", "con_vector", "q_min", "q_max")
+WORK_BLOCKS = ("Jr", "vel", "w", "err", "lb", "ub", "H", "f", "x", "placements")
+HEADER = 4 + len(INT_BLOCKS) + len(FLOAT_BLOCKS) + len(WORK_BLOCKS)
+
+
+def block_shapes(T: int, M: int, F: int, C: int, nv: int) -> dict[str, tuple[int, ...]]:
+    """The shape of every block of the packed arrays for T tasks, M rows, F frame tasks and C constraints."""
+    return {"task_kind": (T,), "task_index": (T,), "task_r0": (T,), "task_r1": (T,), "row_axis": (M,),
+            "frame_joint": (F,), "frame_support": (F, nv), "frame_needs_rotation": (F,), "con_kind": (C,),
+            "side": (nv,), "task_weight": (T,), "task_cap": (T,), "row_gain": (M,), "row_ff": (M,),
+            "row_target": (M,), "frame_local": (F, 12), "frame_position": (F, 3), "frame_rotation": (F, 3, 3),
+            "frame_ff": (F, 6), "con_scalar": (C,), "con_vector": (C, nv), "q_min": (nv,), "q_max": (nv,),
+            "Jr": (M, nv), "vel": (M,), "w": (M,), "err": (M,), "lb": (nv,), "ub": (nv,), "H": (nv, nv),
+            "f": (nv,), "x": (nv,), "placements": (F, 12)}
+
+
+_I = 4  # first offset slot of the int blocks
+_P = _I + len(INT_BLOCKS)  # of the parameter (float) blocks
+_W = _P + len(FLOAT_BLOCKS)  # of the work blocks
+
+
 @numba.njit(cache=True)
-def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray,
-              task_kind: np.ndarray, task_index: np.ndarray, task_r0: np.ndarray, task_r1: np.ndarray,
-              task_weight: np.ndarray, task_cap: np.ndarray, row_axis: np.ndarray, row_gain: np.ndarray,
-              row_ff: np.ndarray, row_target: np.ndarray,
-              frame_joint: np.ndarray, frame_local: np.ndarray, frame_support: np.ndarray,
-              frame_position: np.ndarray, frame_rotation: np.ndarray, frame_ff: np.ndarray,
-              frame_needs_rotation: np.ndarray,
-              con_kind: np.ndarray, con_scalar: np.ndarray, con_vector: np.ndarray, q_min: np.ndarray,
-              q_max: np.ndarray, dt: float, lam2: float,
-              Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, err: np.ndarray, lb: np.ndarray, ub: np.ndarray,
-              H: np.ndarray, f: np.ndarray, x: np.ndarray, side: np.ndarray, placements: np.ndarray) -> int:
+def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, floats: np.ndarray,
+              work: np.ndarray, dt: float, lam2: float) -> int:
     """One "wqp" step: rows of every task (``Task.write_rows``' kernels), bounds of every constraint, then
-    ``min Σ w (J q̇ − ẋ)² + λ² ‖q̇‖²`` subject to lb ≤ q̇ ≤ ub into x (rad/s). Returns SOLVED (the unconstrained
-    minimiser), SOLVED_ACTIVE_SET, or BAD_Q / NOT_FINITE / NOT_PD / EMPTY_BOX / UNDECIDED for the caller."""
-    nv = x.shape[0]
+    ``min Σ w (J q̇ − ẋ)² + λ² ‖q̇‖²`` subject to lb ≤ q̇ ≤ ub into the block x (rad/s). The three packed arrays
+    follow ``block_shapes`` and the offsets of ``ints[:HEADER]`` (one argument each: few unboxings per call).
+    Returns SOLVED (the unconstrained minimiser), SOLVED_ACTIVE_SET, or BAD_Q / NOT_FINITE / NOT_PD / EMPTY_BOX /
+    UNDECIDED for the caller."""
+    nv = Jw.shape[1]
+    T, M, F, C = ints[0], ints[1], ints[2], ints[3]
     for i in range(q.shape[0]):
         if not math.isfinite(q[i]):
             return BAD_Q
+    task_kind = ints[ints[_I]:ints[_I] + T]
+    task_index = ints[ints[_I + 1]:ints[_I + 1] + T]
+    task_r0 = ints[ints[_I + 2]:ints[_I + 2] + T]
+    task_r1 = ints[ints[_I + 3]:ints[_I + 3] + T]
+    row_axis = ints[ints[_I + 4]:ints[_I + 4] + M]
+    frame_joint = ints[ints[_I + 5]:ints[_I + 5] + F]
+    frame_support = ints[ints[_I + 6]:ints[_I + 6] + F * nv].reshape((F, nv))
+    frame_needs_rotation = ints[ints[_I + 7]:ints[_I + 7] + F]
+    con_kind = ints[ints[_I + 8]:ints[_I + 8] + C]
+    side = ints[ints[_I + 9]:ints[_I + 9] + nv]
+    task_weight = floats[ints[_P]:ints[_P] + T]
+    task_cap = floats[ints[_P + 1]:ints[_P + 1] + T]
+    row_gain = floats[ints[_P + 2]:ints[_P + 2] + M]
+    row_ff = floats[ints[_P + 3]:ints[_P + 3] + M]
+    row_target = floats[ints[_P + 4]:ints[_P + 4] + M]
+    frame_local = floats[ints[_P + 5]:ints[_P + 5] + F * 12].reshape((F, 12))
+    frame_position = floats[ints[_P + 6]:ints[_P + 6] + F * 3].reshape((F, 3))
+    frame_rotation = floats[ints[_P + 7]:ints[_P + 7] + F * 9].reshape((F, 3, 3))
+    frame_ff = floats[ints[_P + 8]:ints[_P + 8] + F * 6].reshape((F, 6))
+    con_scalar = floats[ints[_P + 9]:ints[_P + 9] + C]
+    con_vector = floats[ints[_P + 10]:ints[_P + 10] + C * nv].reshape((C, nv))
+    q_min = floats[ints[_P + 11]:ints[_P + 11] + nv]
+    q_max = floats[ints[_P + 12]:ints[_P + 12] + nv]
+    Jr = work[ints[_W]:ints[_W] + M * nv].reshape((M, nv))
+    vel = work[ints[_W + 1]:ints[_W + 1] + M]
+    w = work[ints[_W + 2]:ints[_W + 2] + M]
+    err = work[ints[_W + 3]:ints[_W + 3] + M]
+    lb = work[ints[_W + 4]:ints[_W + 4] + nv]
+    ub = work[ints[_W + 5]:ints[_W + 5] + nv]
+    H = work[ints[_W + 6]:ints[_W + 6] + nv * nv].reshape((nv, nv))
+    f = work[ints[_W + 7]:ints[_W + 7] + nv]
+    x = work[ints[_W + 8]:ints[_W + 8] + nv]
+    placements = work[ints[_W + 9]:ints[_W + 9] + F * 12].reshape((F, 12))
     J6 = np.empty((6, nv))
-    for t in range(task_kind.shape[0]):
+    for t in range(T):
         r0, r1 = task_r0[t], task_r1[t]
         k = task_index[t]
         if task_kind[t] == KIND_FRAME:
             frame_kinematics(oMi, Jw, frame_joint[k], frame_local[k], frame_support[k], placements[k], J6)
             frame_rows(J6, row_axis[r0:r1], placements[k], frame_position[k], frame_rotation[k],
-                       frame_needs_rotation[k], frame_ff[k], row_gain[r0:r1], task_cap[t], task_weight[t],
+                       frame_needs_rotation[k] != 0, frame_ff[k], row_gain[r0:r1], task_cap[t], task_weight[t],
                        Jr[r0:r1], vel[r0:r1], w[r0:r1], err[r0:r1])
         else:
             for r in range(r0, r1):
@@ -206,12 +259,12 @@ def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray,
                            task_weight[t], Jr[r0:r1], vel[r0:r1], w[r0:r1])
     for i in range(nv):
         lb[i], ub[i] = -math.inf, math.inf
-    for c in range(con_kind.shape[0]):
+    for c in range(C):
         if con_kind[c] == CON_JOINT_LIMITS:
             position_box(q, q_min, q_max, con_scalar[c], dt, con_vector[c], lb, ub)
         else:
             symmetric_box(con_vector[c], con_scalar[c], lb, ub)
-    box = box_state(lb, ub) if con_kind.shape[0] else 0
+    box = box_state(lb, ub) if C else 0
     if box == BOX_EMPTY:
         return EMPTY_BOX
     G = np.zeros((0, nv))
@@ -224,5 +277,20 @@ def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray,
     return UNDECIDED
 
 
-__all__ = ["BAD_Q", "EMPTY_BOX", "NOT_FINITE", "NOT_PD", "SOLVED", "SOLVED_ACTIVE_SET", "UNDECIDED", "box_qp",
-           "frame_kinematics", "fused_wqp"]
+__all__ = [
+    "BAD_Q",
+    "EMPTY_BOX",
+    "FLOAT_BLOCKS",
+    "HEADER",
+    "INT_BLOCKS",
+    "NOT_FINITE",
+    "NOT_PD",
+    "SOLVED",
+    "SOLVED_ACTIVE_SET",
+    "UNDECIDED",
+    "WORK_BLOCKS",
+    "block_shapes",
+    "box_qp",
+    "frame_kinematics",
+    "fused_wqp",
+]
