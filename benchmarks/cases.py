@@ -100,6 +100,33 @@ class TaskqpLoop:
         return np.zeros(self.robot.nv) if self.sol is None else self.sol.qdot
 
 
+class FusedLoop(TaskqpLoop):
+    """The same loop through ``tq.Controller``: ``set_target``, ``controller.step(q)`` (kinematics, rows and solve
+    fused), ``robot.integrate``. A stack the controller cannot fuse runs ``tq.solve`` inside it (``fused`` False)."""
+
+    def __init__(self, sc: scen.Scenario, method: str, n_spheres: int = 0, constraints: list | None = None,
+                 stack: str = "pose+posture") -> None:
+        super().__init__(sc, method, n_spheres, constraints, None, stack)
+        self.controller = tq.Controller(self.robot, self.stack, self.constraints, dt=scen.DT, damping=scen.DAMPING,
+                                        scene=self.state.scene, method=method)
+        self.qdot = np.zeros(self.robot.nv)
+
+    def step(self) -> None:
+        """One control step."""
+        k = self.k % self.sc.samples
+        self.k += 1
+        twist = self.sc.twists[k] if self.feedforward else None
+        if self.position is not None:
+            self.position.set_target(self.sc.positions[k], twist[:3] if twist is not None else None)
+        else:
+            self.ee.set_target(self.sc.poses[k], twist)
+        self.qdot = self.controller.step(self.q)
+        self.q = self.robot.integrate(self.q, self.qdot, scen.DT)
+
+    def last_qdot(self) -> np.ndarray:
+        return self.qdot
+
+
 class StateLoop:
     """``State.update(q)`` + ``critical_points(influence)`` along recorded configurations."""
 

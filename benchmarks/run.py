@@ -147,6 +147,21 @@ def build_cases(sc: scen.Scenario, qs: np.ndarray, peers: bool = True) -> tuple[
     cases.append(taskqp_case("c", "hqp", 10, "hqp 3 levels", constraints=loops._limits(), stack="hqp3-avoid",
                              floor="hqp3-10", note="[avoidance ≥] > [ee] > [posture]",
                              ratio="hqp3_avoid10_over_floor"))
+    # fused steps (tq.Controller): (a), (b) with 20 spheres and hqp 3 levels; "fused" in the note says whether the
+    # controller fused the stack or fell back to tq.solve
+    def fused_case(case: str, method: str, n: int, constraints: list, stack: str, floor: str, ratio: str,
+                   note: str) -> loops.Case:
+        loop = loops.FusedLoop(sc, method, n, constraints, stack)
+        how = "fused" if loop.controller.fused else f"tq.solve inside ({loop.controller.fell_back})"
+        c = loops.Case(case, "taskqp", f"{method} Controller", "daqp", n, loop.step, floor,
+                       f"{note}; {how}" if note else how, loop.last_qdot)
+        c.extra["ratio"] = ratio
+        return c
+
+    cases.append(fused_case("a", "wqp", 0, loops._limits(), "pose+posture", "a", "fused_over_floor_a", ""))
+    cases.append(fused_case("b", "wqp", 20, collision(), "pose+posture", "b20", "fused_b20_over_floor_b20", ""))
+    cases.append(fused_case("c", "hqp", 0, loops._limits(), "hqp3", "hqp3", "fused_hqp3_over_floor",
+                            "[position] > [orientation] > [posture]"))
     # (f) foundation / tasks items
     state_loop = loops.StateLoop(sc.robot, sc.scene(10), qs)
     cases.append(loops.Case("f", "taskqp", "State.update + critical_points", "-", 10, state_loop.step, "state10",
@@ -296,15 +311,16 @@ def ratios(rows: list[dict[str, Any]]) -> dict[str, float | None]:
         "pink_over_taskqp_a": _ratio(_median(rows, case="a", library="pink"), tq_a),
         "mink_over_taskqp_a": _ratio(_median(rows, case="a", library="mink"), tq_a),
         "mink_over_taskqp_b20": _ratio(_median(rows, case="b", library="mink", obstacles=20),
-                                       _median(rows, case="b", library="taskqp", obstacles=20)),
+                                       _median(rows, case="b", library="taskqp", method="wqp", obstacles=20)),
         "taskqp_over_floor_a": _ratio(tq_a, floor.get("a")),
     }
     for n in scen.SPHERE_COUNTS:
-        tq_b = _median(rows, case="b", library="taskqp", obstacles=n)
+        tq_b = _median(rows, case="b", library="taskqp", method="wqp", obstacles=n)
         out[f"pink_over_taskqp_b{n}"] = _ratio(_median(rows, case="b", library="pink", obstacles=n), tq_b)
         if n != 20:
             out[f"mink_over_taskqp_b{n}"] = _ratio(_median(rows, case="b", library="mink", obstacles=n), tq_b)
         out[f"taskqp_over_floor_b{n}"] = _ratio(tq_b, floor.get(f"b{n}"))
+    out["wqp_over_fused_a"] = _ratio(tq_a, _median(rows, case="a", library="taskqp", method="wqp Controller"))
     peers = [x for x in (out["pink_over_taskqp_a"], out["mink_over_taskqp_a"]) if x is not None]
     out["faster_peer_over_taskqp_a"] = min(peers) if peers else None
     for r in rows:

@@ -295,6 +295,7 @@ class Controller:
                 self._posture_plan.append((task, r1 - r0, self._target[r0:r1], self._ff[r0:r1]))
             else:
                 self._joint_plan.append((i, task, r1 - r0, self._target[r0:r1], self._axis[r0:r1]))
+        self._con_source: list[np.ndarray | None] = [None] * len(self.constraints)
         self._con_plan = [(c, con, isinstance(con, JointLimits), self._con_vector[c])
                           for c, con in enumerate(self.constraints)]
         self._nv = nv
@@ -345,17 +346,19 @@ class Controller:
             if not (type(targets) is np.ndarray and targets.shape == (m,)):
                 return f"task {task.name!r}: targets not of {m} values"
             target_view[:] = targets
-        robot, scalar = self.robot, self._con_scalar
+        robot, scalar, kept = self.robot, self._con_scalar, self._con_source
         for c, con, is_joint_limits, vector in self._con_plan:
             if is_joint_limits:
                 scalar[c] = con.gain
-                vector[:] = con._accelerations(robot, self._nv)
+                source = con._accelerations(robot, self._nv)
             else:
                 scalar[c] = con.scale
-                v_max = robot.v_max if con.v_max is None else con.v_max
-                if not (type(v_max) is np.ndarray and v_max.shape == (self._nv,)):
-                    return f"VelocityLimits: v_max of shape {np.shape(v_max)} for nv = {self._nv}"
-                vector[:] = v_max
+                source = robot.v_max if con.v_max is None else con.v_max
+                if not (type(source) is np.ndarray and source.shape == (self._nv,)):
+                    return f"VelocityLimits: v_max of shape {np.shape(source)} for nv = {self._nv}"
+            if source is not kept[c] or source.flags.writeable:  # a read-only array seen before holds its values
+                vector[:] = source
+                kept[c] = source
         return None
 
     def _hold_pose(self, task: FrameTask, q: np.ndarray) -> None:
