@@ -284,17 +284,24 @@ class Controller:
     def _plan(self) -> None:
         """Per task, the views of the packed arrays its parameters go to (Python ints and views: cheap per step)."""
         starts, nv = self._task_starts, self.robot.nv
-        self._frame_plan, self._posture_plan, self._joint_plan, self._common_plan = [], [], [], []
+        self._frame_plan, self._selection_plan, self._common_plan = [], [], []
+        self._scalars: list[tuple[Any, Any]] = [(None, None)] * len(self.tasks)
         for i, task in enumerate(self.tasks):
             r0, r1 = int(starts[i]), int(starts[i + 1])
             self._common_plan.append((i, task, r1 - r0, self._gain[r0:r1]))
+            zeros = np.zeros(r1 - r0)
+            zeros.flags.writeable = False
             if isinstance(task, FrameTask):
-                k = int(self._index[i])
-                self._frame_plan.append((k, task, self._fpos[k], self._frot[k], self._fff[k]))
+                self._frame_plan.append((int(self._index[i]), task))
+                self._selection_plan.append((0, task, r1 - r0, zeros))
             elif isinstance(task, PostureTask):
-                self._posture_plan.append((task, r1 - r0, self._target[r0:r1], self._ff[r0:r1]))
+                self._selection_plan.append((1, task, r1 - r0, zeros))
             else:
-                self._joint_plan.append((i, task, r1 - r0, self._target[r0:r1], self._axis[r0:r1]))
+                self._selection_plan.append((2 + i, (task, r0, r1), r1 - r0, zeros))
+        first, last = self._fpos, self._ff  # adjacent blocks (FLOAT_BLOCKS order): one view over them
+        o0 = first.__array_interface__["data"][0] - self._floats.__array_interface__["data"][0]
+        o1 = last.__array_interface__["data"][0] - self._floats.__array_interface__["data"][0] + last.nbytes
+        self._step_block = self._floats[o0 // 8:o1 // 8]
         self._con_source: list[np.ndarray | None] = [None] * len(self.constraints)
         self._con_plan = [(c, con, isinstance(con, JointLimits), self._con_vector[c])
                           for c, con in enumerate(self.constraints)]
@@ -302,16 +309,21 @@ class Controller:
 
     def _refresh(self, q: np.ndarray) -> str | None:
         """Copy the tasks' and constraints' current parameters into the kernel's arrays (read every step, so no
-        change can go stale); a reason string when one is not in its canonical form (the step goes to tq.solve)."""
-        weight, cap, sources = self._weight, self._cap, self._gain_source
+        change can go stale); a reason string when one is not in its canonical form (the step goes to tq.solve).
+        The targets and feed-forward velocities go in one copy (``np.concatenate`` into adjacent blocks)."""
+        weight, cap, sources, scalars = self._weight, self._cap, self._gain_source, self._scalars
         for i, task, m, gain_view in self._common_plan:
-            weight[i] = task.weight
-            cap[i] = math.inf if task.max_feedback is None else task.max_feedback
+            w, c = task.weight, task.max_feedback
+            if w != scalars[i][0] or c != scalars[i][1]:  # floats: comparing values is exact
+                weight[i] = w
+                cap[i] = math.inf if c is None else c
+                scalars[i] = (w, c)
             gain = task.gain_rows(m)  # read-only and cached by the task: the same object means the same values
             if gain is not sources[i]:
                 gain_view[:] = gain
                 sources[i] = gain
-        for k, task, pos, rot, ff in self._frame_plan:
+        positions, rotations, velocities = [], [], []
+        for k, task in self._frame_plan:
             if task.frame != self._frame_names[k]:
                 self._resolve_frame(k, task)
             p, R, v = task.target_position, task.target_rotation, task.target_velocity
@@ -321,31 +333,40 @@ class Controller:
             if not (type(p) is np.ndarray and p.shape == (3,) and type(R) is np.ndarray and R.shape == (3, 3)
                     and type(v) is np.ndarray and v.shape == (6,)):
                 return f"task {task.name!r}: a target not in array form"
-            pos[:] = p
-            rot[:] = R
-            ff[:] = v
-        for task, m, target_view, ff_view in self._posture_plan:
-            target, ff = task.target, task.target_velocity
-            if not (type(target) is np.ndarray and target.shape == (m,)):
-                return f"task {task.name!r}: a target of shape {np.shape(target)} for nv = {m}"
-            target_view[:] = target
-            if ff is None:
-                ff_view[:] = 0.0
-            elif type(ff) is np.ndarray and ff.shape == (m,):
-                ff_view[:] = ff
+            positions.append(p)
+            rotations.append(R.ravel())
+            velocities.append(v)
+        targets, feedforwards = [], []
+        for kind, task, m, zeros in self._selection_plan:
+            if kind == 0:  # a frame task's rows: no joint target
+                targets.append(zeros)
+                feedforwards.append(zeros)
+            elif kind == 1:
+                target, ff = task.target, task.target_velocity
+                if not (type(target) is np.ndarray and target.shape == (m,)):
+                    return f"task {task.name!r}: a target of shape {np.shape(target)} for nv = {m}"
+                targets.append(target)
+                if ff is None:
+                    feedforwards.append(zeros)
+                elif type(ff) is np.ndarray and ff.shape == (m,):
+                    feedforwards.append(ff)
+                else:
+                    return f"task {task.name!r}: a feed-forward velocity not of {m} values"
             else:
-                return f"task {task.name!r}: a feed-forward velocity not of {m} values"
-        for i, task, m, target_view, axis_view in self._joint_plan:
-            names = tuple(task.joints)
-            if names != self._joint_names[i]:
-                if len(names) != m:
-                    return f"task {task.name!r}: {len(names)} joints for a layout of {m}"
-                axis_view[:] = [self.robot.joint_index(j) for j in names]
-                self._joint_names[i] = names
-            targets = task.targets
-            if not (type(targets) is np.ndarray and targets.shape == (m,)):
-                return f"task {task.name!r}: targets not of {m} values"
-            target_view[:] = targets
+                i, axis_view = kind - 2, self._axis[task[1]:task[2]]
+                task = task[0]
+                names = tuple(task.joints)
+                if names != self._joint_names[i]:
+                    if len(names) != m:
+                        return f"task {task.name!r}: {len(names)} joints for a layout of {m}"
+                    axis_view[:] = [self.robot.joint_index(j) for j in names]
+                    self._joint_names[i] = names
+                target = task.targets
+                if not (type(target) is np.ndarray and target.shape == (m,)):
+                    return f"task {task.name!r}: targets not of {m} values"
+                targets.append(target)
+                feedforwards.append(zeros)
+        np.concatenate(positions + rotations + velocities + targets + feedforwards, out=self._step_block)
         robot, scalar, kept = self.robot, self._con_scalar, self._con_source
         for c, con, is_joint_limits, vector in self._con_plan:
             if is_joint_limits:

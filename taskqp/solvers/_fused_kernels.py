@@ -175,8 +175,9 @@ def box_qp(H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray, x: np.n
 #: C constraints) and then the offset of every block, in the order of INT_BLOCKS, FLOAT_BLOCKS, WORK_BLOCKS.
 INT_BLOCKS = ("task_kind", "task_index", "task_r0", "task_r1", "row_axis", "frame_joint", "frame_support",
               "frame_needs_rotation", "con_kind", "side")
-FLOAT_BLOCKS = ("task_weight", "task_cap", "row_gain", "row_ff", "row_target", "frame_local", "frame_position",
-                "frame_rotation", "frame_ff", "con_scalar", "con_vector", "q_min", "q_max")
+#: frame_position … row_ff are adjacent: the caller refreshes them with one copy per step.
+FLOAT_BLOCKS = ("task_weight", "task_cap", "row_gain", "frame_position", "frame_rotation", "frame_ff", "row_target",
+                "row_ff", "frame_local", "con_scalar", "con_vector", "q_min", "q_max")
 WORK_BLOCKS = ("Jr", "vel", "w", "err", "lb", "ub", "H", "f", "x", "placements")
 HEADER = 4 + len(INT_BLOCKS) + len(FLOAT_BLOCKS) + len(WORK_BLOCKS)
 
@@ -223,12 +224,12 @@ def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, 
     task_weight = floats[ints[_P]:ints[_P] + T]
     task_cap = floats[ints[_P + 1]:ints[_P + 1] + T]
     row_gain = floats[ints[_P + 2]:ints[_P + 2] + M]
-    row_ff = floats[ints[_P + 3]:ints[_P + 3] + M]
-    row_target = floats[ints[_P + 4]:ints[_P + 4] + M]
-    frame_local = floats[ints[_P + 5]:ints[_P + 5] + F * 12].reshape((F, 12))
-    frame_position = floats[ints[_P + 6]:ints[_P + 6] + F * 3].reshape((F, 3))
-    frame_rotation = floats[ints[_P + 7]:ints[_P + 7] + F * 9].reshape((F, 3, 3))
-    frame_ff = floats[ints[_P + 8]:ints[_P + 8] + F * 6].reshape((F, 6))
+    frame_position = floats[ints[_P + 3]:ints[_P + 3] + F * 3].reshape((F, 3))
+    frame_rotation = floats[ints[_P + 4]:ints[_P + 4] + F * 9].reshape((F, 3, 3))
+    frame_ff = floats[ints[_P + 5]:ints[_P + 5] + F * 6].reshape((F, 6))
+    row_target = floats[ints[_P + 6]:ints[_P + 6] + M]
+    row_ff = floats[ints[_P + 7]:ints[_P + 7] + M]
+    frame_local = floats[ints[_P + 8]:ints[_P + 8] + F * 12].reshape((F, 12))
     con_scalar = floats[ints[_P + 9]:ints[_P + 9] + C]
     con_vector = floats[ints[_P + 10]:ints[_P + 10] + C * nv].reshape((C, nv))
     q_min = floats[ints[_P + 11]:ints[_P + 11] + nv]
