@@ -1,4 +1,5 @@
-"""``tq.Controller``: a control loop's "wqp" step fused into two compiled calls.
+"""``tq.Controller``: a control loop's "wqp" step fused into two compiled calls ("hqp": the same rows, then the
+hierarchy solver).
 
 ``Controller(robot, stack, constraints, dt).step(q)`` returns the joint velocity q̇ (rad/s) that
 ``tq.solve(State(robot, q), stack, "wqp", constraints, dt=dt)`` returns, computed as pinocchio's joint kinematics
@@ -6,8 +7,12 @@
 frame placements and world-aligned Jacobians, writes every task's rows and the joint bounds, and solves the QP:
 the unconstrained minimiser (Cholesky), else an exact active-set method on the box bounds.
 
+With ``method="hqp"`` the kernel writes the rows and bounds only, and the hierarchy solver of ``tq.solve``
+(``HierarchySolver``: compiled closed-form levels, daqp where a level's bounds bind) takes them: one kinematics
+call, one fused kernel, then the hierarchy's own calls.
+
 What it fuses: tasks FrameTask / PositionTask / OrientationTask, PostureTask and JointTask (their own row
-methods, not a subclass's), constraints JointLimits and VelocityLimits, method "wqp", a robot with nq = nv. A
+methods, not a subclass's), constraints JointLimits and VelocityLimits, a robot with nq = nv. A
 stack it cannot fuse is solved by ``tq.solve`` every step, with ``info["fused"] = "fell back: <why>"`` on the first
 step. A step the kernel cannot decide (contradictory bounds, which ``tq.solve`` relaxes; λ = 0 with rank-deficient
 rows; a task parameter not in its canonical array form; the active-set method not concluding) is handed to
@@ -35,7 +40,9 @@ from .scene import Scene
 from .solve import DEFAULT_DAMPING, Solution, solve
 from .solvers import _fused_kernels as fk
 from .solvers import _kernels as kern
-from .solvers.problem import normalize_stack
+from .solvers.backends import OPTIMAL, WorkspaceCache, get_backend
+from .solvers.hqp import HierarchySolver
+from .solvers.problem import _RANK_TOL, normalize_stack
 from .solvers.qp import LinearConstraints
 from .state import State, _placement_rows
 from .tasks.base import Task
@@ -43,6 +50,7 @@ from .tasks.frame import FrameTask
 from .tasks.joint import JointTask
 from .tasks.posture import PostureTask
 
+_EMPTY = np.zeros(0)
 _FRAME_METHODS = ("compute_error", "compute_jacobian", "feedforward", "write_rows", "row_count", "targets")
 _SELECTION_METHODS = ("compute_error", "compute_jacobian", "feedforward", "write_rows", "row_count")
 
@@ -58,7 +66,7 @@ class Controller:
         damping: λ of λ²‖q̇‖² (default ``tq.solve``'s for "wqp").
         backend: QP backend of the fallback ``tq.solve`` calls.
         scene: obstacles, used by the fallback State only.
-        method: "wqp" (fused) or "hqp" (``tq.solve`` every step for now).
+        method: "wqp" (one fused kernel) or "hqp" (the fused rows, then the hierarchy's compiled levels).
     """
 
     def __init__(self, robot: Robot, stack: Sequence[Any], constraints: Sequence[Constraint] = (),
@@ -108,7 +116,18 @@ class Controller:
         pin.computeJointJacobians(self._model, self._data, q)
         oMi = self._oMi if self._oMi is not None else np.array(
             [np.concatenate([m.rotation.ravel(order="F"), m.translation]) for m in self._data.oMi])
-        code = fk.fused_wqp(q, oMi, self._Jw, self._ints, self._floats, self._work, self.dt, self._lam2)
+        code = fk.fused_wqp(q, oMi, self._Jw, self._ints, self._floats, self._work, self.dt, self._lam2,
+                            self._hierarchy is None)
+        if code == fk.ROWS_READY:  # "hqp": the hierarchy's compiled levels on the fused rows (daqp where needed)
+            lb, ub = self._lb, self._ub
+            run = self._hierarchy.run(self._Jr, self._vel, self._w, self._level_starts, self._lam2, _RANK_TOL, lb,
+                                      ub, kern.box_state(lb, ub) == kern.BOX_OK, self._no_rows, _EMPTY, _EMPTY,
+                                      self._no_rows, _EMPTY, _EMPTY, self._no_istarts)
+            if run.status == OPTIMAL:
+                x = run.x
+                self._last = (x, "ok", {"fused": "hqp", "paths": run.info["paths"]}, time.perf_counter() - start)
+                return x
+            return self._solve_slow(q, start, f"deferred: the hierarchy ended {run.status!r} (tq.solve diagnoses it)")
         if code == kern.SOLVED or code == fk.SOLVED_ACTIVE_SET:
             x = self._x.copy()
             path = "closed_form" if code == kern.SOLVED else "active_set"
@@ -169,8 +188,6 @@ class Controller:
         return sol.qdot
 
     def _unfusable_reason(self) -> str | None:
-        if self.method != "wqp":
-            return f"method {self.method!r} has no fused kernel yet (only 'wqp')"
         if self.robot.nq != self.robot.nv:
             return f"the robot has nq = {self.robot.nq} != nv = {self.robot.nv}"
         for task in self.tasks:
@@ -261,6 +278,13 @@ class Controller:
         v["q_min"][:] = robot.q_min
         v["q_max"][:] = robot.q_max
         self._Jr, self._vel, self._lb, self._ub, self._x = v["Jr"], v["vel"], v["lb"], v["ub"], v["x"]
+        self._w = v["w"]
+        self._hierarchy: HierarchySolver | None = None
+        if self.method == "hqp":  # level k: rows level_starts[k]:level_starts[k+1] (tasks are in level order)
+            self._level_starts = starts[np.concatenate([[0], np.cumsum([len(level) for level in self.levels])])]
+            self._hierarchy = HierarchySolver(nv, len(self.levels), WorkspaceCache(get_backend(self.backend)))
+            self._no_rows = np.zeros((0, nv))
+            self._no_istarts = np.zeros(len(self.levels) + 1, dtype=np.int64)
         self._plan()
 
     def _span(self, task: Task) -> slice:

@@ -153,3 +153,32 @@ def test_box_active_set_satisfies_kkt():
         assert np.all(x >= lb) and np.all(x <= ub)
         assert np.all(np.abs(g[side == 0]) <= scale)
         assert np.all(g[side < 0] >= -scale) and np.all(g[side > 0] <= scale)
+
+
+def test_fused_hqp_three_levels_equals_solve(lwr):
+    """[position] > [orientation] > [posture] with limits: the fused rows through the hierarchy solver give
+    tq.solve's "hqp" answer, with the velocity bounds binding on some steps: to 1e-12 where every level is a
+    closed form, to 5e-12 where daqp solves levels (its two workspaces are warm-started from different histories,
+    which moves the last digits)."""
+    rng = np.random.default_rng(5)
+    position = tq.PositionTask("ee", gain=10.0)
+    orientation = tq.OrientationTask("ee", gain=10.0)
+    posture = tq.PostureTask(lwr.q_home, gain=1.0)
+    constraints = [tq.JointLimits(0.5), tq.VelocityLimits(scale=0.3)]
+    stack = [position, orientation, posture]
+    controller = tq.Controller(lwr, stack, constraints, dt=DT, method="hqp")
+    assert controller.fused
+    state = tq.State(lwr, lwr.q_home)
+    bound = 0
+    for i in range(16):
+        q = lwr.random_configuration(rng, margin=0.05)
+        state.update(q)
+        position.set_target(state.frame_pose("ee").translation + rng.normal(scale=0.3 if i % 2 else 0.01, size=3))
+        orientation.set_target(state.frame_pose("ee").rotation)
+        qdot = controller.step(q)
+        sol = tq.solve(state, stack, "hqp", constraints, dt=DT)
+        assert controller.solution().info["fused"] == "hqp" and sol.status == "ok"
+        closed = all(p == "closed_form" for p in sol.info["paths"])
+        assert np.abs(qdot - sol.qdot).max() <= (1e-12 if closed else 5e-12)
+        bound += bool(sol.active)
+    assert bound > 0

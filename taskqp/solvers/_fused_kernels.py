@@ -29,6 +29,7 @@ SOLVED_ACTIVE_SET = 2  # x solves the box QP (active-set method)
 BAD_Q = -3  # q holds NaN or inf
 EMPTY_BOX = -4  # some lower bound is above its upper bound: the caller relaxes (tq.solve)
 UNDECIDED = -5  # the active-set method did not conclude: the caller solves the QP (tq.solve, daqp)
+ROWS_READY = 3  # (``solve=False``) the rows and bounds are written, finite, the box not empty
 
 #: Task kinds of the ``task_kind`` array.
 KIND_FRAME, KIND_SELECTION = 0, 1
@@ -200,12 +201,13 @@ _W = _P + len(FLOAT_BLOCKS)  # of the work blocks
 
 @numba.njit(cache=True)
 def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, floats: np.ndarray,
-              work: np.ndarray, dt: float, lam2: float) -> int:
+              work: np.ndarray, dt: float, lam2: float, solve: bool) -> int:
     """One "wqp" step: rows of every task (``Task.write_rows``' kernels), bounds of every constraint, then
     ``min Σ w (J q̇ − ẋ)² + λ² ‖q̇‖²`` subject to lb ≤ q̇ ≤ ub into the block x (rad/s). The three packed arrays
     follow ``block_shapes`` and the offsets of ``ints[:HEADER]`` (one argument each: few unboxings per call).
     Returns SOLVED (the unconstrained minimiser), SOLVED_ACTIVE_SET, or BAD_Q / NOT_FINITE / NOT_PD / EMPTY_BOX /
-    UNDECIDED for the caller."""
+    UNDECIDED for the caller. ``solve=False`` stops after the rows and bounds (ROWS_READY, NOT_FINITE, BAD_Q or
+    EMPTY_BOX): the "hqp" path hands them to the hierarchy solver."""
     nv = Jw.shape[1]
     T, M, F, C = ints[0], ints[1], ints[2], ints[3]
     for i in range(q.shape[0]):
@@ -268,6 +270,13 @@ def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, 
     box = box_state(lb, ub) if C else 0
     if box == BOX_EMPTY:
         return EMPTY_BOX
+    if not solve:
+        total = 0.0
+        for r in range(M):
+            total += vel[r] + w[r]
+            for j in range(nv):
+                total += Jr[r, j]
+        return ROWS_READY if math.isfinite(total) else NOT_FINITE
     G = np.zeros((0, nv))
     no_rows = np.zeros(0)
     code = wqp_solve(Jr, vel, w, lam2, lb, ub, box != 0, G, no_rows, no_rows, H, f, x)
@@ -286,6 +295,7 @@ __all__ = [
     "INT_BLOCKS",
     "NOT_FINITE",
     "NOT_PD",
+    "ROWS_READY",
     "SOLVED",
     "SOLVED_ACTIVE_SET",
     "UNDECIDED",
