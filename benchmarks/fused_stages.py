@@ -4,7 +4,8 @@ Stages of ``tq.Controller.step`` on case (a) along the benchmark's circle: pinoc
 (``computeJointJacobians``), the copy of the task and constraint parameters into the kernel's arrays (Python),
 the fused kernel (frame kinematics, rows, bounds, normal equations and solve) split into its solve part (the
 normal equations' Cholesky and, when bounds bind, the box active-set, timed alone on the same buffers) and the
-rest (assembly), and the Python overhead of ``step`` (the whole step minus the stages above).
+rest (assembly), and the Python overhead of ``step`` (the whole step minus the stages above). Also the two other
+parts of the benchmark's loop step: the target update (``FrameTask.set_target``) and ``robot.integrate``.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ def stage_breakdown(steps: int = 2000, rounds: int = 20) -> dict[str, float]:
     work = {name: view for name, view in zip(fk.WORK_BLOCKS, _work_views(ctl), strict=True)}
     G, empty = np.zeros((0, ctl.robot.nv)), np.zeros(0)
     side = np.zeros(ctl.robot.nv, dtype=np.int64)
-    times = {k: [] for k in ("step", "kinematics", "parameters", "kernel", "solve")}
+    times = {k: [] for k in ("step", "kinematics", "parameters", "kernel", "solve", "set_target", "integrate")}
     per_round = max(steps // rounds, 1)
     for r0 in range(0, steps, per_round):
         chunk = range(r0, min(r0 + per_round, steps))
@@ -53,14 +54,18 @@ def stage_breakdown(steps: int = 2000, rounds: int = 20) -> dict[str, float]:
                 t = time.perf_counter_ns()
                 if stage == "step":
                     ctl.step(q)
+                elif stage == "set_target":
+                    loop.ee.set_target(sc.poses[poses[i]], sc.twists[poses[i]])
+                elif stage == "integrate":
+                    ctl.robot.integrate(q, x, scen.DT)
                 elif stage == "kinematics":
                     pin.computeJointJacobians(ctl._model, ctl._data, q)
                 elif stage == "parameters":
                     ctl._refresh(q)
                 elif stage == "kernel":
-                    fk.fused_wqp(q, ctl._oMi, ctl._Jw, ctl._ints, ctl._floats, ctl._work, ctl.dt, ctl._lam2)
+                    fk.fused_wqp(q, ctl._oMi, ctl._Jw, ctl._ints, ctl._floats, ctl._work, ctl.dt, ctl._lam2, True)
                 else:
-                    fk.fused_wqp(q, ctl._oMi, ctl._Jw, ctl._ints, ctl._floats, ctl._work, ctl.dt, ctl._lam2)
+                    fk.fused_wqp(q, ctl._oMi, ctl._Jw, ctl._ints, ctl._floats, ctl._work, ctl.dt, ctl._lam2, True)
                     t = time.perf_counter_ns()
                     code = kern.wqp_solve(work["Jr"], work["vel"], work["w"], ctl._lam2, work["lb"], work["ub"],
                                           True, G, empty, empty, work["H"], work["f"], x)
@@ -68,7 +73,8 @@ def stage_breakdown(steps: int = 2000, rounds: int = 20) -> dict[str, float]:
                         fk.box_qp(work["H"], work["f"], work["lb"], work["ub"], x, side, 4 * x.shape[0] + 8)
                 times[stage].append(time.perf_counter_ns() - t)
     med = {k: float(np.median(v)) / 1e3 for k, v in times.items()}
-    return {"step": med["step"], "kinematics": med["kinematics"], "parameters (Python)": med["parameters"],
+    return {"loop: set_target (Python)": med["set_target"], "loop: robot.integrate": med["integrate"],
+            "Controller.step": med["step"], "kinematics": med["kinematics"], "parameters (Python)": med["parameters"],
             "assembly (kernel minus solve)": med["kernel"] - med["solve"], "solve": med["solve"],
             "Python overhead of step": med["step"] - med["kinematics"] - med["parameters"] - med["kernel"]}
 
