@@ -280,11 +280,13 @@ def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, 
     G = np.zeros((0, nv))
     no_rows = np.zeros(0)
     code = wqp_solve(Jr, vel, w, lam2, lb, ub, box != 0, G, no_rows, no_rows, H, f, x)
-    if code != NEED_QP:
-        return code  # SOLVED, NOT_FINITE or NOT_PD
-    if box_qp(H, f, lb, ub, x, side, 4 * nv + 8):
-        return SOLVED_ACTIVE_SET
-    return UNDECIDED
+    if code == NEED_QP:
+        code = SOLVED_ACTIVE_SET if box_qp(H, f, lb, ub, x, side, 4 * nv + 8) else UNDECIDED
+    if code >= 0:  # SOLVED or SOLVED_ACTIVE_SET (the failure codes are negative)
+        for i in range(nv):  # finite rows and a positive definite H give a finite x; overflow is left to tq.solve
+            if not math.isfinite(x[i]):
+                return UNDECIDED
+    return code
 
 
 __all__ = [
