@@ -99,3 +99,43 @@ class LazyList(Sequence):
 
     def __repr__(self) -> str:
         return repr(self._list())
+
+
+class Checked:
+    """A public attribute validated on every write: ``check(instance, value)`` returns the value to store or
+    raises the TaskqpError the constructor raises (constructors assign through it too, so the messages are the
+    same). A refused value leaves the attribute as it was. The descriptor has no ``__get__``: reads are plain
+    instance-dictionary reads, so the control loop pays nothing for the check."""
+
+    __slots__ = ("check", "name")
+
+    def __init__(self, check: Callable[[Any, Any], Any]) -> None:
+        self.check = check
+        self.name = ""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __set__(self, instance: Any, value: Any) -> None:
+        instance.__dict__[self.name] = self.check(instance, value)
+
+
+#: Largest |RᵀR − I| entry and |det R − 1| accepted for a rotation matrix (float64 products of rotations stay
+#: near 1e-15; values typed with 6 decimals stay near 1e-6).
+ROTATION_TOLERANCE = 1e-5
+
+
+def rotation(value: object, what: str) -> np.ndarray:
+    """Return ``value`` as a finite 3 x 3 rotation matrix: orthonormal (RᵀR = I) and det R = +1 to
+    ``ROTATION_TOLERANCE``, else InvalidInputError saying which property fails."""
+    R = as_matrix(value, (3, 3), what)
+    deviation = float(np.abs(R.T @ R - np.eye(3)).max())
+    if deviation > ROTATION_TOLERANCE:
+        raise InvalidInputError(f"{what}: not a rotation matrix, its columns are not orthonormal (largest entry of "
+                                f"R^T R - I is {deviation:.3g}, at most {ROTATION_TOLERANCE:g} allowed); give an "
+                                f"orthonormal R with det R = +1")
+    det = float(np.linalg.det(R))
+    if abs(det - 1.0) > ROTATION_TOLERANCE:
+        raise InvalidInputError(f"{what}: not a rotation matrix, det R = {det:.6g} (a reflection); give an "
+                                f"orthonormal R with det R = +1")
+    return R

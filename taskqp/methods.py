@@ -73,7 +73,7 @@ def _distances(distance: ArrayLike, what: str = "distance") -> Array:
 def alpha_h(distance: ArrayLike, d_m: float, d_i: float, printed: bool = False) -> float | Array:
     """Homogeneous-solution gain α_h (18), corrected: 1 for d <= d_m, 0 for d >= d_i, and in between
     ``½(1 + cos(π (d - d_m)/(d_i - d_m)))`` (continuous, smooth). ``printed=True`` uses the printed
-    ``½(1 - cos(...))`` in between (0 at d_m, 1 at d_i: discontinuous at both ends, see EQUATIONS.md).
+    ``½(1 - cos(...))`` in between (0 at d_m, 1 at d_i: discontinuous at both ends, see docs/equations.md).
     Accepts a scalar (returns a float) or an array of distances."""
     d = _distances(distance)
     d_m, d_i = positive(d_m, "d_m"), positive(d_i, "d_i")

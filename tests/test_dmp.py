@@ -1,4 +1,4 @@
-"""DMP (44)-(48) and its obstacle coupling term (49)-(54), corrected as in reference/EQUATIONS.md."""
+"""DMP (44)-(48) and its obstacle coupling term (49)-(54), corrected as in docs/equations.md."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """A DMP as the task source of the velocity controllers (section 6, Fig. 17-19): DMPTarget, dmp-sphere and
-dual-lwr-ball (EQUATIONS.md section 6)."""
+dual-lwr-ball (docs/equations.md, "Dynamic movement primitives")."""
 
 from __future__ import annotations
 

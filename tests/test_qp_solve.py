@@ -1,7 +1,7 @@
 """``tq.solve`` with the QP methods on real robots: "wqp" and "hqp" against the closed forms and the paper's
 controllers, every backend against every other, property-based equality with DLS, and bad input.
 
-The equalities checked (EQUATIONS.md):
+The equalities checked (docs/equations.md):
 - one task, nothing binding: ``"wqp"`` = ``"dls"`` (same λ), on the closed-form and on the QP path;
 - several weighted tasks: ``"pwdls"`` with p_i = 1/w_i = ``"wqp"`` = the printed (38) computed here, erratum (40);
 - equality levels: ``"hqp"`` (λ = 1e-9) = ``"nullspace"`` (compensating, λ = 0), 2 and 3 levels, rank-deficient

@@ -1,4 +1,4 @@
-"""The paper's claims on simulated runs of its scenarios (EQUATIONS.md, "Claims to reproduce")."""
+"""The paper's claims on simulated runs of its scenarios (the paper's claims; equations in docs/equations.md)."""
 
 from __future__ import annotations
 

@@ -4,6 +4,7 @@ argument, with the same TaskqpError message; a refused value leaves the object a
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 import taskqp as tq
@@ -177,3 +178,152 @@ def test_scene_time_and_counters():
         with pytest.raises(tq.InvalidInputError, match=r"Scene\.set_time"):
             scene.set_time(bad)
     assert scene.time == 2.0
+
+
+# -- tasks and constraints: every attribute with a range is checked on write, like the constructor -------------
+
+def _refused_like_the_constructor(make, attribute: str, value: object, **good: object) -> None:
+    """``setattr(make(**good), attribute, value)`` raises the constructor's own message for ``value`` and leaves
+    the attribute as it was."""
+    obj = make(**good)
+    before = getattr(obj, attribute)
+    with pytest.raises(tq.InvalidInputError) as info:
+        setattr(obj, attribute, value)
+    assert str(info.value) == _message(lambda: make(**{**good, attribute: value}))
+    after = getattr(obj, attribute)
+    assert after is before or np.array_equal(after, before)
+
+
+@pytest.mark.parametrize(("attribute", "value"), [
+    ("d_m", 0.5), ("d_m", -0.1), ("d_m", np.nan), ("d_i", 0.1), ("d_i", np.inf), ("d_h", 0.4), ("d_h", -0.01),
+    ("v_o", -0.3), ("v_o", "fast"), ("max_speed", 0.0), ("d_b", -0.01), ("reaction_time", np.nan),
+    ("mode", "2d"), ("weight", -1.0), ("weight", np.nan), ("max_feedback", 0.0)])
+def test_avoidance_task_writes_are_checked(attribute, value):
+    """The issue's reproducer: d_m set above d_i by hand solved "ok"; now every write is checked."""
+    _refused_like_the_constructor(tq.AvoidanceTask, attribute, value, d_m=0.2, d_i=0.4)
+
+
+def test_avoidance_d_h_follows_d_m_unless_given():
+    """(18) blends in from d_m: a d_h left at its default follows a new d_m; one given stays."""
+    avoid = tq.AvoidanceTask(d_m=0.2, d_i=0.4)
+    avoid.d_m = 0.3
+    assert avoid.d_h == 0.3
+    avoid.d_h = 0.1
+    avoid.d_m = 0.25
+    assert avoid.d_h == 0.1
+
+
+@pytest.mark.parametrize(("attribute", "value"), [
+    ("d_s", -0.01), ("d_s", 0.3), ("d_i", 0.05), ("d_i", np.nan), ("xi", 0.0), ("xi", -1.0), ("max_rows", -3),
+    ("max_rows", 2.5), ("max_rows", True), ("reaction_time", -1.0), ("a_max", [1.0, -1.0])])
+def test_collision_constraint_writes_are_checked(attribute, value):
+    _refused_like_the_constructor(tq.CollisionConstraint, attribute, value, d_s=0.05, d_i=0.3)
+
+
+def test_a_refused_max_rows_keeps_solving():
+    """``max_rows = -3`` set by hand used to solve "ok"; it is refused and the constraint keeps its rows."""
+    robot = tq.load_robot("planar3")
+    state = State(robot, robot.q_home, scene=Scene([Sphere(0.1, [0.8, 0.3, 0.0], name="ball")]))
+    collision = tq.CollisionConstraint(max_rows=4)
+    with pytest.raises(tq.InvalidInputError, match=r"max_rows.*whole number >= 0.*-3"):
+        collision.max_rows = -3
+    G, lower, _, names = collision.damper(state)
+    assert G.shape[0] == len(lower) == len(names) >= 4
+
+
+@pytest.mark.parametrize(("make", "attribute", "value"), [
+    (tq.JointLimits, "gain", 1.5), (tq.JointLimits, "gain", 0.0), (tq.JointLimits, "gain", np.nan),
+    (tq.JointLimits, "a_max", -2.0), (tq.VelocityLimits, "scale", 0.0), (tq.VelocityLimits, "scale", -1.0),
+    (tq.VelocityLimits, "scale", "half"), (tq.VelocityLimits, "v_max", [1.0, 0.0]),
+    (tq.AccelerationLimits, "a_max", [np.nan]), (tq.AccelerationLimits, "a_max", "big")])
+def test_limit_writes_are_checked(make, attribute, value):
+    _refused_like_the_constructor(make, attribute, value)
+
+
+@pytest.mark.parametrize(("make", "good"), [
+    (tq.FrameTask, {"frame": "ee"}), (tq.PositionTask, {"frame": "ee"}), (tq.JointTask, {"joints": ["j1"],
+                                                                                          "targets": [0.0]}),
+    (tq.PostureTask, {"target": np.zeros(3)}), (tq.GradientTask, {}),
+    (tq.RelativeFrameTask, {"frame_a": "ee", "frame_b": "link1"})])
+@pytest.mark.parametrize(("attribute", "value"), [("gain", -1.0), ("gain", np.nan), ("gain", "stiff"),
+                                                  ("weight", 0.0), ("weight", -2.0), ("weight", np.nan)])
+def test_gains_and_weights_of_every_task_are_checked(make, good, attribute, value):
+    _refused_like_the_constructor(make, attribute, value, **good)
+
+
+def test_a_vector_gain_write_is_checked():
+    task = tq.FrameTask("ee", gain=[1.0, 2.0, 3.0], axes="xyz")
+    with pytest.raises(tq.InvalidInputError, match=r"gains must be >= 0"):
+        task.gain = [1.0, -2.0, 3.0]
+    with pytest.raises(tq.InvalidInputError, match="NaN"):
+        task.gain = [1.0, np.nan, 3.0]
+    np.testing.assert_array_equal(task.gain, [1.0, 2.0, 3.0])
+
+
+def _reflection() -> np.ndarray:
+    return np.diag([1.0, 1.0, -1.0])
+
+
+@pytest.mark.parametrize(("rotation", "match"), [(2.0 * np.eye(3), "not orthonormal"),
+                                                 (_reflection(), r"det R = -1"),
+                                                 (np.eye(3) + 1e-3, "not orthonormal")])
+def test_frame_targets_must_be_rotations(rotation, match):
+    """The issue's reproducer: a 4 x 4 with R = 2I was accepted. A 4 x 4, an SE3 and a 3 x 3 are checked for
+    RᵀR = I and det R = +1; a refused target leaves the old one."""
+    task = tq.FrameTask("ee")
+    task.set_target(np.eye(4))
+    pose = np.eye(4)
+    pose[:3, :3] = rotation
+    pose[:3, 3] = [9.0, 9.0, 9.0]
+    se3 = pin.SE3.Identity()
+    se3.rotation = rotation  # pinocchio stores any matrix
+    for target in (pose, se3, rotation):
+        with pytest.raises(tq.InvalidInputError, match=match):
+            task.set_target(target)
+    with pytest.raises(tq.InvalidInputError, match=match):
+        task.target_rotation = rotation
+    np.testing.assert_array_equal(task.target_rotation, np.eye(3))
+    np.testing.assert_array_equal(task.target_position, np.zeros(3))
+    relative = tq.RelativeFrameTask("ee", "link1")
+    with pytest.raises(tq.InvalidInputError, match=match):
+        relative.set_target(se3)
+    assert relative.target is None
+
+
+def test_a_rotation_within_the_tolerance_is_accepted():
+    R = pin.exp3(np.array([0.3, -0.2, 0.5]))
+    task = tq.FrameTask("ee")
+    task.set_target(np.round(R, 7))  # typed with 7 decimals
+    np.testing.assert_allclose(task.target_rotation, R, atol=1e-7)
+
+
+def test_a_custom_task_whose_error_does_not_fit_its_jacobian_is_refused():
+    """The issue's reproducer raised a raw reshape error; now it is an InvalidInputError naming the task."""
+
+    class Mismatched(tq.Task):
+        def compute_jacobian(self, state):
+            return np.ones((2, state.robot.nv))
+
+        def compute_error(self, state):
+            return np.zeros(3)
+
+    robot = tq.load_robot("planar3")
+    state = State(robot, robot.q_home)
+    for method in ("dls", "wqp", "hqp"):
+        with pytest.raises(tq.InvalidInputError, match=r"'mismatched'.*Jacobian \(2, 3\) and error \(3,\)"):
+            tq.solve(state, [Mismatched("mismatched")], method=method)
+
+
+def test_joint_and_posture_targets_are_checked():
+    joint = tq.JointTask(["j1"], [0.0])
+    for bad in ([], ["j1", "j1"], 7):
+        with pytest.raises(tq.InvalidInputError, match="distinct joint names"):
+            joint.joints = bad
+    with pytest.raises(tq.InvalidInputError, match="NaN"):
+        joint.targets = [np.nan]
+    posture = tq.PostureTask(np.zeros(3))
+    with pytest.raises(tq.InvalidInputError, match="NaN"):
+        posture.target = [0.0, np.inf, 0.0]
+    with pytest.raises(tq.InvalidInputError, match="velocity"):
+        posture.target_velocity = ["slow"]
+    assert joint.joints == ["j1"] and np.array_equal(posture.target, np.zeros(3))

@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._checks import as_vector
+from .._checks import Checked, as_vector
 from ..exceptions import InvalidInputError
 from .base import Constraint, ConstraintRows, StepContext, bounds_only
 
@@ -21,10 +21,10 @@ class AccelerationLimits(Constraint):
     name = "acceleration_limits"
 
     def __init__(self, a_max: float | np.ndarray | None = None) -> None:
-        self.a_max = None if a_max is None else np.atleast_1d(as_vector(
-            np.atleast_1d(np.asarray(a_max, float)), None, "AccelerationLimits.a_max"))
-        if self.a_max is not None and np.any(self.a_max <= 0):
-            raise InvalidInputError(f"AccelerationLimits.a_max must be > 0 rad/s^2, received {self.a_max}")
+        self.a_max = a_max
+
+    #: Joint acceleration limits (rad/s², > 0; None: the robot's ``a_max``).
+    a_max = Checked(lambda _, value: None if value is None else _accelerations(value))
 
     def rows(self, state: State, context: StepContext) -> ConstraintRows:
         nv = state.robot.nv
@@ -36,3 +36,10 @@ class AccelerationLimits(Constraint):
         previous = np.zeros(nv) if context.qdot_previous is None else context.qdot_previous
         step = a * context.dt
         return bounds_only(previous - step, previous + step)
+
+
+def _accelerations(value: float | np.ndarray) -> np.ndarray:
+    a_max = np.atleast_1d(as_vector(np.atleast_1d(value), None, "AccelerationLimits.a_max"))
+    if np.any(a_max <= 0):
+        raise InvalidInputError(f"AccelerationLimits.a_max must be > 0 rad/s^2, received {a_max}")
+    return a_max

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .._checks import LazyList, as_vector, positive
+from .._checks import Checked, LazyList, as_vector, positive
 from ..exceptions import InvalidInputError
 from .base import Constraint, ConstraintRows, StepContext, unbounded
 
@@ -40,18 +40,42 @@ class CollisionConstraint(Constraint):
 
     def __init__(self, d_s: float = 0.05, d_i: float = 0.3, xi: float = 0.5, max_rows: int | None = None,
                  reaction_time: float = 0.0, a_max: float | np.ndarray | None = None) -> None:
-        self.d_s = positive(d_s, "CollisionConstraint.d_s", allow_zero=True)
-        self.d_i = positive(d_i, "CollisionConstraint.d_i")
-        if self.d_i <= self.d_s:
-            raise InvalidInputError(f"CollisionConstraint: d_i ({d_i} m) must exceed d_s ({d_s} m)")
-        self.xi = positive(xi, "CollisionConstraint.xi")
+        self.d_s = d_s
+        self.d_i = d_i
+        self.xi = xi
         self.max_rows = max_rows
-        self.reaction_time = positive(reaction_time, "CollisionConstraint.reaction_time", allow_zero=True)
-        self.a_max = None if a_max is None else _acceleration(a_max)
+        self.reaction_time = reaction_time
+        self.a_max = a_max
         #: The points of the last ``damper`` call that lie inside d_s (plus their margin) on relaxed rows.
         self.last_unprotected: list[dict[str, Any]] = []
         self._names: dict[tuple[str, str], str] = {}
         self._inactive: list[str] = []
+
+    def _check_d_s(self, value: float) -> float:
+        d_s = positive(value, "CollisionConstraint.d_s", allow_zero=True)
+        d_i = self.__dict__.get("d_i")
+        if d_i is not None and d_i <= d_s:
+            raise InvalidInputError(f"CollisionConstraint: d_i ({d_i} m) must exceed d_s ({value} m)")
+        return d_s
+
+    def _check_d_i(self, value: float) -> float:
+        d_i = positive(value, "CollisionConstraint.d_i")
+        d_s = self.__dict__.get("d_s")
+        if d_s is not None and d_i <= d_s:
+            raise InvalidInputError(f"CollisionConstraint: d_i ({value} m) must exceed d_s ({d_s} m)")
+        return d_i
+
+    #: Safety distance d_s (m, >= 0, below d_i) that the damper keeps.
+    d_s = Checked(_check_d_s)
+    #: Influence distance d_i (m, above d_s) beyond which a pair's row is relaxed.
+    d_i = Checked(_check_d_i)
+    #: Approach-rate gain ξ (m/s, > 0).
+    xi = Checked(lambda _, value: positive(value, "CollisionConstraint.xi"))
+    #: Number of rows (None: one per candidate pair).
+    max_rows = Checked(lambda _, value: _row_count(value))
+    reaction_time = Checked(lambda _, value: positive(value, "CollisionConstraint.reaction_time", allow_zero=True))
+    #: Joint acceleration limits (rad/s², > 0; None: the robot's ``a_max``).
+    a_max = Checked(lambda _, value: None if value is None else _acceleration(value))
 
     def rows(self, state: State, context: StepContext) -> ConstraintRows:
         G, lower, upper, names = self.damper(state, context)
@@ -96,6 +120,16 @@ class CollisionConstraint(Constraint):
         while len(self._inactive) < inactive:
             self._inactive.append(f"collision:inactive[{len(self._inactive)}]")
         return names + self._inactive[:inactive]
+
+
+def _row_count(value: int | None) -> int | None:
+    """``max_rows``: None or a whole number >= 0."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise InvalidInputError(f"CollisionConstraint.max_rows: expected None (one row per candidate pair) or a "
+                                f"whole number >= 0, received {value!r}")
+    return int(value)
 
 
 def _acceleration(a_max: float | np.ndarray) -> np.ndarray:

@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._checks import positive
+from .._checks import Checked, positive
 from ..exceptions import InvalidInputError
 from ._bounds_kernel import position_box
 from .base import Constraint, ConstraintRows, StepContext, bounds_only
@@ -45,12 +45,13 @@ class JointLimits(Constraint):
     bounds_relaxable = True
 
     def __init__(self, gain: float = 0.5, a_max: float | np.ndarray | None = None) -> None:
-        self.gain = positive(gain, "JointLimits.gain")
-        if self.gain > 1.0:
-            raise InvalidInputError(f"JointLimits.gain must be in (0, 1], received {gain}")
-        self.a_max = None if a_max is None else np.atleast_1d(np.asarray(a_max, dtype=float))
-        if self.a_max is not None and not (self.a_max > 0).all():
-            raise InvalidInputError(f"JointLimits.a_max must be > 0 rad/s^2 (inf: no braking), received {a_max}")
+        self.gain = gain
+        self.a_max = a_max
+
+    #: Fraction (0, 1] of the distance to a limit that one step may cover without an acceleration limit.
+    gain = Checked(lambda _, value: _limit_gain(value))
+    #: Joint acceleration limits (rad/s², > 0, inf: no braking; None: the robot's ``a_max``).
+    a_max = Checked(lambda _, value: None if value is None else _braking_acceleration(value))
 
     def _accelerations(self, robot: object, nv: int) -> np.ndarray:
         a = self.a_max if self.a_max is not None else getattr(robot, "a_max", None)
@@ -77,3 +78,20 @@ class JointLimits(Constraint):
                                     f"has nq = {robot.nq}, nv = {robot.nv}")
         position_box(state.q, robot.q_min, robot.q_max, self.gain, float(context.dt),
                      self._accelerations(robot, robot.nv), lb, ub)
+
+
+def _limit_gain(value: float) -> float:
+    gain = positive(value, "JointLimits.gain")
+    if gain > 1.0:
+        raise InvalidInputError(f"JointLimits.gain must be in (0, 1], received {value}")
+    return gain
+
+
+def _braking_acceleration(value: float | np.ndarray) -> np.ndarray:
+    try:
+        a = np.atleast_1d(np.asarray(value, dtype=float))
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.ndim != 1 or not (a > 0).all():
+        raise InvalidInputError(f"JointLimits.a_max must be > 0 rad/s^2 (inf: no braking), received {value}")
+    return a

@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._checks import as_vector, positive
+from .._checks import Checked, as_vector, positive
 from ..exceptions import InvalidInputError
 from ._bounds_kernel import symmetric_box
 from .base import Constraint, ConstraintRows, StepContext, bounds_only
@@ -21,10 +21,13 @@ class VelocityLimits(Constraint):
     name = "velocity_limits"
 
     def __init__(self, v_max: np.ndarray | None = None, scale: float = 1.0) -> None:
-        self.v_max = None if v_max is None else as_vector(v_max, None, "VelocityLimits.v_max")
-        if self.v_max is not None and np.any(self.v_max <= 0):
-            raise InvalidInputError(f"VelocityLimits.v_max must be > 0 rad/s, received {self.v_max}")
-        self.scale = positive(scale, "VelocityLimits.scale")
+        self.v_max = v_max
+        self.scale = scale
+
+    #: Joint speed limits (rad/s, > 0; None: the robot's ``v_max``, read at every step).
+    v_max = Checked(lambda _, value: None if value is None else _speed_limits(value))
+    #: Scale s (> 0) of the limits.
+    scale = Checked(lambda _, value: positive(value, "VelocityLimits.scale"))
 
     def _limit(self, state: State) -> np.ndarray:
         """v_max of this step (the robot's unless given), read afresh: a changed ``robot.v_max`` counts."""
@@ -44,3 +47,10 @@ class VelocityLimits(Constraint):
     def write_rows(self, state: State, context: StepContext, lb: np.ndarray, ub: np.ndarray) -> None:
         """Intersect −s v_max ≤ q̇ ≤ s v_max into ``lb``/``ub`` in place."""
         symmetric_box(self._limit(state), float(self.scale), lb, ub)
+
+
+def _speed_limits(value: np.ndarray) -> np.ndarray:
+    v_max = as_vector(value, None, "VelocityLimits.v_max")
+    if np.any(v_max <= 0):
+        raise InvalidInputError(f"VelocityLimits.v_max must be > 0 rad/s, received {v_max}")
+    return v_max

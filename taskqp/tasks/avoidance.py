@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._checks import LazyList, positive
+from .._checks import Checked, LazyList, positive
 from ..exceptions import InvalidInputError
 from ..methods import ALPHA_V_MIN_DISTANCE
 from ._avoidance_kernel import ALPHA_H, ERROR, OBSTACLE_WEIGHT, ROW_WEIGHT, SPEED, avoidance_terms
@@ -59,24 +59,62 @@ class AvoidanceTask(Task):
                  obstacle_velocity: bool = True, d_h: float | None = None, name: str = "avoidance",
                  max_speed: float = 1.0, reaction_time: float = 0.0) -> None:
         super().__init__(name, 0.0, weight)
-        self.d_m = positive(d_m, f"{name}.d_m")
-        self.d_i = positive(d_i, f"{name}.d_i")
-        if self.d_i <= self.d_m:
-            raise InvalidInputError(f"{name}: the influence distance d_i ({d_i} m) must exceed d_m ({d_m} m)")
-        self.v_o = positive(v_o, f"{name}.v_o", allow_zero=True)
-        self.max_speed = positive(max_speed, f"{name}.max_speed")
-        self.reaction_time = positive(reaction_time, f"{name}.reaction_time", allow_zero=True)
-        self.d_b = None if d_b is None else positive(d_b, f"{name}.d_b", allow_zero=True)
-        if mode not in ("1d", "3d"):
-            raise InvalidInputError(f"{name}: mode must be '1d' (eq. 14) or '3d' (eq. 9-11), received {mode!r}")
+        self.d_m = d_m
+        self.d_i = d_i
+        self.v_o = v_o
+        self.max_speed = max_speed
+        self.reaction_time = reaction_time
+        self.d_b = d_b
         self.mode = mode
-        #: Distance (m) at and below which α_h = 1; (18) uses d_m. A smaller d_h lets the main task act
-        #: partly inside d_m (a softer transition: closer approach, fewer local minima).
-        self.d_h = self.d_m if d_h is None else positive(d_h, f"{name}.d_h", allow_zero=True)
-        if self.d_h >= self.d_i:
-            raise InvalidInputError(f"{name}: d_h ({self.d_h} m) must be below d_i ({self.d_i} m)")
+        self.d_h = d_h
         self.inequality = inequality
         self.obstacle_velocity = obstacle_velocity
+
+    def _check_d_m(self, value: float) -> float:
+        d_m = positive(value, f"{self.name}.d_m")
+        d_i = self.__dict__.get("d_i")
+        if d_i is not None and d_i <= d_m:
+            raise InvalidInputError(f"{self.name}: the influence distance d_i ({d_i} m) must exceed d_m ({value} m)")
+        if self.__dict__.get("_d_h_follows_d_m", False):
+            self.__dict__["d_h"] = d_m
+        return d_m
+
+    def _check_d_i(self, value: float) -> float:
+        d_i = positive(value, f"{self.name}.d_i")
+        d_m = self.__dict__.get("d_m")
+        if d_m is not None and d_i <= d_m:
+            raise InvalidInputError(f"{self.name}: the influence distance d_i ({value} m) must exceed d_m ({d_m} m)")
+        d_h = self.__dict__.get("d_h")
+        if d_h is not None and d_h >= d_i:
+            raise InvalidInputError(f"{self.name}: d_h ({d_h} m) must be below d_i ({value} m)")
+        return d_i
+
+    def _check_d_h(self, value: float | None) -> float:
+        d_h = self.d_m if value is None else positive(value, f"{self.name}.d_h", allow_zero=True)
+        if d_h >= self.d_i:
+            raise InvalidInputError(f"{self.name}: d_h ({d_h} m) must be below d_i ({self.d_i} m)")
+        self.__dict__["_d_h_follows_d_m"] = value is None
+        return d_h
+
+    def _check_mode(self, value: str) -> str:
+        if value not in ("1d", "3d"):
+            raise InvalidInputError(f"{self.name}: mode must be '1d' (eq. (14)) or '3d' (eq. (9)-(11)), "
+                                    f"received {value!r}")
+        return value
+
+    #: Critical distance (m, > 0, below d_i) under which the robot is pushed away (eq. (15)).
+    d_m = Checked(_check_d_m)
+    #: Influence distance (m, above d_m and d_h) beyond which a critical point is ignored.
+    d_i = Checked(_check_d_i)
+    #: Distance (m, >= 0, below d_i) at and below which α_h = 1; (18) uses d_m (None: follow d_m). A smaller
+    #: d_h lets the main task act partly inside d_m (a softer transition: closer approach, fewer local minima).
+    d_h = Checked(_check_d_h)
+    v_o = Checked(lambda task, value: positive(value, f"{task.name}.v_o", allow_zero=True))
+    max_speed = Checked(lambda task, value: positive(value, f"{task.name}.max_speed"))
+    reaction_time = Checked(lambda task, value: positive(value, f"{task.name}.reaction_time", allow_zero=True))
+    d_b = Checked(lambda task, value: None if value is None else positive(value, f"{task.name}.d_b",
+                                                                           allow_zero=True))
+    mode = Checked(_check_mode)
 
     def critical(self, state: State) -> CriticalSet:
         """Critical points within the influence distance d_i."""

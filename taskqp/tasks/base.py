@@ -2,7 +2,7 @@
 
 A task asks for ``J q̇ = ẋ`` with ``ẋ = ẋ_d + K e`` (eq. 4, 12, 13): ``ẋ_d`` the feed-forward velocity of the
 target, ``e`` the error and ``K`` a positive gain (1/s). ``weight`` ranks tasks inside one priority level
-(larger = more important; the weighted QP and PWDLS use it, PWDLS as p = 1/weight, EQUATIONS.md (40)).
+(larger = more important; the weighted QP and PWDLS use it, PWDLS as p = 1/weight, eq. (40) in docs/equations.md).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._checks import gain_vector, positive
+from .._checks import Checked, gain_vector, positive
 from ..exceptions import InvalidInputError
 from ._row_kernels import velocity_rows
 
@@ -39,17 +39,17 @@ class Task:
 
     unit = ""  # unit of the error, for status lines
 
+    #: Rank inside one priority level (> 0, finite); checked on every write.
+    weight = Checked(lambda task, value: positive(value, f"{task.name}.weight"))
+    #: Cap on ‖K e‖ (task units/s): a far target does not command an absurd velocity. None: no cap.
+    max_feedback = Checked(lambda task, value: None if value is None else positive(value, f"{task.name}.max_feedback"))
+
     def __init__(self, name: str, gain: float | np.ndarray = 1.0, weight: float = 1.0,
                  max_feedback: float | None = None) -> None:
         self.name = name
-        #: Cap on ‖K e‖ (task units/s): a far target does not command an absurd velocity. None: no cap.
-        self.max_feedback = None if max_feedback is None else positive(max_feedback, f"{name}.max_feedback")
-        self.weight = positive(weight, f"{name}.weight")
-        if np.ndim(gain) == 0:
-            gain = positive(float(gain), f"{name}.gain", allow_zero=True)
-        else:
-            gain_vector(gain, np.size(gain), f"{name}.gain")
-        self._gain = gain
+        self.max_feedback = max_feedback
+        self.weight = weight
+        self.gain = gain
         self._row_cache: tuple[int, float, np.ndarray, list[str]] | None = None
         self._gain_cache: tuple[float | None, np.ndarray] | None = None
         self.last_error: np.ndarray | None = None
@@ -124,8 +124,11 @@ class Task:
 
     @gain.setter
     def gain(self, value: float | np.ndarray) -> None:
+        """K (1/s): a finite scalar >= 0 or one finite value >= 0 per task row."""
         if np.ndim(value) == 0:
-            value = positive(float(value), f"{self.name}.gain", allow_zero=True)
+            value = positive(value, f"{self.name}.gain", allow_zero=True)
+        else:
+            value = gain_vector(value, np.size(value), f"{self.name}.gain")
         self._gain = value
 
     def _feedforward_rows(self, state: State, m: int) -> np.ndarray:

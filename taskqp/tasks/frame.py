@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
-from .._checks import as_matrix, as_vector
+from .._checks import Checked, as_matrix, as_vector, rotation
 from ._frame_kernel import frame_error
 from ._row_kernels import frame_rows
 from .base import AXES, Task, parse_axes
@@ -45,6 +45,13 @@ class FrameTask(Task):
         self.target_rotation: np.ndarray | None = None
         self.target_velocity = np.zeros(6)  # [v (m/s); ω (rad/s)], world axes
 
+    #: Target position p_d (m, world frame; None: the pose first seen).
+    target_position = Checked(lambda task, value: None if value is None else as_vector(
+        value, 3, f"{task.name} target position").copy())
+    #: Target rotation R_d (3 x 3 rotation matrix, world frame; None: the pose first seen).
+    target_rotation = Checked(lambda task, value: None if value is None else rotation(
+        value, f"{task.name} target rotation").copy())
+
     @property
     def dimension(self) -> int:
         return len(self._rows)
@@ -53,23 +60,33 @@ class FrameTask(Task):
         """Target pose (pinocchio.SE3 or 4 x 4), position (3,) in m, or rotation (3 x 3).
 
         ``velocity`` is the target's feed-forward velocity: [v (m/s); ω (rad/s)] or one value per axis.
+        The rotation must be one (orthonormal, det = +1, to ``ROTATION_TOLERANCE``): InvalidInputError otherwise,
+        and the target stays as it was.
         """
-        if isinstance(target, pin.SE3):
-            self.target_position = np.array(target.translation)
-            self.target_rotation = np.array(target.rotation)
-        elif (type(target) is np.ndarray and target.shape == (3,) and target.dtype == np.float64
-              and math.isfinite(target.sum())):  # the control-loop path
-            self.target_position = target.copy()
+        velocity_vector = self._velocity_vector(velocity)
+        if (type(target) is np.ndarray and target.shape == (3,) and target.dtype == np.float64
+                and math.isfinite(target.sum())):  # the control-loop path: checked here, stored directly
+            self.__dict__["target_position"] = target.copy()
+        elif isinstance(target, pin.SE3):
+            R = rotation(target.rotation, f"{self.name} target rotation")
+            self.target_position = target.translation
+            self.target_rotation = R
         else:
-            arr = np.asarray(target, dtype=float)
+            try:
+                arr = np.asarray(target, dtype=float)
+            except (TypeError, ValueError):
+                arr = np.asarray(target, dtype=object)
             if arr.shape == (3, 3):
-                self.target_rotation = as_matrix(arr, (3, 3), f"{self.name} target rotation").copy()
+                self.target_rotation = arr
             elif arr.shape == (4, 4):
                 M = as_matrix(arr, (4, 4), f"{self.name} target")
-                self.target_position, self.target_rotation = M[:3, 3].copy(), M[:3, :3].copy()
+                R = rotation(M[:3, :3], f"{self.name} target rotation")
+                self.target_position = M[:3, 3]
+                self.target_rotation = R
             else:
-                self.target_position = as_vector(arr, 3, f"{self.name} target position")
-        self.target_velocity = self._velocity_vector(velocity)
+                self.target_position = as_vector(arr, 3, f"{self.name} target position (or a 3 x 3 rotation, "
+                                                         "a 4 x 4 pose or a pinocchio.SE3)")
+        self.target_velocity = velocity_vector
 
     def set_target_from(self, state: State) -> None:
         """Take the frame's current pose as the target (zero feed-forward)."""
@@ -112,11 +129,7 @@ class FrameTask(Task):
         """(target position (3,) m, target rotation (3 x 3)) as float arrays; the current pose where unset."""
         if self.target_position is None or self.target_rotation is None:
             self._ensure_target(state)
-        p, R = self.target_position, self.target_rotation
-        if not (type(p) is np.ndarray and p.shape == (3,) and p.dtype == np.float64):  # assigned by hand
-            p = self.target_position = as_vector(p, 3, f"{self.name} target position")
-        if not (type(R) is np.ndarray and R.shape == (3, 3) and R.dtype == np.float64):
-            R = self.target_rotation = as_matrix(R, (3, 3), f"{self.name} target rotation")
+        p, R = self.target_position, self.target_rotation  # checked when written
         return p, R
 
     def compute_error(self, state: State) -> np.ndarray:

@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._checks import as_vector
+from .._checks import Checked, as_vector
 from ..exceptions import InvalidInputError
 from ._row_kernels import selection_rows
 from .base import Task
@@ -23,11 +23,20 @@ class JointTask(Task):
     def __init__(self, joints: list[str], targets: np.ndarray, gain: float | np.ndarray = 1.0,
                  weight: float = 1.0, name: str | None = None) -> None:
         super().__init__(name or f"joints:{','.join(joints)}", gain, weight)
-        if not joints or len(set(joints)) != len(joints):
-            raise InvalidInputError(f"{self.name}: give a non-empty list of distinct joint names")
-        self.joints = list(joints)
-        self.targets = as_vector(targets, len(joints), f"{self.name} targets")
+        self.joints = joints
+        self.targets = as_vector(targets, len(self.joints), f"{self.name} targets")
         self._cache: tuple[object, tuple[str, ...], np.ndarray, np.ndarray] | None = None
+
+    def _check_joints(self, value: list[str]) -> list[str]:
+        names = [value] if isinstance(value, str) else list(value) if isinstance(value, (list, tuple)) else None
+        if not names or len(set(names)) != len(names) or not all(isinstance(n, str) for n in names):
+            raise InvalidInputError(f"{self.name}: give a non-empty list of distinct joint names, received {value!r}")
+        return names
+
+    #: Names of the driven joints (non-empty, distinct); resolved against the robot at every step.
+    joints = Checked(_check_joints)
+    #: Joint targets q_d (rad), one per joint of ``joints`` (a length mismatch raises at the next solve).
+    targets = Checked(lambda task, value: as_vector(value, None, f"{task.name} targets"))
 
     def _indices(self, state: State) -> tuple[np.ndarray, np.ndarray]:
         """Velocity indices of ``joints`` and the selection Jacobian, recomputed when the robot or the joint

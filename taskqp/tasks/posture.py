@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
-from .._checks import as_vector
+from .._checks import Checked, as_vector
 from ._row_kernels import selection_rows
 from .base import Task
 
@@ -29,11 +29,17 @@ class PostureTask(Task):
         self._columns: np.ndarray | None = None
         self._checked: tuple[object, np.ndarray] | None = None
 
+    #: Joint target q_d (rad, nq finite values; checked against the robot's limits at the next step).
+    target = Checked(lambda task, value: as_vector(value, None, f"{task.name} target"))
+    #: Joint-velocity feed-forward q̇_d (rad/s, nv finite values; None: zero).
+    target_velocity = Checked(lambda task, value: None if value is None else as_vector(
+        value, None, f"{task.name} velocity"))
+
     def set_target(self, target: np.ndarray, velocity: np.ndarray | None = None) -> None:
         """New joint target (rad) and optional joint-velocity feed-forward (rad/s)."""
         self.target = as_vector(target, self.target.shape[0], f"{self.name} target")
         self._checked = None
-        self.target_velocity = None if velocity is None else as_vector(velocity, None, f"{self.name} velocity")
+        self.target_velocity = velocity
 
     def compute_error(self, state: State) -> np.ndarray:
         checked = self._checked

@@ -7,6 +7,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
+from .._checks import Checked, as_matrix, rotation
+from ..exceptions import InvalidInputError
 from .base import AXES, Task, parse_axes
 
 if TYPE_CHECKING:
@@ -31,9 +33,25 @@ class RelativeFrameTask(Task):
         self._rows = parse_axes(axes, AXES, self.name)
         self.target: pin.SE3 | None = None
 
-    def set_target(self, relative_pose: pin.SE3) -> None:
-        """Target pose of frame b in frame a."""
-        self.target = pin.SE3(relative_pose)
+    def _check_target(self, value: pin.SE3 | np.ndarray | None) -> pin.SE3 | None:
+        if value is None:
+            return None
+        if isinstance(value, pin.SE3):
+            M = value.homogeneous
+        elif np.shape(value) == (4, 4):
+            M = as_matrix(value, (4, 4), f"{self.name} target")
+        else:
+            raise InvalidInputError(f"{self.name} target: expected a pinocchio.SE3 or a 4 x 4 pose, received "
+                                    f"{type(value).__name__} of shape {np.shape(value)}")
+        R = rotation(M[:3, :3], f"{self.name} target rotation")
+        return pin.SE3(R, np.array(M[:3, 3]))
+
+    #: Target pose T_ab,d of frame b in frame a (pinocchio.SE3; None: the first relative pose seen).
+    target = Checked(_check_target)
+
+    def set_target(self, relative_pose: pin.SE3 | np.ndarray) -> None:
+        """Target pose of frame b in frame a (pinocchio.SE3 or 4 x 4; its rotation must be a rotation)."""
+        self.target = relative_pose
 
     def relative_pose(self, state: State) -> pin.SE3:
         return state.frame_pose(self.frame_a).actInv(state.frame_pose(self.frame_b))

@@ -23,7 +23,7 @@ _EPS_SPEED = 1e-12    # |v| below this (m, phase velocity): ydot = 0, C_t = 0
 
 
 class ObstacleCoupling:
-    """Obstacle-avoidance coupling term ``C_t`` of (49)-(53), corrected as in EQUATIONS.md, added to (44) by (54).
+    """Obstacle-avoidance coupling term ``C_t`` of (49)-(53), corrected as in docs/equations.md, added to (44) by (54).
 
     For one obstacle at ``o`` (m) and the DMP at ``y`` (m) moving with ``v``::
 

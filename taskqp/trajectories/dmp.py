@@ -1,6 +1,6 @@
 """Discrete dynamic movement primitives with an obstacle-avoidance coupling term (paper section 6).
 
-Equations (numbers of ``reference/000_e61d96bb8680190d.txt``, errata in ``reference/EQUATIONS.md``):
+Equations (the paper's numbers; errata in docs/equations.md):
 
 - (44) ``tau zdot = alpha_z (beta_z (g - y) - z) + f(x) + C_t``   (``+ C_t``: (54), corrected)
 - (45) ``tau ydot = z``

@@ -1,7 +1,7 @@
 """A DMP as an online task source: the Cartesian DMP (44)-(48) stepped one control step at a time, its
 coupling term (49)-(54) evaluated against the scene's obstacles where they are *now*.
 
-Section 6.2 of the paper (reference/000_e61d96bb8680190d.txt, errata reference/EQUATIONS.md section 6): the
+Section 6.2 of the paper (errata in docs/equations.md, "Dynamic movement primitives"): the
 DMP encodes the tool's task-space motion; adding ``C_t`` to (44),
 
     tau zdot = alpha_z (beta_z (g - y) - z) + f(x) + C_t                                    (44), (54)
