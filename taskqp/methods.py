@@ -71,7 +71,7 @@ def _distances(distance: ArrayLike, what: str = "distance") -> Array:
 
 
 def alpha_h(distance: ArrayLike, d_m: float, d_i: float, printed: bool = False) -> float | Array:
-    """Homogeneous-solution gain α_h (18), corrected: 1 for d <= d_m, 0 for d >= d_i, and in between
+    """Homogeneous-solution gain α_h eq. (18), corrected: 1 for d <= d_m, 0 for d >= d_i, and in between
     ``½(1 + cos(π (d - d_m)/(d_i - d_m)))`` (continuous, smooth). ``printed=True`` uses the printed
     ``½(1 - cos(...))`` in between (0 at d_m, 1 at d_i: discontinuous at both ends, see docs/equations.md).
     Accepts a scalar (returns a float) or an array of distances."""
@@ -87,7 +87,7 @@ def alpha_h(distance: ArrayLike, d_m: float, d_i: float, printed: bool = False) 
 
 
 def alpha_v(distance: ArrayLike, d_m: float) -> float | Array:
-    """Avoidance gain α_v (16): ``(d_m/d)² - 1`` for d < d_m, else 0 (so 0 at d_m, continuous).
+    """Avoidance gain α_v eq. (16): ``(d_m/d)² - 1`` for d < d_m, else 0 (so 0 at d_m, continuous).
 
     Distances below ``ALPHA_V_MIN_DISTANCE * d_m``, penetration (d <= 0) included, are clamped to
     it: α_v stays finite (<= 10⁶ - 1) and keeps growing as the robot goes deeper."""
@@ -98,12 +98,12 @@ def alpha_v(distance: ArrayLike, d_m: float) -> float | Array:
 
 
 def avoidance_velocity(distance: ArrayLike, d_m: float, v_o: float) -> float | Array:
-    """Desired critical-point velocity away from the obstacle ``ẋ_o = α_v v_o`` (15)."""
+    """Desired critical-point velocity away from the obstacle ``ẋ_o = α_v v_o`` eq. (15)."""
     return _scalar_or_array(np.asarray(alpha_v(distance, d_m)) * positive(v_o, "v_o", allow_zero=True))
 
 
 def obstacle_weights(distances: ArrayLike, d_i: float) -> Array:
-    """Weights (20) of the active obstacles' homogeneous solutions, ``w_i ∝ d_i - ‖d_o,i‖``, sum 1.
+    """Weights eq. (20) of the active obstacles' homogeneous solutions, ``w_i ∝ d_i - ‖d_o,i‖``, sum 1.
 
     An obstacle at or beyond d_i gets weight 0; when all are (nothing to weigh by), the weights are
     equal. ``distances`` has one entry per obstacle; an empty input gives an empty array."""
@@ -185,7 +185,7 @@ def ex_solve(J: ArrayLike, xdot: ArrayLike, J_do_list: Sequence[ArrayLike],
              xdo_list: Sequence[ArrayLike] | ArrayLike, alpha_h: ArrayLike | None = None,
              weights: ArrayLike | None = None, damping: float = 0.0,
              robust: VariableDamping | None = None) -> Array:
-    """Exact solution EX (17)-(20), with the commanded ẋ in both terms (erratum (11))::
+    """Exact solution EX (17)-(20), with the commanded ẋ in both terms (erratum eq. (11))::
 
         q̇ = J# ẋ + Σ_i w_i α_h,i (J_do,i N)# (ẋ_o,i - J_do,i J# ẋ)
 
@@ -310,7 +310,7 @@ def _ex_compiled(J: Array, xdot: Array, R: Array, xo: Array, scale: Array, dampi
 def ap_solve(J: ArrayLike, xdot: ArrayLike, J_do_list: Sequence[ArrayLike],
              xdo_list: Sequence[ArrayLike] | ArrayLike, damping: float = 0.0,
              alpha_h: ArrayLike | None = None, robust: VariableDamping | None = None) -> Array:
-    """Approximate solution AP (21)-(23): ``q̇ = J# ẋ + N Σ_i α_h,i J_do,i# ẋ_o,i``, N computed once.
+    """Approximate solution AP eq. (21)-(23): ``q̇ = J# ẋ + N Σ_i α_h,i J_do,i# ẋ_o,i``, N computed once.
 
     ``alpha_h`` (default 1) optionally scales each obstacle's term. The end-effector task stays exact;
     the critical-point velocity is in general smaller than ẋ_o (no compensation of J_do J# ẋ)."""
@@ -322,7 +322,7 @@ def ap_solve(J: ArrayLike, xdot: ArrayLike, J_do_list: Sequence[ArrayLike],
 
 def ap_core(J: Array, xdot: Array, R: Array, xo: Array, alpha_h: Array, damping: float,
             robust: VariableDamping | None = None, report: list[dict[str, Any]] | None = None) -> Array:
-    """AP (21)-(23) on validated arrays (see ``ap_solve``); J_do,i# is the robust scalar inverse."""
+    """AP eq. (21)-(23) on validated arrays (see ``ap_solve``); J_do,i# is the robust scalar inverse."""
     q0, N = _end_effector(J, xdot, damping, robust, report)
     if R.shape[0] == 0:
         return q0
@@ -334,7 +334,7 @@ def ap_core(J: Array, xdot: Array, R: Array, xo: Array, alpha_h: Array, damping:
 def primary_solve(J_a: ArrayLike, xdot_a: ArrayLike, J_b: ArrayLike, xdot_b: ArrayLike,
                   damping: float = 0.0, compensating: bool = True, robust: VariableDamping | None = None,
                   report: list[dict[str, Any]] | None = None) -> Array:
-    """Avoidance as the primary task (24)-(25); ``J_a`` stacks the avoidance rows J_do (k × n, k >= 0).
+    """Avoidance as the primary task eq. (24)-(25); ``J_a`` stacks the avoidance rows J_do (k × n, k >= 0).
 
     ``compensating=True``: ``J_a# ẋ_a + (J_b N_a)# (ẋ_b - J_b J_a# ẋ_a)`` (what a strict-hierarchy QP
     gives); ``False``: the printed (25) ``J_a# ẋ_a + N_a J_b# ẋ_b``. ``robust``/``report`` as in the module
@@ -349,7 +349,7 @@ def primary_solve(J_a: ArrayLike, xdot_a: ArrayLike, J_b: ArrayLike, xdot_b: Arr
 def smooth_solve(J_a: ArrayLike, xdot_a: ArrayLike, alpha_h: ArrayLike, J_b: ArrayLike,
                  xdot_b: ArrayLike, damping: float = 0.0, scale_avoidance: bool = True,
                  robust: VariableDamping | None = None) -> Array:
-    """Smooth transition between avoidance (primary) and end effector (26)-(31), errata (27), (31)::
+    """Smooth transition between avoidance (primary) and end effector eq. (26)-(31), errata (27), (31)::
 
         q̇ = J_a# A ẋ_a + N'_a J_b# ẋ_b,   N'_a = I - J_a+ A J_a,   A = diag(α_h)
 
@@ -372,7 +372,7 @@ def smooth_solve(J_a: ArrayLike, xdot_a: ArrayLike, alpha_h: ArrayLike, J_b: Arr
 def smooth_core(J_a: Array, xdot_a: Array, alpha_h: Array, J_b: Array, xdot_b: Array, damping: float,
                 scale_avoidance: bool = True, robust: VariableDamping | None = None,
                 report: list[dict[str, Any]] | None = None) -> Array:
-    """The smooth transition (26)-(31) on validated arrays (see ``smooth_solve``); report level 0 = J_a."""
+    """The smooth transition eq. (26)-(31) on validated arrays (see ``smooth_solve``); report level 0 = J_a."""
     a = alpha_h
     qb = level_solve(J_b, xdot_b, damping, robust, report, level=1)
     if J_a.shape[0] == 0:

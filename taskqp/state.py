@@ -30,7 +30,7 @@ _WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 class CriticalPoint:
-    """The closest pair of points between one robot link and one obstacle (eq. 9–14): row ``k`` of a
+    """The closest pair of points between one robot link and one obstacle (eq. (9)–eq. (14)): row ``k`` of a
     CriticalSet, read through (so a list of critical points costs no copies).
 
     ``distance`` is signed (m, negative inside), ``normal`` the unit vector from the obstacle to the robot
@@ -86,8 +86,8 @@ class CriticalPoint:
 class CriticalSet:
     """All critical points within an influence distance as stacked arrays (K rows): the solvers' input.
 
-    ``jacobian`` (K x 3 x nv) holds the Jacobians J_o of the robot points fixed to their links (eq. 9) and
-    ``jacobian_1d`` (K x nv) their projections n^T J_o (eq. 14). For a self-collision pair ``jacobian_1d`` is the
+    ``jacobian`` (K x 3 x nv) holds the Jacobians J_o of the robot points fixed to their links (eq. (9)) and
+    ``jacobian_1d`` (K x nv) their projections n^T J_o (eq. (14)). For a self-collision pair ``jacobian_1d`` is the
     rate of the distance, n^T (J_robot − J_other). ``points()`` gives the rows as CriticalPoint views.
     """
 
@@ -286,8 +286,8 @@ class State:
                 margins[:k])
 
     def critical_points(self, influence: float = np.inf) -> Sequence[CriticalPoint]:
-        """One critical point per (robot link, obstacle) pair closer than ``influence`` (m): a list-like
-        sequence of CriticalPoint views, made on first access."""
+        """One critical point per (robot link, obstacle) pair closer than ``influence`` (m), eq. (9): a
+        list-like sequence of CriticalPoint views, made on first access."""
         critical = self.critical_set(influence)
         return LazyList(critical.points, len(critical))
 

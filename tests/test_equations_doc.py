@@ -1,6 +1,6 @@
 """docs/equations.md cannot go stale: every taskqp name in its tables imports, every method name is a method
 of ``tq.solve``, and the docstring of every function it lists cites one of the row's equations as
-``eq. (N)`` (the convention that makes ``grep -rn "eq. (N)" taskqp/`` find the code)."""
+``eq. (N)`` or ``eq. (N)–(M)`` (the convention that makes ``grep -rn "eq. (N)" taskqp/`` find the code)."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ import taskqp as tq
 PAGE = Path(__file__).resolve().parents[1] / "docs" / "equations.md"
 ROW = re.compile(r"^\| (\(\d+\)[^|]*) \| [^|]* \| ([^|]*) \|$")
 NUMBER_RANGE = re.compile(r"\((\d+)\)(?:\s*[–-]\s*\((\d+)\))?")
+CITATION = re.compile(r"eq\. \((\d+)\)(?:\s*[–-]\s*\((\d+)\))?")  # eq. (N) or the range eq. (N)–(M)
 DOTTED = re.compile(r"^[a-z_][a-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)+$")
 
 
@@ -61,7 +62,7 @@ def test_the_page_has_tables_with_taskqp_names():
 def test_every_listed_name_exists_and_cites_its_equation(name, numbers):
     obj = _resolve(name)
     doc = inspect.getdoc(obj) or ""
-    cited = {int(n) for n in re.findall(r"eq\. \((\d+)\)", doc)}
+    cited = {n for first, last in CITATION.findall(doc) for n in range(int(first), int(last or first) + 1)}
     assert cited & numbers, f"the docstring of taskqp.{name} cites none of eq. {sorted(numbers)} as 'eq. (N)'"
 
 

@@ -197,7 +197,7 @@ def _refused_like_the_constructor(make, attribute: str, value: object, **good: o
 @pytest.mark.parametrize(("attribute", "value"), [
     ("d_m", 0.5), ("d_m", -0.1), ("d_m", np.nan), ("d_i", 0.1), ("d_i", np.inf), ("d_h", 0.4), ("d_h", -0.01),
     ("v_o", -0.3), ("v_o", "fast"), ("max_speed", 0.0), ("d_b", -0.01), ("reaction_time", np.nan),
-    ("mode", "2d"), ("weight", -1.0), ("weight", np.nan), ("max_feedback", 0.0)])
+    ("mode", "2d"), ("weight", -1.0), ("weight", np.nan)])
 def test_avoidance_task_writes_are_checked(attribute, value):
     """The issue's reproducer: d_m set above d_i by hand solved "ok"; now every write is checked."""
     _refused_like_the_constructor(tq.AvoidanceTask, attribute, value, d_m=0.2, d_i=0.4)
@@ -258,6 +258,7 @@ def test_a_vector_gain_write_is_checked():
     with pytest.raises(tq.InvalidInputError, match="NaN"):
         task.gain = [1.0, np.nan, 3.0]
     np.testing.assert_array_equal(task.gain, [1.0, 2.0, 3.0])
+    _refused_like_the_constructor(tq.FrameTask, "max_feedback", 0.0, frame="ee")
 
 
 def _reflection() -> np.ndarray:

@@ -375,7 +375,7 @@ def _form(form: str) -> str:
 
 # --------------------------------------------------------------------------- public API
 def pinv(J: ArrayLike, rcond: float = RCOND) -> Array:
-    """Moore-Penrose pseudo-inverse ``J+`` (6) by SVD; singular values <= ``rcond * σ_max`` are zero."""
+    """Moore-Penrose pseudo-inverse ``J+`` eq. (6) by SVD; singular values <= ``rcond * σ_max`` are zero."""
     J = _matrix(J, None, "J")
     U, s, Vt = _svd(J)
     return _inverse(U, s, Vt, 0.0, _rank(s, positive(rcond, "rcond", allow_zero=True)))
@@ -411,7 +411,7 @@ def smallest_singular_value(J: ArrayLike) -> float:
 
 
 def nullspace_projector(J: ArrayLike, J_pinv: ArrayLike | None = None) -> Array:
-    """Null-space projector ``N = I - J# J`` (5); ``J#`` defaults to the pseudo-inverse (6)."""
+    """Null-space projector ``N = I - J# J`` eq. (5); ``J#`` defaults to the pseudo-inverse (6)."""
     J = _matrix(J, None, "J")
     m, n = J.shape
     Jinv = pinv(J) if J_pinv is None else _matrix(J_pinv, m, "J_pinv")
@@ -423,7 +423,7 @@ def nullspace_projector(J: ArrayLike, J_pinv: ArrayLike | None = None) -> Array:
 def nullspace_solve(jacobians: Sequence[ArrayLike], velocities: Sequence[ArrayLike],
                     damping: float = 0.0, compensating: bool = True, rcond: float = RCOND,
                     robust: VariableDamping | None = None) -> Array:
-    """Strict task priority over k levels, first level highest (5), (11), (25) generalised.
+    """Strict task priority over k levels, first level highest (5), eq. (11), (25) generalised.
 
     Compensating (exact, the minimum-norm lexicographic solution for λ = 0)::
 
@@ -443,7 +443,7 @@ def nullspace_solve(jacobians: Sequence[ArrayLike], velocities: Sequence[ArrayLi
 
 def extended_solve(jacobians: Sequence[ArrayLike], velocities: Sequence[ArrayLike],
                    damping: float = 0.0, robust: VariableDamping | None = None) -> Array:
-    """Extended-Jacobian solution (32)-(35): ``q̇ = J_E# ẋ_E`` with the stacked ``J_E``, ``ẋ_E``
+    """Extended-Jacobian solution eq. (32)-(35): ``q̇ = J_E# ẋ_E`` with the stacked ``J_E``, ``ẋ_E``
     (``robust``: variable damping, see :class:`VariableDamping`)."""
     Js, xs = _levels(jacobians, velocities)
     if robust is None:
@@ -452,7 +452,7 @@ def extended_solve(jacobians: Sequence[ArrayLike], velocities: Sequence[ArrayLik
 
 
 def pwdls_inverse(J_E: ArrayLike, p_rows: ArrayLike, damping: float, form: str = "n") -> Array:
-    """Priority-weighted DLS inverse (37)-(39), ``P = diag(p_rows)``, all p > 0.
+    """Priority-weighted DLS inverse eq. (37)-(39), ``P = diag(p_rows)``, all p > 0.
 
     ``form="m"``: the printed ``J_E^T (J_E J_E^T + λ² P)^-1`` (m_t × m_t solve; near singular when
     m_t > n and λ is tiny). ``form="n"``: the equal ``(J_E^T W J_E + λ² I)^-1 J_E^T W``, W = P^-1,
@@ -468,9 +468,9 @@ def pwdls_inverse(J_E: ArrayLike, p_rows: ArrayLike, damping: float, form: str =
 def pwdls_solve(jacobians: Sequence[ArrayLike], velocities: Sequence[ArrayLike],
                 priorities: Sequence[float] | ArrayLike, damping: float, form: str = "n",
                 robust: VariableDamping | None = None) -> Array:
-    """PWDLS (37)-(39): ``q̇ = J_E# ẋ_E``, one priority factor p_i per level (smaller = more important).
+    """PWDLS eq. (37)-(39): ``q̇ = J_E# ẋ_E``, one priority factor p_i per level (smaller = more important).
 
-    It minimises ``λ² ‖q̇‖² + Σ_i (1/p_i) ‖ẋ_i - J_i q̇‖²`` (the corrected (40)). ``robust`` (form "n"
+    It minimises ``λ² ‖q̇‖² + Σ_i (1/p_i) ‖ẋ_i - J_i q̇‖²`` (the corrected eq. (40)). ``robust`` (form "n"
     only) adds the variable damping of :class:`VariableDamping` to the weighted inverse.
     """
     Js, xs = _levels(jacobians, velocities)
@@ -480,7 +480,7 @@ def pwdls_solve(jacobians: Sequence[ArrayLike], velocities: Sequence[ArrayLike],
 
 def task_mapping(jacobians: Sequence[ArrayLike], priorities: Sequence[float] | ArrayLike,
                  damping: float, form: str = "n") -> tuple[Array, list[list[Array]]]:
-    """Task-space mapping (42)-(43): ``A = J_E J_E#`` (PWDLS inverse) and its blocks ``A[i][j] = A_ij``.
+    """Task-space mapping eq. (42)-(43): ``A = J_E J_E#`` (PWDLS inverse) and its blocks ``A[i][j] = A_ij``.
 
     ``A_ij`` maps the commanded velocity of task j to the achieved velocity of task i; the blocks are
     views into ``A``. A is not symmetric when the p_i differ.

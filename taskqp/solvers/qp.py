@@ -382,7 +382,8 @@ def solve_weighted(rows: Sequence[LSQTerm], n: int, damping: float = DEFAULT_DAM
                    constraints: LinearConstraints | None = None,
                    backend: str | Backend | None = DEFAULT_BACKEND,
                    workspace: QPWorkspace | WorkspaceCache | None = None) -> QPResult:
-    """Minimise ``Σ_i w_i ‖A_i x − b_i‖² + λ² ‖x‖²`` subject to ``constraints`` (one weighted level).
+    """Minimise ``Σ_i w_i ‖A_i x − b_i‖² + λ² ‖x‖²`` subject to ``constraints`` (one weighted
+    level; the cost of eq. (40), corrected).
 
     Args:
         rows: the objective terms.

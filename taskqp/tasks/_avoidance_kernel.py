@@ -19,10 +19,10 @@ SPEED, ERROR, ALPHA_H, OBSTACLE_WEIGHT, ROW_WEIGHT = range(5)
 def avoidance_terms(distance: np.ndarray, normal: np.ndarray, obstacle_velocity: np.ndarray, d_m: float,
                     d_h: float, d_i: float, v_o: float, with_obstacle_speed: bool, weight: float,
                     min_distance_ratio: float, max_speed: float) -> np.ndarray:
-    """(K, 5): per critical point the desired speed ẋ_o = min(α_v v_o, max_speed) (15–16) plus, when
+    """(K, 5): per critical point the desired speed ẋ_o = min(α_v v_o, max_speed) eq. (15), eq. (16), plus, when
     ``with_obstacle_speed``,
-    the obstacle's speed towards the robot max(n·v, 0) (m/s); the error max(d_m − d, 0) (m); α_h (18,
-    corrected: 1 up to d_h, ½(1 + cos π t) between, 0 from d_i); the weight of (20) (d_i − d)_+ / Σ, equal
+    the obstacle's speed towards the robot max(n·v, 0) (m/s); the error max(d_m − d, 0) (m); α_h eq. (18) (
+    corrected: 1 up to d_h, ½(1 + cos π t) between, 0 from d_i); the weight of eq. (20), (d_i − d)_+ / Σ, equal
     weights when every slack is 0; the row weight ``weight · α_h``. α_v clamps d at ``min_distance_ratio · d_m``.
     """
     k = distance.shape[0]

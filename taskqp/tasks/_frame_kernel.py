@@ -13,7 +13,8 @@ from .._jit import kernel
 @kernel
 def frame_error(placement: np.ndarray, target: np.ndarray, Rd: np.ndarray, with_rotation: bool,
                 out: np.ndarray) -> None:
-    """out[:3] = p_d − p (m); out[3:] = log3(R_d Rᵀ) (rad) when ``with_rotation``, else left as is."""
+    """The error of eq. (12), eq. (13): out[:3] = p_d − p (m); out[3:] = log3(R_d Rᵀ) (rad) when
+    ``with_rotation``, else left as is."""
     for i in range(3):
         out[i] = target[i] - placement[9 + i]
     if with_rotation:

@@ -151,7 +151,7 @@ class Task:
         velocity_rows(error, self._feedforward_rows(state, m), self.gain_rows(m), self._cap(), v_out)
 
     def compute_velocity(self, state: State) -> np.ndarray:
-        """Desired task velocity ẋ = ẋ_d + K e (eq. 4, 12, 13), K e capped at ``max_feedback``."""
+        """Desired task velocity ẋ = ẋ_d + K e (eq. (4), eq. (12), eq. (13)), K e capped at ``max_feedback``."""
         error = np.asarray(self.compute_error(state), dtype=float)
         out = np.empty(error.shape[0])
         self._fill_velocity(state, error, out)

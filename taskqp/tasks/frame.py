@@ -133,7 +133,7 @@ class FrameTask(Task):
         return p, R
 
     def compute_error(self, state: State) -> np.ndarray:
-        """[p_d − p (m); log3(R_d R^T) (rad)], world axes, selected rows (one compiled call)."""
+        """eq. (12), eq. (13): [p_d − p (m); log3(R_d R^T) (rad)], world axes, selected rows (one compiled call)."""
         p, R = self.targets(state)
         error = np.empty(6)
         frame_error(state.frame_placements()[self._frame_id(state)], p, R, True, error)

@@ -23,7 +23,7 @@ Criterion = Callable[["State"], tuple[float, np.ndarray]]
 
 
 def joint_limit_criterion(state: State) -> tuple[float, np.ndarray]:
-    """p(q) = −1/(2n) Σ ((q_i − q̄_i)/(q_max,i − q_min,i))², maximal at mid-range (eq. 8's p for limits)."""
+    """p(q) = −1/(2n) Σ ((q_i − q̄_i)/(q_max,i − q_min,i))², maximal at mid-range (the p of eq. (8) for limits)."""
     robot = state.robot
     span = np.where(np.isfinite(robot.q_max - robot.q_min), robot.q_max - robot.q_min, np.inf)
     mid = np.where(np.isfinite(span), 0.5 * (robot.q_max + robot.q_min), state.q)
@@ -65,7 +65,7 @@ def manipulability_criterion(frame: str, step: float = 1e-6) -> Criterion:
 
 
 class GradientTask(Task):
-    """Joint-space task q̇ = K_p ∇p(q) (eq. 8): climbs the criterion p. ``gain`` is K_p."""
+    """Joint-space task q̇ = K_p ∇p(q) (eq. (8)): climbs the criterion p. ``gain`` is K_p."""
 
     unit = "grad"
 

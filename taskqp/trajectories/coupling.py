@@ -23,7 +23,8 @@ _EPS_SPEED = 1e-12    # |v| below this (m, phase velocity): ydot = 0, C_t = 0
 
 
 class ObstacleCoupling:
-    """Obstacle-avoidance coupling term ``C_t`` of (49)-(53), corrected as in docs/equations.md, added to (44) by (54).
+    """Obstacle-avoidance coupling term ``C_t`` of eq. (49)-(53), corrected as in docs/equations.md, added to
+    (44) by (54).
 
     For one obstacle at ``o`` (m) and the DMP at ``y`` (m) moving with ``v``::
 
@@ -173,7 +174,7 @@ class ObstacleCoupling:
 
     # -- public evaluation -----------------------------------------------------------------------------
     def sig(self, x: float) -> float:
-        """The sigmoid (51), ``1 / (1 + exp(eta (x - d)))``, of a distance ``x`` (m); overflow-safe."""
+        """The sigmoid eq. (51), ``1 / (1 + exp(eta (x - d)))``, of a distance ``x`` (m); overflow-safe."""
         a = self._eta * (x - self._d)
         if a > 700.0:
             return 0.0
@@ -181,7 +182,7 @@ class ObstacleCoupling:
 
     def term(self, y: Sequence[float], v: Sequence[float], o: Sequence[float],
              radius: float = 0.0) -> np.ndarray:
-        """``C_t`` of (49)-(53) for one obstacle at ``o`` (m, a sphere of ``radius`` m), DMP at ``y`` (m).
+        """``C_t`` of eq. (49)-(53) for one obstacle at ``o`` (m, a sphere of ``radius`` m), DMP at ``y`` (m).
 
         ``v`` is the velocity entering (49)/(50) as it is (the DMP passes ``z = tau ydot``, m). Returns a
         3-vector (m).

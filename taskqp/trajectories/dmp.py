@@ -211,13 +211,13 @@ class DMP:
 
     # -- learning ------------------------------------------------------------------------------------
     def basis(self, x: float | np.ndarray) -> np.ndarray:
-        """The basis functions (47) ``Psi_i(x)`` at phase(s) ``x``: (N,) for a scalar, (T, N) for (T,)."""
+        """The basis functions eq. (47) ``Psi_i(x)`` at phase(s) ``x``: (N,) for a scalar, (T, N) for (T,)."""
         xa = np.asarray(x, dtype=float)
         return np.exp(-self.widths * (xa[..., None] - self.centers) ** 2)
 
     def fit(self, t: Sequence[float], y: Sequence[float] | np.ndarray,
             method: Literal["lstsq", "lwr"] = "lstsq") -> DMP:
-        """Learn the weights (46) from a demonstration; returns ``self``.
+        """Learn the weights eq. (46) from a demonstration; returns ``self``.
 
         ``t`` (T,) s, strictly increasing, T >= 2; ``y`` (T, dofs) m (or (T,) for one DOF). ``tau`` is the
         duration ``t[-1] - t[0]``, ``y0 = y[0]``, ``g = y[-1]``. Velocities and accelerations come from
@@ -283,7 +283,7 @@ class DMP:
         return self
 
     def forcing(self, x: float) -> np.ndarray:
-        """The forcing term (46) ``f(x)`` (dofs,) at phase ``x`` (without goal scaling)."""
+        """The forcing term eq. (46) ``f(x)`` (dofs,) at phase ``x`` (without goal scaling)."""
         self._require_fit()
         psi = self.basis(float(x))
         return self.weights @ psi * (float(x) / psi.sum())  # type: ignore[operator]
@@ -291,7 +291,7 @@ class DMP:
     # -- online stepping -------------------------------------------------------------------------------
     def reset(self, start: Sequence[float] | float | None = None, goal: Sequence[float] | float | None = None,
               tau: float | None = None) -> DMPState:
-        """Start a new motion for ``step``: phase ``x = 1`` (48), ``y = start``, ``z`` = demonstrated start.
+        """Start a new motion for ``step``: phase ``x = 1`` eq. (48), ``y = start``, ``z`` = demonstrated start.
 
         ``start``, ``goal`` (dofs,) m default to the demonstration's first and last samples; ``tau`` (s)
         defaults to the demonstrated duration (``2 tau`` plays the motion at half speed). The initial
@@ -335,8 +335,8 @@ class DMP:
         """Advance the online DMP by ``dt`` (s) and return ``(y, yd, ydd)``, each (dofs,) (copies).
 
         ``y`` (m) and ``yd`` (m/s) are the new state; ``ydd`` (m/s^2) the acceleration applied over the step,
-        ``(yd_new - yd_old) / dt``. Integration: semi-implicit Euler for (44)-(45) (``z`` first, then ``y``
-        with the new ``z``), exact exponential for (48). ``obstacles`` (3-D DMP only) as in
+        ``(yd_new - yd_old) / dt``. Integration: semi-implicit Euler for eq. (44)-(45) (``z`` first, then ``y``
+        with the new ``z``), exact exponential for eq. (48). ``obstacles`` (3-D DMP only) as in
         ``ObstacleCoupling.__call__``: their *current* ``.position`` is read at every call, so moving them
         between calls is how moving obstacles are handled. ``external`` (dofs,) m: any further coupling term
         added to (44) next to ``C_t``. ``actual`` (dofs,) m: the measured robot position, for phase stopping
@@ -357,7 +357,8 @@ class DMP:
     def rollout(self, dt: float = 0.002, goal: Sequence[float] | float | None = None,
                 tau: float | None = None, start: Sequence[float] | float | None = None,
                 obstacles: Iterable[Any] | None = None, duration: float | None = None) -> DMPRollout:
-        """Integrate the DMP (44)-(48), with the coupling term (49)-(54) when ``obstacles`` are given.
+        """Integrate the DMP eq. (44)-(48), with the coupling term (49)-(53) added by eq. (54) when ``obstacles``
+        are given.
 
         ``dt`` (s) step; ``goal``, ``start`` (dofs,) m default to the demonstration's; ``tau`` (s) defaults
         to the demonstrated duration; runs until ``duration`` (s), default ``1.2 tau``. ``obstacles`` (3-D
