@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
 
@@ -128,13 +129,20 @@ ROTATION_TOLERANCE = 1e-5
 def rotation(value: object, what: str) -> np.ndarray:
     """Return ``value`` as a finite 3 x 3 rotation matrix: orthonormal (RᵀR = I) and det R = +1 to
     ``ROTATION_TOLERANCE``, else InvalidInputError saying which property fails."""
-    R = as_matrix(value, (3, 3), what)
-    deviation = float(np.abs(R.T @ R - np.eye(3)).max())
+    if type(value) is np.ndarray and value.shape == (3, 3) and value.dtype == np.float64 and math.isfinite(
+            value.sum()):
+        R = value  # the common case, without as_matrix's conversions
+    else:
+        R = as_matrix(value, (3, 3), what)
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist()  # 9 floats: cheaper than a BLAS call on a 3 x 3
+    deviation = max(abs(a * a + d * d + g * g - 1.0), abs(b * b + e * e + h * h - 1.0),
+                    abs(c * c + f * f + i * i - 1.0), abs(a * b + d * e + g * h), abs(a * c + d * f + g * i),
+                    abs(b * c + e * f + h * i))  # the entries of RᵀR − I
     if deviation > ROTATION_TOLERANCE:
         raise InvalidInputError(f"{what}: not a rotation matrix, its columns are not orthonormal (largest entry of "
                                 f"R^T R - I is {deviation:.3g}, at most {ROTATION_TOLERANCE:g} allowed); give an "
                                 f"orthonormal R with det R = +1")
-    det = float(np.linalg.det(R))
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
     if abs(det - 1.0) > ROTATION_TOLERANCE:
         raise InvalidInputError(f"{what}: not a rotation matrix, det R = {det:.6g} (a reflection); give an "
                                 f"orthonormal R with det R = +1")

@@ -67,10 +67,12 @@ class FrameTask(Task):
         if (type(target) is np.ndarray and target.shape == (3,) and target.dtype == np.float64
                 and math.isfinite(target.sum())):  # the control-loop path: checked here, stored directly
             self.__dict__["target_position"] = target.copy()
-        elif isinstance(target, pin.SE3):
+        elif isinstance(target, pin.SE3):  # checked here once, stored directly
             R = rotation(target.rotation, f"{self.name} target rotation")
-            self.target_position = target.translation
-            self.target_rotation = R
+            position = np.array(target.translation)
+            if not math.isfinite(position.sum()):
+                position = as_vector(position, 3, f"{self.name} target position")  # raises
+            self.__dict__["target_position"], self.__dict__["target_rotation"] = position, R.copy()
         else:
             try:
                 arr = np.asarray(target, dtype=float)
