@@ -240,7 +240,7 @@ def test_gain_of_the_wrong_size():
 
 def test_frame_error_with_targets_assigned_by_hand():
     """target_position / target_rotation assigned as lists are validated and used (the compiled error reads
-    float arrays); a wrong shape is a ShapeError with expected and received."""
+    float arrays); a wrong shape is a ShapeError with expected and received, raised by the assignment."""
     robot = tq.load_robot("lwr")
     state = tq.State(robot, robot.q_home)
     pose = state.frame_pose("ee")
@@ -251,6 +251,5 @@ def test_frame_error_with_targets_assigned_by_hand():
     turn = pin.exp3(np.array([0.0, 0.0, 0.3]))
     ee.target_rotation = turn @ pose.rotation
     np.testing.assert_allclose(ee.compute_error(state)[3:], pin.log3(turn), atol=1e-12)
-    ee.target_position = [1.0, 2.0]
-    with pytest.raises(tq.ShapeError, match="expected"):
-        ee.compute_error(state)
+    with pytest.raises(tq.ShapeError, match="expected"):  # checked on write
+        ee.target_position = [1.0, 2.0]
