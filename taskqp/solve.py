@@ -205,6 +205,8 @@ def _check_terms(state: State, levels: list[list[Task]], terms: list[list[TaskTe
             if t.jacobian.ndim != 2 or t.jacobian.shape[1] != nv or t.velocity.shape != (t.jacobian.shape[0],):
                 raise InvalidInputError(f"task {task.name!r}: Jacobian {t.jacobian.shape} and velocity "
                                         f"{t.velocity.shape} do not fit nv = {nv}")
+            if not math.isfinite(t.jacobian.sum() + t.velocity.sum()):
+                raise InvalidInputError(f"task {task.name!r}: NaN or inf in its Jacobian or velocity rows")
 
 
 def _check_constraints(constraints: Sequence[Constraint]) -> list[Constraint]:

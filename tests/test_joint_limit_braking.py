@@ -36,5 +36,5 @@ def test_approach_to_a_joint_limit_brakes_within_a_max(method: str) -> None:
     decel = -np.diff(v) / dt
     assert decel.max() <= a_max * (1 + 1e-6)
     assert np.all(q <= r.q_max[1] + 1e-9) and q[-1] == pytest.approx(r.q_max[1], abs=1e-3)
-    v_gain, _ = approach(None, method, dt)  # no braking term: the gain bound stops it with a jump
+    v_gain, _ = approach(np.inf, method, dt)  # no braking term: the gain bound stops it with a jump
     assert (-np.diff(v_gain) / dt).max() > 5 * a_max

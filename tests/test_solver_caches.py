@@ -42,7 +42,9 @@ def test_velocity_limit_scale_and_robot_v_max_changes_count(method: str) -> None
     after = tq.solve(state, stack, method, constraints=[limits])
     assert np.all(np.abs(after.qdot) <= 0.025 * r.v_max / 0.5 + 1e-9)
     same(after, tq.solve(state, stack, method, constraints=[tq.VelocityLimits(scale=0.05)], reuse=False))
-    r.v_max[:3] *= 0.1  # in place
+    v_max = r.v_max.copy()  # the robot's arrays are read-only views: a change is a new array, seen at once
+    v_max[:3] *= 0.1
+    r.v_max = v_max
     after = tq.solve(state, stack, method, constraints=[limits])
     assert np.all(np.abs(after.qdot) <= 0.05 * r.v_max + 1e-9)
     same(after, tq.solve(state, stack, method, constraints=[tq.VelocityLimits(scale=0.05)], reuse=False))
