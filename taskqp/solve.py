@@ -21,6 +21,9 @@ from .constraints.base import Constraint
 from .exceptions import InvalidInputError, UnknownNameError, UnsupportedStackError
 from .methods import ap_core, ex_core, primary_solve, smooth_core
 from .solvers import closed_form as cf
+from .solvers._dls_kernel import NOT_FINITE as DLS_NOT_FINITE
+from .solvers._dls_kernel import SOLVED as DLS_SOLVED
+from .solvers._dls_kernel import weighted_dls
 from .solvers.problem import normalize_stack, problem_for
 from .state import State
 from .tasks.avoidance import AvoidanceTask, AvoidanceTerms
@@ -161,21 +164,13 @@ def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: 
     if constraints and method not in QP:
         raise UnsupportedStackError(f"method {method!r} is a closed form and cannot honour constraints; "
                                     f"use 'wqp' or 'hqp'")
-    if method in QP or (method == "dls" and robust is False and lam >= _NORMAL_EQUATIONS):
+    if method == "dls":
+        fast = _dls_on_rows(state, stack, lam, robust, reuse, scale_to_limits, start)
+        if fast is not None:
+            return fast
+    elif method in QP:
         problem = problem_for(state, stack, constraints, method, backend, reuse)
-        if method == "dls":  # the rows written into the problem's buffers, then the closed form
-            _no_inequalities(problem.levels, method)
-            problem.write_task_rows(state)
-            J, x = problem.weighted_rows()
-            if not math.isfinite(J.sum() + x.sum()):
-                bad = [t.name for t, _ in problem.tasks if not np.isfinite(t.evaluate(state).jacobian).all()]
-                raise InvalidInputError(f"dls: NaN or inf in the rows of the tasks {bad}")
-            qdot = _dls(J, x, lam) if J.shape[0] else np.zeros(state.robot.nv)
-            residuals, active, info = problem.residual_getter(qdot), [], {}
-            qdot, status = safety.speed_status(state, qdot, scale_to_limits, info, "ok")
-            halted = any(task.halts(state) for task in problem.avoidance)
-        else:
-            qdot, status, residuals, active, halted, info = problem.solve(state, lam, dt, qdot_previous)
+        qdot, status, residuals, active, halted, info = problem.solve(state, lam, dt, qdot_previous)
         if not math.isfinite(qdot.sum()):  # pragma: no cover - the solvers never return NaN
             raise FloatingPointError(f"{method}: non-finite joint velocity; this is a bug, please report it")
         return Solution(qdot, status, residuals, active, method, halted, time.perf_counter() - start, info)
@@ -242,6 +237,41 @@ def _dls(J: np.ndarray, x: np.ndarray, lam: float, robust: cf.VariableDamping | 
     M = J @ J.T
     M.flat[:: m + 1] += lam * lam
     return J.T @ np.linalg.solve(M, x)
+
+
+def _dls_on_rows(state: State, stack: Sequence[Any], lam: float, robust: bool | cf.VariableDamping, reuse: bool,
+                 scale_to_limits: bool, start: float) -> Solution | None:
+    """"dls" on the kept problem's row buffers in one compiled call (``_dls_kernel.weighted_dls``), or None when
+    the general path must answer. Robust: only when the rows certify every σ > ε (then the variable-damping
+    inverse is this DLS, so q̇ and status are those of the general path) and no AvoidanceTask asks for the
+    unprotected check. Exact (``robust=False``, λ ≥ 1e-3): the Cholesky normal equations, numpy's solve if not
+    positive definite."""
+    if robust is False:
+        if lam < _NORMAL_EQUATIONS:
+            return None
+        eps2 = 0.0
+    else:
+        eps2 = safety.robust_policy(robust).sigma_threshold ** 2  # type: ignore[union-attr]
+    problem = problem_for(state, stack, (), "dls", None, reuse)
+    if eps2 and problem.avoidance:
+        return None
+    _no_inequalities(problem.levels, "dls")
+    problem.write_task_rows(state)
+    qdot = np.zeros(problem.nv)
+    if problem.Jr.shape[0]:
+        code = weighted_dls(problem.Jr, problem.vel, problem.w, lam * lam, eps2, qdot)
+        if code == DLS_NOT_FINITE:
+            bad = [t.name for t, _ in problem.tasks if not np.isfinite(t.evaluate(state).jacobian).all()]
+            raise InvalidInputError(f"dls: NaN or inf in the rows of the tasks {bad}")
+        if code != DLS_SOLVED and eps2:  # weak directions: the SVD path damps and reports them
+            return None
+        if code != DLS_SOLVED:
+            qdot = _dls(*problem.weighted_rows(), lam)
+    info: dict[str, Any] = {}
+    qdot, status = safety.speed_status(state, qdot, scale_to_limits, info, "ok")
+    halted = any(task.halts(state) for task in problem.avoidance)
+    return Solution(qdot, status, problem.residual_getter(qdot), [], "dls", halted, time.perf_counter() - start,
+                    info)
 
 
 def _no_inequalities(levels: list[list[Task]], method: str) -> None:

@@ -18,6 +18,7 @@ from hqp_oracle import Level, solve_hierarchy
 
 import taskqp as tq
 from taskqp.constraints import Constraint, ConstraintRows, StepContext
+from taskqp.solvers import closed_form as cf
 from taskqp.solvers.qp import LinearConstraints, LSQTerm
 
 TOL = 1e-8
@@ -411,3 +412,30 @@ def test_rotation_log_kernel_equals_pinocchio_log3():
             placement = np.concatenate([R.ravel(order="F"), np.zeros(3)])
             asm.rotation_log(Rd, placement, out, 0)
             np.testing.assert_allclose(out, pin.log3(Rd @ R.T), atol=tol, rtol=0)
+
+
+def test_robust_dls_on_the_row_buffers_equals_the_svd_path() -> None:
+    """Robust "dls" takes the compiled normal equations only when they certify every σ > ε: there q̇ equals the
+    DLS of the SVD of the stacked weighted rows (above ε the variable damping is plain DLS); at a singular
+    configuration it falls back to the SVD path, which damps and reports the weak direction ("singular")."""
+    r = robot()
+    rng = np.random.default_rng(3)
+    ee = tq.FrameTask("ee", gain=2.0)
+    posture = tq.PostureTask(r.q_home, weight=1e-2)
+    lam = 1e-3  # the default damping of "dls"
+    for q in [r.q_home + rng.uniform(-0.5, 0.5, r.nq) for _ in range(5)]:
+        state = tq.State(r, q)
+        ee.set_target(pin.SE3(pin.exp3(rng.normal(size=3) * 0.2), rng.uniform(-0.5, 0.5, 3)))
+        sol = tq.solve(state, [[ee, posture]], "dls")
+        terms = [ee.evaluate(state), posture.evaluate(state)]
+        J = np.vstack([np.sqrt(t.weights)[:, None] * t.jacobian for t in terms])
+        x = np.concatenate([np.sqrt(t.weights) * t.velocity for t in terms])
+        U, s, Vt = np.linalg.svd(J, full_matrices=False)
+        reference = Vt.T @ (s / (s * s + lam * lam) * (U.T @ x))
+        assert s[-1] > cf.ROBUST.sigma_threshold and sol.status == "ok"
+        assert np.linalg.norm(sol.qdot - reference) <= 1e-9 * (1.0 + np.linalg.norm(reference))
+    straight = tq.State(r, np.zeros(r.nq))  # stretched out: the position rows lose rank
+    up = tq.PositionTask("ee")
+    up.set_target(straight.frame_pose("ee").translation, velocity=np.array([0.0, 0.0, 0.1]))  # along the arm
+    sol = tq.solve(straight, [up], "dls")
+    assert sol.status == "singular" and sol.info["singular"]
