@@ -39,8 +39,9 @@ def robot(name: str) -> tq.Robot:
 
 
 def loose_constraints(nv: int) -> list[tq.Constraint]:
-    """Constraints that force the QP path but never bind (with ``dt=LOOSE_DT`` and q 0.3 rad inside)."""
-    return [tq.JointLimits(0.5), tq.VelocityLimits(v_max=np.full(nv, 1e6))]
+    """Constraints that force the QP path but never bind (with ``dt=LOOSE_DT`` and q 0.3 rad inside; no braking
+    term, whose stopping-distance bound would bind within the robots' acceleration limits)."""
+    return [tq.JointLimits(0.5, a_max=np.inf), tq.VelocityLimits(v_max=np.full(nv, 1e6))]
 
 
 def assert_close(a: np.ndarray, b: np.ndarray, tol: float, what: str = "") -> None:
