@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from . import safety
+from . import _jit, safety
 from ._checks import positive
 from .constraints.base import Constraint
 from .exceptions import InvalidInputError, UnknownNameError, UnsupportedStackError
@@ -56,7 +56,9 @@ class Solution:
     safety distance: ``info["relaxed"]``, ``info["breached"]``, ``info["problem"]`` the QP that failed),
     ``"infeasible"`` (the bounds contradict each other: ``info["level"]`` and ``info["rows"]`` say where;
     ``qdot`` is zero) or ``"failed"`` (the QP solver failed on a level after its retries: ``info["level"]``,
-    ``info["problem"]``). ``residuals[name]`` is ‖J q̇ − ẋ‖ of each task (task units/s).
+    ``info["problem"]``). ``residuals[name]`` is ‖J q̇ − ẋ‖ of each task (task units/s: ``units[name]``).
+    ``solve_time`` (s) excludes the kernel compilation that happened during the call
+    (``info["compile_seconds"]``, the first call of a fresh install).
     ``halted`` is True while an AvoidanceTask is below its stop distance d_b.
     """
 
@@ -68,6 +70,7 @@ class Solution:
     halted: bool = False
     solve_time: float = 0.0
     info: dict[str, Any] = field(default_factory=dict)
+    _units: dict[str, str] | Callable[[], dict[str, str]] = field(default_factory=dict)
 
     @property
     def residuals(self) -> dict[str, float]:
@@ -84,23 +87,35 @@ class Solution:
         return self._active
 
     @property
+    def units(self) -> dict[str, str]:
+        """Unit of each task's residual: "m/s" (position rows), "rad/s" (orientation and joint rows), "m/s, rad/s"
+        (a frame task with both)."""
+        if callable(self._units):
+            self._units = self._units()
+        return self._units
+
+    @property
     def ok(self) -> bool:
         """True when q̇ is usable as it is: ``"ok"``, ``"singular"`` (damped) or ``"scaled"``."""
         return self.status in ("ok", "singular", "scaled")
 
     def report(self, state: State | None = None, stack: Sequence[Any] | None = None) -> str:
-        """A readable status: method and status, then per task its priority, weight and residual."""
+        """A readable status: method and status, then per task its priority and residual with its unit, the binding
+        rows by kind (position, velocity or acceleration limit of a joint; a collision pair with its distance when
+        ``state`` is given) and what was relaxed, unprotected, damped or scaled."""
         lines = [f"method {self.method}: {self.status}, |q̇| = {np.linalg.norm(self.qdot):.3g} rad/s, "
                  f"{self.solve_time * 1e6:.0f} µs"]
+        if self.info.get("compile_seconds"):
+            lines[0] += f" (first call: excludes {self.info['compile_seconds']:.1f} s of kernel compilation)"
         priority = {}
         if stack is not None:
             for level, tasks in enumerate(normalize_stack(stack)):
                 for task in tasks:
                     priority[task.name] = level
         for name, r in self.residuals.items():
-            lines.append(f"  [{priority.get(name, '-')}] {name:<28s} residual {r:.3e}")
+            lines.append(f"  [{priority.get(name, '-')}] {name:<28s} residual {r:.3e} {self.units.get(name, '')}")
         if self.active:
-            lines.append(f"  binding: {', '.join(self.active)}")
+            lines.append(f"  binding: {', '.join(binding_label(name, state) for name in self.active)}")
         if self.info.get("relaxed"):
             lines.append(f"  relaxed (least violation): {', '.join(map(str, self.info['relaxed']))}")
         for point in self.info.get("breached", []):
@@ -144,6 +159,7 @@ def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: 
     robot's velocity limits (status "scaled"). See ``Solution`` for the statuses.
     """
     start = time.perf_counter()
+    compiled = _jit.compile_seconds()
     if method not in METHODS:
         raise UnknownNameError("method", method, list(METHODS))
     if not isinstance(state, State):
@@ -178,7 +194,9 @@ def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: 
             qdot, status, residuals, active, halted, info = problem.solve(state, lam, dt, qdot_previous)
         if not math.isfinite(qdot.sum()):  # pragma: no cover - the solvers never return NaN
             raise FloatingPointError(f"{method}: non-finite joint velocity; this is a bug, please report it")
-        return Solution(qdot, status, residuals, active, method, halted, time.perf_counter() - start, info)
+        tasks = [task for task, _ in problem.tasks]
+        return Solution(qdot, status, residuals, active, method, halted, _elapsed(start, compiled, info), info,
+                        lambda: {task.name: residual_unit(task) for task in tasks})
     levels = normalize_stack(stack)
     terms = [[task.evaluate(state) for task in level] for level in levels]
     _check_terms(state, levels, terms)
@@ -194,10 +212,57 @@ def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: 
                 for task, t in zip(level, level_terms, strict=True)}
 
     halted = any(isinstance(task, AvoidanceTask) and task.halts(state) for level in levels for task in level)
-    return Solution(qdot, status, residuals, [], method, halted, time.perf_counter() - start, info)
+    return Solution(qdot, status, residuals, [], method, halted, _elapsed(start, compiled, info), info,
+                    lambda: {task.name: residual_unit(task) for level in levels for task in level})
 
 
 # -- helpers ---------------------------------------------------------------------------------------------------
+def _elapsed(start: float, compiled: float, info: dict[str, Any]) -> float:
+    """Seconds since ``start`` without the kernel compilation of this call (noted in ``info["compile_seconds"]``)."""
+    total = time.perf_counter() - start
+    spent = _jit.compile_seconds() - compiled
+    if spent > 0.0:
+        info["compile_seconds"] = spent
+        return max(total - spent, 0.0)
+    return total
+
+
+#: Residual unit of a task from the unit of its error (``Task.unit``).
+_RATE_UNITS = {"m": "m/s", "rad": "rad/s", "m|rad": "m/s, rad/s"}
+
+
+def residual_unit(task: Task) -> str:
+    """Unit of ‖J q̇ − ẋ‖ of ``task``: "m/s", "rad/s", "m/s, rad/s" (a frame task with both kinds of rows)."""
+    unit = getattr(task, "unit", "")
+    rows = getattr(task, "_rows", None)
+    if unit == "m|rad" and rows is not None and len(rows):  # a frame task with translation or rotation rows only
+        unit = "rad" if np.all(np.asarray(rows) >= 3) else ("m" if np.all(np.asarray(rows) < 3) else unit)
+    return _RATE_UNITS.get(unit, f"{unit}/s" if unit else "task units/s")
+
+
+def binding_label(name: str, state: State | None = None) -> str:
+    """A binding row's name for people: "velocity limit lwr_joint_3", "collision pair link–obstacle (d = …)"."""
+    kind, _, what = name.partition(":")
+    if not what:
+        return name
+    if kind == "collision":
+        label = f"collision pair {what}"
+        if state is not None:
+            distance = _pair_distance(state, what)
+            if distance is not None:
+                label += f" (d = {distance:.3f} m)"
+        return label
+    return f"{kind} {what}"
+
+
+def _pair_distance(state: State, pair: str) -> float | None:
+    """Distance (m) of the (link, obstacle) pair named "link-obstacle" at ``state``, None when not found."""
+    for point in state.critical_points():
+        if f"{point.link}-{point.obstacle}" == pair:
+            return float(point.distance)
+    return None
+
+
 def _check_terms(state: State, levels: list[list[Task]], terms: list[list[TaskTerms]]) -> None:
     nv = state.robot.nv
     for level, level_terms in zip(levels, terms, strict=True):

@@ -26,6 +26,7 @@ from .config import (
     MAX_DT,
     MAX_DURATION,
     MAX_OBSTACLES,
+    MAX_REACTION_TIME,
     MAX_SPEED,
     CampaignConfig,
 )
@@ -121,6 +122,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--accel-limit", type=_float_in(0.0, 1e6, "--accel-limit", "rad/s²", open_low=True),
                    default=d.accel_limit, help=f"joint acceleration limit for robots without their own, rad/s² "
                                                f"(default {d.accel_limit:g})")
+    p.add_argument("--reaction-time", type=_float_in(0.0, MAX_REACTION_TIME, "--reaction-time", "s", open_low=False),
+                   default=d.reaction_time, help="reaction time of the QP methods' collision constraint, s: d_s and "
+                                                 "d_i grow with approach speed × it plus the braking distance "
+                                                 f"(default {d.reaction_time:g} = off)")
     p.add_argument("--results", type=Path, default=None,
                    help="JSON-lines results file, one episode per line, appended as episodes finish "
                         "(default out/campaign_<seed>.jsonl)")
@@ -139,7 +144,8 @@ def _config(args: argparse.Namespace) -> CampaignConfig:
     try:
         return CampaignConfig(robots=tuple(args.robots), methods=tuple(args.methods), speed=tuple(args.speed),
                               static_fraction=args.static_fraction, dt=tuple(args.dt), duration=tuple(args.duration),
-                              obstacles=tuple(args.obstacles), accel_limit=args.accel_limit)
+                              obstacles=tuple(args.obstacles), accel_limit=args.accel_limit,
+                              reaction_time=args.reaction_time)
     except tq.InvalidInputError as exc:
         args.campaign_parser.error(str(exc))  # exits 2 with the usage
         raise
@@ -151,6 +157,8 @@ def _option_text(args: argparse.Namespace) -> str:
              f"--speed {args.speed[0]:g} {args.speed[1]:g}", f"--static-fraction {args.static_fraction:g}",
              f"--dt {args.dt[0]:g} {args.dt[1]:g}", f"--duration {args.duration[0]:g} {args.duration[1]:g}",
              f"--obstacles {args.obstacles[0]} {args.obstacles[1]}", f"--accel-limit {args.accel_limit:g}"]
+    if args.reaction_time:
+        parts.append(f"--reaction-time {args.reaction_time:g}")
     return " ".join(parts)
 
 

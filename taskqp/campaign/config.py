@@ -25,6 +25,7 @@ MAX_SPEED = 20.0      # m/s
 MAX_DT = 0.1          # s
 MAX_DURATION = 60.0   # s
 MAX_OBSTACLES = 50
+MAX_REACTION_TIME = 1.0  # s
 
 
 @dataclass(frozen=True)
@@ -36,7 +37,8 @@ class CampaignConfig:
     collision constraint and the breach threshold of the referee for every method; ``d_m``/``d_i`` (m) are the
     avoidance task's critical and influence distances. ``accel_limit`` (rad/s²) is used for the robots that
     carry no acceleration limits of their own (``AccelerationLimits`` of the QP methods, and the referee's
-    peak-acceleration check).
+    peak-acceleration check). ``reaction_time`` (s, 0 = off) is ``CollisionConstraint(reaction_time=...)`` of
+    the QP methods: d_s and d_i grow with the approach speed and the arm's braking distance.
     """
 
     robots: tuple[str, ...] = DEFAULT_ROBOTS
@@ -51,6 +53,7 @@ class CampaignConfig:
     d_m: float = 0.2
     d_i: float = 0.4
     accel_limit: float = 50.0
+    reaction_time: float = 0.0
     kinds: tuple[str, ...] = field(default=OBSTACLE_KINDS)
 
     def __post_init__(self) -> None:
@@ -80,6 +83,10 @@ class CampaignConfig:
         if not (math.isfinite(self.accel_limit) and self.accel_limit > 0):
             raise InvalidInputError(f"campaign: accel_limit must be a positive number of rad/s², received "
                                     f"{self.accel_limit}")
+
+        if not (math.isfinite(self.reaction_time) and 0.0 <= self.reaction_time <= MAX_REACTION_TIME):
+            raise InvalidInputError(f"campaign: reaction_time must lie in [0, {MAX_REACTION_TIME:g}] s, received "
+                                    f"{self.reaction_time}")
 
     def to_dict(self) -> dict:
         """The settings as JSON-ready data (lists for the ranges)."""

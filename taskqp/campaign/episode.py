@@ -123,7 +123,8 @@ class _Episode:
         method = spec.method
         if method in QP_METHODS:
             self.constraints = [tq.JointLimits(), tq.VelocityLimits(),
-                                tq.CollisionConstraint(d_s=config.d_s, d_i=config.d_i, xi=XI),
+                                tq.CollisionConstraint(d_s=config.d_s, d_i=config.d_i, xi=XI,
+                                                        reaction_time=config.reaction_time, a_max=self.a_limit),
                                 tq.AccelerationLimits(self.a_limit)]
             self.options = {"damping": QP_DAMPING}
         if method == "hqp":

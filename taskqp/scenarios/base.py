@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ..constraints import CollisionConstraint, JointLimits, VelocityLimits
+from ..constraints import AccelerationLimits, CollisionConstraint, JointLimits, VelocityLimits
 from ..exceptions import UnknownNameError
 from ..robot import Robot, load_robot
 from ..scene import Scene, Sphere
@@ -119,7 +119,8 @@ class Scenario(ScenarioBase):
         ee = PositionTask("ee", gain=self.gain, axes=self.axes, max_feedback=self.max_feedback)
         avoid = AvoidanceTask(d_m=self.d_m, d_i=self.d_i, v_o=self.v_o, d_b=self.d_b)
         posture = PostureTask(robot.q_home, gain=1.0, weight=self.posture_weight)
-        limits = [JointLimits(), VelocityLimits(), CollisionConstraint(d_s=self.d_s, d_i=self.d_i, xi=self.xi)]
+        limits = [JointLimits(), VelocityLimits(), AccelerationLimits(),
+                  CollisionConstraint(d_s=self.d_s, d_i=self.d_i, xi=self.xi)]
         if method == "dls":
             return ee, [ee], [], {}
         paper = {"damping": self.paper_damping} if self.paper_damping else {}

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..constraints import CollisionConstraint, JointLimits, VelocityLimits
+from ..constraints import AccelerationLimits, CollisionConstraint, JointLimits, VelocityLimits
 from ..exceptions import UnknownNameError
 from ..robot import Robot
 from ..scene import Scene
@@ -193,7 +193,7 @@ class DMPSphereScenario(_LearnedReach):
         source = self.source(scene, coupled)
         ee = PositionTask("ee", gain=self.gain, max_feedback=self.max_feedback)
         posture = PostureTask(robot.q_home, gain=self.posture_gain, weight=self.posture_weight)
-        limits: list[Any] = [JointLimits(), VelocityLimits()]
+        limits: list[Any] = [JointLimits(), VelocityLimits(), AccelerationLimits()]
         collision = CollisionConstraint(d_s=self.d_s, d_i=self.d_i, xi=self.xi)
         options: dict[str, Any] = {}
         if method == "plain":
@@ -359,7 +359,7 @@ class DualArmBallScenario(_LearnedReach):
             options["damping"] = self.nullspace_damping
         else:
             stack = [[left_position, left_rotation], relative, posture]
-            constraints = [JointLimits(), VelocityLimits(),
+            constraints = [JointLimits(), VelocityLimits(), AccelerationLimits(),
                            CollisionConstraint(d_s=self.d_s, d_i=self.d_i, xi=self.xi)]
         log = self._simulate(robot, scene, stack, left_position, source, method, method, constraints, options,
                              progress, on_step, duration)

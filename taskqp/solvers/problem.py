@@ -104,6 +104,7 @@ class Problem:
         self._no_lb, self._no_ub = np.full(nv, -math.inf), np.full(nv, math.inf)
         self._no_rows = np.zeros((0, nv))
         self.layout: tuple[int, ...] = ()
+        self.bound_steps: list[tuple[str, np.ndarray, np.ndarray]] = []
         self._set_layout([0] * len(self.tasks))
 
     def matches(self, robot: Any, stack: Any, constraints: Sequence[Constraint]) -> bool:
@@ -229,10 +230,13 @@ class Problem:
         context = StepContext(dt, qdot_previous)
         parts: list[ConstraintRows] = []
         unprotected: list[dict[str, Any]] = []
+        steps: list[tuple[str, np.ndarray, np.ndarray]] = []  # (kind, lb, ub) after each constraint: who binds
+        self.bound_steps = steps
         for c in self.constraints:
             if skip_relaxable and c.bounds_relaxable:
                 continue
             cr = c.write_rows(state, context, lb, ub)
+            steps.append((bound_kind(c), lb.copy(), ub.copy()))
             if cr is not None:
                 if cr.G.shape[0]:
                     parts.append(cr)
@@ -314,6 +318,7 @@ class Problem:
         elif status == INFEASIBLE:
             status = "infeasible"
         snapshot = (G, lower, upper, names, lb if has_box else None, ub if has_box else None)
+        steps = self.bound_steps
         levels_soft = soft_rows if self.method == "hqp" else []
 
         def active() -> list[str]:
@@ -323,7 +328,7 @@ class Problem:
             lc = object.__new__(LinearConstraints)
             lc.G, lc.lower, lc.upper, lc.lb, lc.ub = Gs, lo, hi, blb, bub
             lc.names = nm
-            lc.bound_names = self.robot.joint_names if blb is not None else None
+            lc.bound_names = bound_names(steps, blb, bub, x, self.robot.joint_names) if blb is not None else None
             out = lc.active(x)
             for _, Gk, lo_k, hi_k, nm_k in levels_soft:
                 out += LinearConstraints(Gk, lo_k, hi_k, names=list(nm_k)).active(x)
@@ -361,6 +366,29 @@ class Problem:
                 out += [{"link": link, "obstacle": obs, "distance": float(d)}
                         for link, obs, d in zip(cs.links, cs.obstacles, cs.distance, strict=True)]
         return out
+
+
+#: Kind of the joint bounds of each constraint class, the prefix of a binding bound's name in ``Solution.active``.
+BOUND_KINDS = {"JointLimits": "position limit", "VelocityLimits": "velocity limit",
+               "AccelerationLimits": "acceleration limit"}
+
+
+def bound_kind(constraint: Constraint) -> str:
+    """"position limit", "velocity limit", "acceleration limit", or the constraint's own name."""
+    return BOUND_KINDS.get(type(constraint).__name__, constraint.name)
+
+
+def bound_names(steps: list[tuple[str, np.ndarray, np.ndarray]], lb: np.ndarray, ub: np.ndarray, x: np.ndarray,
+                joints: Sequence[str]) -> list[str]:
+    """Per joint "<kind>:<joint>": the kind of the first constraint that set the bound q̇_j is nearest to
+    (``steps`` holds the running lb/ub after each constraint, in order)."""
+    out = []
+    for j, joint in enumerate(joints):
+        upper = abs(x[j] - ub[j]) <= abs(x[j] - lb[j])
+        final = ub[j] if upper else lb[j]
+        kind = next((k for k, lo, hi in steps if (hi[j] if upper else lo[j]) == final), "bound")
+        out.append(f"{kind}:{joint}")
+    return out
 
 
 def _inequality_rows(terms: Any, level: int, task: AvoidanceTask) -> tuple[int, np.ndarray, np.ndarray,
