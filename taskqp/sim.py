@@ -31,6 +31,10 @@ from .tasks.frame import FrameTask
 Trajectory = Any
 
 
+#: Relative slack on the acceleration limit before a step counts as above it (the QP solvers' tolerance).
+ACCEL_TOLERANCE = 1e-6
+
+
 @dataclass
 class SimLog:
     """Everything recorded per step (T steps); SI units (s, m, rad, rad/s)."""
@@ -61,9 +65,16 @@ class SimLog:
     info: dict[str, Any] = field(default_factory=dict)
 
     def metrics(self) -> dict[str, Any]:
-        """The comparison-table row: distances and errors in m, speeds in rad/s, accelerations rad/s²."""
+        """The comparison-table row: distances and errors in m, speeds in rad/s, accelerations rad/s².
+
+        Against the robot's acceleration limits a_max (``info["a_max"]``, rad/s²): ``max_accel_ratio`` is the
+        largest |Δq̇_i|/(dt a_max,i), ``accel_over_limit_steps`` the steps with a joint above its limit, and
+        ``chatter_steps`` the steps where a joint velocity changes sign with a jump above its limit."""
         dt = np.diff(self.t)
         accel = np.abs(np.diff(self.qdot, axis=0)) / dt[:, None] if len(dt) else np.zeros((0, 1))
+        limit = np.asarray(self.info.get("a_max", np.inf), dtype=float)
+        over = accel > limit * (1.0 + ACCEL_TOLERANCE)
+        flips = np.sign(self.qdot[1:]) * np.sign(self.qdot[:-1]) < 0
         finite = self.min_distance[np.isfinite(self.min_distance)]
         return {
             "min_distance": float(finite.min()) if finite.size else None,
@@ -71,6 +82,9 @@ class SimLog:
             "rms_tracking_error": float(np.sqrt(np.mean(self.tracking_error ** 2))),
             "max_joint_speed": float(np.abs(self.qdot).max()),
             "max_joint_accel": float(accel.max()) if accel.size else 0.0,
+            "max_accel_ratio": float((accel / limit).max()) if accel.size else 0.0,
+            "accel_over_limit_steps": int(over.any(axis=1).sum()),
+            "chatter_steps": int((over & flips).any(axis=1).sum()),
             "reached_goal": bool(self.reached_goal),
             "stuck": bool(self.stuck),
             "step_us_median": float(np.median(self.step_time) * 1e6),
@@ -197,6 +211,7 @@ def simulate(robot: Robot, scene: Scene, q0: np.ndarray, stack: Sequence[Any], e
     result.reached_goal = final_gap <= goal_tolerance
     result.stuck = final_gap > goal_tolerance and progress_made < stuck_progress
     result.info["final_goal_distance"] = final_gap
+    result.info["a_max"] = np.asarray(robot.a_max, dtype=float).tolist()
     return result
 
 

@@ -58,7 +58,8 @@ class Solution:
     ``qdot`` is zero) or ``"failed"`` (the QP solver failed on a level after its retries: ``info["level"]``,
     ``info["problem"]``). ``residuals[name]`` is ‖J q̇ − ẋ‖ of each task (task units/s: ``units[name]``).
     ``solve_time`` (s) excludes the kernel compilation that happened during the call
-    (``info["compile_seconds"]``, the first call of a fresh install).
+    (``info["compile_seconds"]``, the first call of a fresh install); the first call of a process includes
+    loading the kernels from the cache (``info["first_call"]``).
     ``halted`` is True while an AvoidanceTask is below its stop distance d_b.
     """
 
@@ -107,6 +108,8 @@ class Solution:
                  f"{self.solve_time * 1e6:.0f} µs"]
         if self.info.get("compile_seconds"):
             lines[0] += f" (first call: excludes {self.info['compile_seconds']:.1f} s of kernel compilation)"
+        elif self.info.get("first_call"):
+            lines[0] += " (first call of this process: includes loading the compiled kernels from the cache)"
         priority = {}
         if stack is not None:
             for level, tasks in enumerate(normalize_stack(stack)):
@@ -217,10 +220,18 @@ def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: 
 
 
 # -- helpers ---------------------------------------------------------------------------------------------------
+#: True until the first solve of this process: its time includes loading the kernels from numba's cache.
+_FIRST_CALL = True
+
+
 def _elapsed(start: float, compiled: float, info: dict[str, Any]) -> float:
     """Seconds since ``start`` without the kernel compilation of this call (noted in ``info["compile_seconds"]``)."""
+    global _FIRST_CALL
     total = time.perf_counter() - start
     spent = _jit.compile_seconds() - compiled
+    if _FIRST_CALL:
+        _FIRST_CALL = False
+        info["first_call"] = True
     if spent > 0.0:
         info["compile_seconds"] = spent
         return max(total - spent, 0.0)

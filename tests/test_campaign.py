@@ -145,6 +145,8 @@ def test_report_names_the_goals_and_the_failing_episodes(campaign: dict) -> None
     (["--dt", "-0.001", "0.002"], "--dt"),
     (["--dt", "0.001", "5"], "--dt"),
     (["--obstacles", "3", "999"], "--obstacles"),
+    (["--reaction-time", "-0.1"], "--reaction-time"),
+    (["--reaction-time", "5"], "--reaction-time"),
 ])
 def test_bad_input_exits_2_with_usage(args: list[str], message: str, capsys: pytest.CaptureFixture) -> None:
     with pytest.raises(SystemExit) as exit_info:
@@ -200,7 +202,28 @@ def test_help_documents_every_option(capsys: pytest.CaptureFixture) -> None:
     assert exit_info.value.code == 0
     text = capsys.readouterr().out
     for option in ("--episodes", "--seed", "--workers", "--scheduler", "--json", "--robots", "--methods", "--speed",
-                   "--static-fraction", "--dt", "--duration", "--obstacles", "--accel-limit", "--results", "--resume",
-                   "--markdown", "--replay", "--out"):
+                   "--static-fraction", "--dt", "--duration", "--obstacles", "--accel-limit", "--reaction-time", "--results",
+                   "--resume", "--markdown", "--replay", "--out"):
         assert option in text
     assert "m/s" in text and "rad/s²" in text
+
+
+def test_reaction_time_reaches_the_qp_collision_constraint(capsys: pytest.CaptureFixture) -> None:
+    """--reaction-time sets CollisionConstraint(reaction_time=...) of the QP episodes (with the robot's a_max) and
+    changes the fingerprint; the closed forms take no collision constraint."""
+    from taskqp.campaign.command import _config
+    from taskqp.campaign.draw import draw_episode
+    from taskqp.campaign.episode import _Episode, robot_for
+    from taskqp.cli import _parser
+
+    args = _parser().parse_args(["campaign", "--reaction-time", "0.1", "--robots", "lwr", "--methods", "hqp"])
+    config = _config(args)
+    assert config.reaction_time == 0.1 and config.fingerprint(0) != CampaignConfig().fingerprint(0)
+    robot = robot_for("lwr")
+    episode = _Episode(draw_episode(config, 0, 0, robot), config, robot)
+    collision = [c for c in episode.constraints if isinstance(c, tq.CollisionConstraint)]
+    assert len(collision) == 1 and collision[0].reaction_time == 0.1
+    assert np.array_equal(collision[0].a_max, robot.a_max)
+    assert any(isinstance(c, tq.AccelerationLimits) for c in episode.constraints)
+    with pytest.raises(tq.InvalidInputError, match="reaction_time"):
+        CampaignConfig(reaction_time=-1.0)

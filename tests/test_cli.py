@@ -18,7 +18,9 @@ from taskqp.scenarios import SCENARIOS, get_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 METRIC_KEYS = {"min_distance", "max_tracking_error", "rms_tracking_error", "max_joint_speed", "max_joint_accel",
-               "reached_goal", "stuck", "step_us_median"}
+               "reached_goal", "stuck", "step_us_median", "max_accel_ratio", "accel_over_limit_steps",
+               "chatter_steps"}
+COUNT_KEYS = {"accel_over_limit_steps", "chatter_steps"}
 OPTIONS = {
     "demo": ["scenario", "--methods", "--duration", "--out", "--live", "--screenshot", "--no-plots", "--no-html"],
     "compare": ["scenario", "--methods", "--duration", "--json"],
@@ -51,7 +53,8 @@ def test_compare_json_has_the_documented_keys(capsys):
     for name, metrics in result["methods"].items():
         assert set(metrics) == METRIC_KEYS, name
         assert isinstance(metrics["reached_goal"], bool) and isinstance(metrics["stuck"], bool)
-        for key in METRIC_KEYS - {"reached_goal", "stuck"}:
+        assert all(isinstance(metrics[key], int) and metrics[key] >= 0 for key in COUNT_KEYS), name
+        for key in METRIC_KEYS - {"reached_goal", "stuck"} - COUNT_KEYS:
             assert isinstance(metrics[key], float) and np.isfinite(metrics[key]), (name, key)
         assert metrics["max_tracking_error"] >= metrics["rms_tracking_error"] >= 0.0
         assert metrics["step_us_median"] > 0.0

@@ -328,7 +328,9 @@ class Problem:
             lc = object.__new__(LinearConstraints)
             lc.G, lc.lower, lc.upper, lc.lb, lc.ub = Gs, lo, hi, blb, bub
             lc.names = nm
-            lc.bound_names = bound_names(steps, blb, bub, x, self.robot.joint_names) if blb is not None else None
+            joints = self.robot.joint_names
+            lc.bound_names = None if blb is None else LazyList(  # type: ignore[assignment]
+                lambda: bound_names(steps, blb, bub, x, joints), len(joints))
             out = lc.active(x)
             for _, Gk, lo_k, hi_k, nm_k in levels_soft:
                 out += LinearConstraints(Gk, lo_k, hi_k, names=list(nm_k)).active(x)
