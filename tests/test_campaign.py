@@ -202,8 +202,8 @@ def test_help_documents_every_option(capsys: pytest.CaptureFixture) -> None:
     assert exit_info.value.code == 0
     text = capsys.readouterr().out
     for option in ("--episodes", "--seed", "--workers", "--scheduler", "--json", "--robots", "--methods", "--speed",
-                   "--static-fraction", "--dt", "--duration", "--obstacles", "--accel-limit", "--reaction-time", "--results",
-                   "--resume", "--markdown", "--replay", "--out"):
+                   "--static-fraction", "--dt", "--duration", "--obstacles", "--accel-limit", "--reaction-time",
+                   "--results", "--resume", "--markdown", "--replay", "--out"):
         assert option in text
     assert "m/s" in text and "rad/s²" in text
 

@@ -146,10 +146,10 @@ def test_binding_bounds_name_the_limit_that_binds():
 
 def test_binding_collision_row_is_reported_with_its_distance():
     """A sphere in the tool's way: the collision row binds and the report gives the pair's distance (m)."""
-    robot, state = _lwr_state()
+    _, state = _lwr_state()
     p = state.frame_position("ee")
     ball = tq.Sphere(0.05, p + [0.0, 0.0, -0.14], name="ball")
-    robot, state = _lwr_state([ball])
+    _, state = _lwr_state([ball])
     ee = tq.PositionTask("ee", gain=20.0)
     ee.set_target(p + [0.0, 0.0, -0.3])
     sol = tq.solve(state, [ee], method="hqp", constraints=[tq.CollisionConstraint(d_s=0.05, d_i=0.3)], dt=0.001)
@@ -189,7 +189,7 @@ def test_first_call_compile_time_is_not_solve_time():
 
     from taskqp._jit import compile_seconds
 
-    robot, state = _lwr_state()
+    _, state = _lwr_state()
     ee = tq.PositionTask("ee", gain=1.0)
     ee.set_target(state.frame_position("ee") + [0.05, 0.0, 0.0])
     probe = _compiling_bounds()
