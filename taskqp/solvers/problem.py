@@ -328,9 +328,11 @@ class Problem:
             lc = object.__new__(LinearConstraints)
             lc.G, lc.lower, lc.upper, lc.lb, lc.ub = Gs, lo, hi, blb, bub
             lc.names = nm
-            joints = self.robot.joint_names
-            lc.bound_names = None if blb is None else LazyList(  # type: ignore[assignment]
-                lambda: bound_names(steps, blb, bub, x, joints), len(joints))
+            lc.bound_names = None
+            if blb is not None and bub is not None:  # named by the kind of limit that set them, when asked
+                joints, box_lb, box_ub = self.robot.joint_names, blb, bub
+                lc.bound_names = LazyList(  # type: ignore[assignment]
+                    lambda: bound_names(steps, box_lb, box_ub, x, joints), len(joints))
             out = lc.active(x)
             for _, Gk, lo_k, hi_k, nm_k in levels_soft:
                 out += LinearConstraints(Gk, lo_k, hi_k, names=list(nm_k)).active(x)
