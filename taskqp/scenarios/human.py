@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..constraints import AccelerationLimits, CollisionConstraint, JointLimits, VelocityLimits
+from ..constraints import CollisionConstraint, JointLimits, VelocityLimits
 from ..exceptions import UnknownNameError
 from ..perception import HumanStream, HumanTracker, StreamPlayer, fit_rigid_transform, look_at, synthetic_human_arm
 from ..robot import BUNDLED, Robot, load_robot
@@ -171,7 +171,7 @@ class HumanScenario:
 
     @staticmethod
     def _limits(d_s: float, d_i: float, xi: float) -> list[Any]:
-        return [JointLimits(), VelocityLimits(), AccelerationLimits(), CollisionConstraint(d_s=d_s, d_i=d_i, xi=xi)]
+        return [JointLimits(), VelocityLimits(), CollisionConstraint(d_s=d_s, d_i=d_i, xi=xi)]
 
     def _finish(self, log: SimLog, method: str, tracker: HumanTracker, extra: Mapping[str, list[float]]) -> SimLog:
         log.method = method
