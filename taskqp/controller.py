@@ -31,7 +31,7 @@ import numpy as np
 import pinocchio as pin
 
 from ._checks import positive
-from .constraints.base import Constraint
+from .constraints.base import Constraint, StepContext
 from .constraints.joint_limits import JointLimits
 from .constraints.velocity_limits import VelocityLimits
 from .exceptions import InvalidInputError, UnknownNameError
@@ -42,7 +42,7 @@ from .solvers import _fused_kernels as fk
 from .solvers import _kernels as kern
 from .solvers.backends import OPTIMAL, WorkspaceCache, get_backend
 from .solvers.hqp import HierarchySolver
-from .solvers.problem import _RANK_TOL, normalize_stack
+from .solvers.problem import _RANK_TOL, bound_kind, bound_names, normalize_stack
 from .solvers.qp import LinearConstraints
 from .state import State, _placement_rows
 from .tasks.base import Task
@@ -110,6 +110,7 @@ class Controller:
             q = robot.check_q(q)
         if self.fell_back is not None:
             return self._solve_slow(q, start, f"fell back: {self.fell_back}" if self._note_pending else None)
+        self._last_q = q
         why = self._refresh(q)
         if why is not None:
             return self._solve_slow(q, start, f"deferred: {why}")
@@ -163,11 +164,19 @@ class Controller:
         kern.residual_norms(self._Jr, self._vel, self._task_starts, x, norms)
         residuals = {t.name: float(n) for t, n in zip(self.tasks, norms, strict=True)}
         lb, ub = self._lb.copy(), self._ub.copy()
-        names = self.robot.joint_names
+        q = np.array(self._last_q)
 
         def active() -> list[str]:
             if not (np.isfinite(lb).any() or np.isfinite(ub).any()):
                 return []
+            # the kind of each binding bound, as tq.solve names it: each constraint's bounds at q, in order
+            state, context = State(self.robot, q), StepContext(self.dt, None)
+            lo, hi = np.full(q.shape[0], -np.inf), np.full(q.shape[0], np.inf)
+            steps = []
+            for c in self.constraints:
+                c.write_rows(state, context, lo, hi)
+                steps.append((bound_kind(c), lo.copy(), hi.copy()))
+            names = bound_names(steps, lb, ub, x, self.robot.joint_names)
             return LinearConstraints(np.zeros((0, x.shape[0])), np.zeros(0), np.zeros(0), lb, ub,
                                      bound_names=names).active(x)
 

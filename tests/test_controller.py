@@ -94,9 +94,10 @@ def test_bad_input_raises(lwr):
         controller.step(q)
     with pytest.raises(tq.TaskqpError):
         controller.step(np.zeros(lwr.nq + 1))
-    ee.target_position = np.array([0.4, np.inf, 0.5])  # assigned by hand, past set_target's check
-    with pytest.raises(tq.InvalidInputError, match="NaN or inf"):
-        controller.step(lwr.q_home.copy())
+    with pytest.raises(tq.InvalidInputError, match="NaN or inf"):  # refused on assignment: the rows stay finite
+        ee.target_position = np.array([0.4, np.inf, 0.5])
+    with pytest.raises(tq.InvalidInputError, match="NaN or inf"):  # a non-finite q is refused by the step
+        controller.step(np.array([np.nan] * lwr.nq))
     with pytest.raises(tq.UnknownNameError):
         tq.Controller(lwr, [ee], method="pinv")
     with pytest.raises(tq.UnknownNameError):

@@ -266,7 +266,8 @@ def test_limits_are_never_exceeded_whatever_the_targets_ask(name: str, ask: str,
     r = robot(name)
     state = tq.State(r, start_configuration(r, ask))
     stack = demanding_stack(name, ask, method, state)
-    constraints = [tq.JointLimits(gain=1.0), tq.VelocityLimits()]
+    # no braking term: this test drives joints at full speed into their limits (braking: test_joint_limit_braking)
+    constraints = [tq.JointLimits(gain=1.0, a_max=np.inf), tq.VelocityLimits()]
     steps = 20 if backend in ("osqp", "clarabel") else 120  # osqp: up to 0.1 s a step here (see REL)
     log = run(state, stack, method, constraints, steps=steps, backend=backend)
     allowed = {"ok"} if backend in EXACT or method == "wqp" else {"ok", "failed"}

@@ -129,4 +129,4 @@ def test_unprotected_points_give_status_unprotected(method: str) -> None:
         sol = tq.solve(state, stack, method, constraints=[tq.VelocityLimits(), Blind()], reuse=reuse)
         assert sol.status == "unprotected" and not sol.ok
         assert sol.info["unprotected"][0]["link"] == "lwr_link_0"
-        assert "unprotected: lwr_link_0-ball" in sol.report()
+        assert "UNPROTECTED lwr_link_0-ball" in sol.report()

@@ -460,7 +460,7 @@ def test_property_qp_respects_the_limits_and_is_optimal(name: str, seed: int, ga
     task.set_target(state.frame_position("ee") + rng.uniform(-2.0, 2.0, 3))
     dt = 0.01
     sol = tq.solve(state, [[task]] if method == "wqp" else [task], method=method, damping=0.01, dt=dt,
-                   constraints=[tq.JointLimits(0.5), tq.VelocityLimits()])
+                   constraints=[tq.JointLimits(0.5, a_max=np.inf), tq.VelocityLimits()])  # the gain bounds of `bounds`
     assert sol.status == "ok", sol.info
     lb, ub = bounds(state, dt)
     assert np.all(sol.qdot >= lb - 1e-9 * np.abs(lb)) and np.all(sol.qdot <= ub + 1e-9 * np.abs(ub))
