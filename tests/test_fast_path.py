@@ -43,7 +43,8 @@ def compare(state: tq.State, stack: list, method: str, tasks: list[tq.Task] | No
     assert kept.residuals.keys() == fresh.residuals.keys()
     for name, value in fresh.residuals.items():
         assert kept.residuals[name] == pytest.approx(value, rel=1e-6, abs=1e-8), name
-    assert kept.info.keys() == fresh.info.keys()
+    timing = {"compile_seconds", "first_call"}  # said of whichever call compiled or loaded kernels first
+    assert kept.info.keys() - timing == fresh.info.keys() - timing
     for task, before in zip(tasks or [], errors, strict=True):
         assert before is not None and np.allclose(before, task.last_error, atol=1e-12), task.name
     assert kept.halted == fresh.halted

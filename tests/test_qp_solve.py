@@ -397,10 +397,12 @@ def test_all_backends_agree_with_binding_constraints(name: str, method: str) -> 
     assert ref.status == "ok", ref.info
     binding = set(ref.active)
     assert any(n.startswith("collision:") for n in binding), binding
-    assert any(n in state.robot.joint_names for n in binding), binding
+    bound_joints = {n.split(":", 1)[1] for n in binding if n.endswith(tuple(state.robot.joint_names))
+                    and not n.startswith("collision:")}
+    assert bound_joints, binding
     lb, ub = bounds(state, 0.01, scale=0.2)
     for j, joint in enumerate(state.robot.joint_names):  # a joint named binding is at one of its bounds
-        if joint in binding:
+        if joint in bound_joints:
             assert min(abs(ref.qdot[j] - lb[j]), abs(ref.qdot[j] - ub[j])) < 1e-7, joint
     for b, sol in results.items():
         assert sol.status == "ok", (b, sol.info)
