@@ -20,7 +20,6 @@ Pure functions of numpy arrays: no robot and no task objects. Conventions:
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import pairwise
@@ -32,6 +31,8 @@ from numpy.typing import ArrayLike, NDArray
 from .._checks import as_matrix, as_vector, positive
 from .._jit import kernel
 from ..exceptions import InvalidInputError, ShapeError
+from ._dls_kernel import SOLVED as DLS_SOLVED
+from ._dls_kernel import weighted_dls
 
 Array = NDArray[np.float64]
 
@@ -147,66 +148,10 @@ def _note(report: list[dict[str, Any]] | None, level: int, U: Array, s: Array, r
 @kernel
 def _certified_dls(J: Array, x: Array, lam2: float, eps2: float, q: Array) -> bool:
     """When every singular value of J exceeds ε (``eps2`` = ε²), write the DLS solution ``J^T (J J^T + λ² I)^-1 x``
-    into ``q`` and return True; else return False (q undefined). The test is a Cholesky factorisation of the
-    Gram matrix minus ε² I (J^T J for m >= n, J J^T otherwise: its eigenvalues are the σ²), the solve a Cholesky
-    of the Gram matrix plus λ² I; both compiled loops, no SVD. Above ε the robust inverse is this DLS exactly."""
-    m, n = J.shape
-    tall = m >= n
-    k = n if tall else m
-    A = np.empty((k, k))
-    for i in range(k):
-        for j in range(i + 1):
-            t = 0.0
-            if tall:
-                for a in range(m):
-                    t += J[a, i] * J[a, j]
-            else:
-                for a in range(n):
-                    t += J[i, a] * J[j, a]
-            A[i, j] = t
-    L = np.empty((k, k))
-    for shift in (-eps2, lam2):  # first the certificate (σ² > ε²), then the factor of the normal equations
-        for j in range(k):
-            d = A[j, j] + shift
-            for c in range(j):
-                d -= L[j, c] * L[j, c]
-            if not d > 0.0:
-                return False
-            L[j, j] = math.sqrt(d)
-            for i in range(j + 1, k):
-                t = A[i, j]
-                for c in range(j):
-                    t -= L[i, c] * L[j, c]
-                L[i, j] = t / L[j, j]
-    b = np.empty(k)  # right-hand side: J^T x (tall) or x
-    for i in range(k):
-        if tall:
-            t = 0.0
-            for a in range(m):
-                t += J[a, i] * x[a]
-            b[i] = t
-        else:
-            b[i] = x[i]
-    for i in range(k):  # L y = b, then L^T z = y
-        t = b[i]
-        for c in range(i):
-            t -= L[i, c] * b[c]
-        b[i] = t / L[i, i]
-    for i in range(k - 1, -1, -1):
-        t = b[i]
-        for c in range(i + 1, k):
-            t -= L[c, i] * b[c]
-        b[i] = t / L[i, i]
-    if tall:
-        for i in range(n):
-            q[i] = b[i]
-    else:
-        for i in range(n):
-            t = 0.0
-            for a in range(m):
-                t += J[a, i] * b[a]
-            q[i] = t
-    return True
+    into ``q`` and return True; else return False (q undefined): ``_dls_kernel.weighted_dls`` with every row
+    weight 1 (a Cholesky certificate of Gram − ε² I, then the Cholesky solve of Gram + λ² I; no SVD). Above ε the
+    robust inverse is this DLS exactly."""
+    return weighted_dls(J, x, np.ones(J.shape[0]), lam2, eps2, q) == DLS_SOLVED
 
 
 def level_solve(J: Array, x: Array, damping: float = 0.0, robust: VariableDamping | None = ROBUST,
