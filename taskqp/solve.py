@@ -19,6 +19,7 @@ from . import _jit, safety
 from ._checks import positive
 from .constraints.base import Constraint
 from .exceptions import InvalidInputError, UnknownNameError, UnsupportedStackError
+from .geometry.pair_kernels import all_finite
 from .methods import ap_core, ex_core, primary_solve, smooth_core
 from .solvers import closed_form as cf
 from .solvers._dls_kernel import NOT_FINITE as DLS_NOT_FINITE
@@ -190,9 +191,9 @@ def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: 
     elif method in QP:
         problem = problem_for(state, stack, constraints, method, backend, reuse)
         qdot, status, residuals, active, halted, info = problem.solve(state, lam, dt, qdot_previous)
-        if not math.isfinite(qdot.sum()):  # pragma: no cover - the solvers never return NaN
+        if not all_finite(qdot):  # pragma: no cover - the solvers never return NaN
             raise FloatingPointError(f"{method}: non-finite joint velocity; this is a bug, please report it")
-        tasks = [task for task, _ in problem.tasks]
+        tasks = problem.task_list
         return Solution(qdot, status, residuals, active, method, halted, _elapsed(start, compiled, info), info,
                         lambda: {task.name: residual_unit(task) for task in tasks})
     levels = normalize_stack(stack)

@@ -45,6 +45,7 @@ class JointLimits(Constraint):
     bounds_relaxable = True
 
     def __init__(self, gain: float = 0.5, a_max: float | np.ndarray | None = None) -> None:
+        self._kept_accelerations: tuple[object, object, np.ndarray] | None = None
         self.gain = gain
         self.a_max = a_max
 
@@ -54,15 +55,26 @@ class JointLimits(Constraint):
     a_max = Checked(lambda _, value: None if value is None else _braking_acceleration(value))
 
     def _accelerations(self, robot: object, nv: int) -> np.ndarray:
-        a = self.a_max if self.a_max is not None else getattr(robot, "a_max", None)
+        """The braking accelerations (nv,) of this step: this constraint's ``a_max``, else the robot's. Kept while
+        both sources are the same objects (assigning either replaces its array, so a change is always seen)."""
+        mine, robots = self.a_max, getattr(robot, "a_max", None)
+        kept = self._kept_accelerations
+        if kept is not None and kept[0] is mine and kept[1] is robots and kept[2].shape[0] == nv:
+            return kept[2]
+        a = mine if mine is not None else robots
         if a is None:
-            return _no_braking(nv)
-        a = np.asarray(a, dtype=float)
-        if a.size == 1:
-            return np.full(nv, float(a.reshape(-1)[0]))
-        if a.shape != (nv,) or not (a > 0).all():
-            raise InvalidInputError(f"JointLimits.a_max: expected 1 or {nv} values > 0 rad/s^2, received {a}")
-        return a
+            out = _no_braking(nv)
+        else:
+            a = np.asarray(a, dtype=float)
+            if a.size == 1:
+                out = np.full(nv, float(a.reshape(-1)[0]))
+            elif a.shape != (nv,) or not (a > 0).all():
+                raise InvalidInputError(f"JointLimits.a_max: expected 1 or {nv} values > 0 rad/s^2, received {a}")
+            else:
+                out = np.array(a)
+        out.flags.writeable = False
+        self._kept_accelerations = (mine, robots, out)
+        return out
 
     def rows(self, state: State, context: StepContext) -> ConstraintRows:
         nv = state.robot.nv
@@ -73,11 +85,12 @@ class JointLimits(Constraint):
     def write_rows(self, state: State, context: StepContext, lb: np.ndarray, ub: np.ndarray) -> None:
         """Intersect the bounds into ``lb``/``ub`` in place (one compiled call)."""
         robot = state.robot
-        if robot.nq != robot.nv:
+        nv = robot.nv
+        if robot.nq != nv:
             raise InvalidInputError(f"JointLimits needs one configuration value per joint velocity; this robot "
-                                    f"has nq = {robot.nq}, nv = {robot.nv}")
-        position_box(state.q, robot.q_min, robot.q_max, self.gain, float(context.dt),
-                     self._accelerations(robot, robot.nv), lb, ub)
+                                    f"has nq = {robot.nq}, nv = {nv}")
+        position_box(state.q, robot.q_min, robot.q_max, self.gain, context.dt, self._accelerations(robot, nv),
+                     lb, ub)
 
 
 def _limit_gain(value: float) -> float:

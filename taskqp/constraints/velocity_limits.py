@@ -21,6 +21,7 @@ class VelocityLimits(Constraint):
     name = "velocity_limits"
 
     def __init__(self, v_max: np.ndarray | None = None, scale: float = 1.0) -> None:
+        self._kept: tuple[object, int, np.ndarray] | None = None
         self.v_max = v_max
         self.scale = scale
 
@@ -30,13 +31,18 @@ class VelocityLimits(Constraint):
     scale = Checked(lambda _, value: positive(value, "VelocityLimits.scale"))
 
     def _limit(self, state: State) -> np.ndarray:
-        """v_max of this step (the robot's unless given), read afresh: a changed ``robot.v_max`` counts."""
+        """v_max of this step (the robot's unless given), read afresh: a changed ``robot.v_max`` counts (its
+        array is read-only and replaced on assignment, so the check is kept while the source is the same)."""
         v = state.robot.v_max if self.v_max is None else self.v_max
-        v = np.asarray(v, dtype=float)
-        if v.shape != (state.robot.nv,):
+        kept = self._kept
+        if kept is not None and kept[0] is v and kept[1] == state.robot.nv:
+            return kept[2]
+        out = np.asarray(v, dtype=float)
+        if out.shape != (state.robot.nv,):
             raise InvalidInputError(f"VelocityLimits.v_max: expected {state.robot.nv} values, received "
-                                    f"{v.shape[0] if v.ndim else 1}")
-        return v
+                                    f"{out.shape[0] if out.ndim else 1}")
+        self._kept = (v, state.robot.nv, out)
+        return out
 
     def rows(self, state: State, context: StepContext) -> ConstraintRows:
         nv = state.robot.nv
@@ -46,7 +52,7 @@ class VelocityLimits(Constraint):
 
     def write_rows(self, state: State, context: StepContext, lb: np.ndarray, ub: np.ndarray) -> None:
         """Intersect −s v_max ≤ q̇ ≤ s v_max into ``lb``/``ub`` in place."""
-        symmetric_box(self._limit(state), float(self.scale), lb, ub)
+        symmetric_box(self._limit(state), self.scale, lb, ub)
 
 
 def _speed_limits(value: np.ndarray) -> np.ndarray:

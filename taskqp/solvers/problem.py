@@ -97,6 +97,9 @@ class Problem:
         self.nv = nv = robot.nv
         self.cache = WorkspaceCache(get_backend(backend))
         self.tasks = [(task, k) for k, level in enumerate(self.levels) for task in level]
+        self.task_list = [task for task, _ in self.tasks]
+        self._is_avoidance = [isinstance(task, AvoidanceTask) for task, _ in self.tasks]
+        self._kinds = [bound_kind(c) for c in self.constraints]
         self.avoidance = [task for task, _ in self.tasks if isinstance(task, AvoidanceTask)]
         self.collision = [c for c in self.constraints if isinstance(c, CollisionConstraint)]
         self.weighted = WeightedSolver(nv, self.cache)
@@ -158,9 +161,15 @@ class Problem:
         soft: list[tuple[int, Any, AvoidanceTask]] = []
         pending = []  # (index, terms) of rows to write once the layout is known
         same = True
+        views = self.views
         for i, (task, k) in enumerate(self.tasks):
-            soft_task = isinstance(task, AvoidanceTask) and task.inequality
+            soft_task = self._is_avoidance[i] and task.inequality
             m = None if soft_task else task.row_count(state)
+            if m is not None and same and m == layout[i]:  # the common case: rows written in place
+                evaluated.append(None)
+                view = views[i]
+                task.write_rows(state, view[2], view[3], view[4])
+                continue
             terms = None
             if m is None:
                 terms = task.evaluate(state)
@@ -232,11 +241,13 @@ class Problem:
         unprotected: list[dict[str, Any]] = []
         steps: list[tuple[str, np.ndarray, np.ndarray]] = []  # (kind, lb, ub) after each constraint: who binds
         self.bound_steps = steps
-        for c in self.constraints:
+        last = len(self.constraints) - 1
+        for i, c in enumerate(self.constraints):
             if skip_relaxable and c.bounds_relaxable:
                 continue
             cr = c.write_rows(state, context, lb, ub)
-            steps.append((bound_kind(c), lb.copy(), ub.copy()))
+            # the running bounds after each constraint (the last one's are lb, ub themselves, not written again)
+            steps.append((self._kinds[i], lb, ub) if i == last else (self._kinds[i], lb.copy(), ub.copy()))
             if cr is not None:
                 if cr.G.shape[0]:
                     parts.append(cr)
@@ -338,7 +349,7 @@ class Problem:
                 out += LinearConstraints(Gk, lo_k, hi_k, names=list(nm_k)).active(x)
             return out
 
-        halted = any(task.halts(state) for task in self.avoidance)
+        halted = any(task.halts(state) for task in self.avoidance) if self.avoidance else False
         return x, status, self.residual_getter(x), active, halted, info
 
     def _run(self, lam2: float, G: np.ndarray, lower: np.ndarray, upper: np.ndarray, lb: np.ndarray,

@@ -8,15 +8,18 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
-from .._checks import Checked, as_matrix, as_vector, rotation
+from .._checks import ROTATION_TOLERANCE, Checked, as_matrix, as_vector, rotation
 from ._frame_kernel import frame_error
 from ._row_kernels import frame_rows
+from ._target_kernels import STORED, finite_copy, store_pose
 from .base import AXES, Task, parse_axes
 
 if TYPE_CHECKING:
     from ..state import State
 
 _WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_ZERO_TWIST = np.zeros(6)
+_ZERO_TWIST.flags.writeable = False
 
 
 class FrameTask(Task):
@@ -63,10 +66,23 @@ class FrameTask(Task):
         The rotation must be one (orthonormal, det = +1, to ``ROTATION_TOLERANCE``): InvalidInputError otherwise,
         and the target stays as it was.
         """
-        velocity_vector = self._velocity_vector(velocity)
-        if (type(target) is np.ndarray and target.shape == (3,) and target.dtype == np.float64
-                and math.isfinite(target.sum())):  # the control-loop path: checked here, stored directly
-            self.__dict__["target_position"] = target.copy()
+        if isinstance(target, pin.SE3) and (velocity is None or (type(velocity) is np.ndarray
+                                                              and velocity.shape == (6,)
+                                                              and velocity.dtype == np.float64)):
+            # the control-loop path: pose and velocity checked and copied in one compiled call
+            position, R, velocity_vector = np.empty(3), np.empty((3, 3)), np.empty(6)
+            code = store_pose(target.homogeneous, _ZERO_TWIST if velocity is None else velocity,
+                              ROTATION_TOLERANCE, position, R, velocity_vector)
+            if code == STORED:
+                self.__dict__["target_position"], self.__dict__["target_rotation"] = position, R
+                self.__dict__["target_velocity"] = velocity_vector
+                return
+        velocity_vector = self._velocity_vector(velocity)  # raises on bad velocities
+        if (type(target) is np.ndarray and target.shape == (3,) and target.dtype == np.float64):
+            position = np.empty(3)
+            if not finite_copy(target, position):
+                position = as_vector(target, 3, f"{self.name} target position")  # raises
+            self.__dict__["target_position"] = position
         elif isinstance(target, pin.SE3):  # checked here once, stored directly
             R = rotation(target.rotation, f"{self.name} target rotation")
             position = np.array(target.translation)
@@ -97,13 +113,17 @@ class FrameTask(Task):
     def _velocity_vector(self, velocity: np.ndarray | None) -> np.ndarray:
         if velocity is None:
             return np.zeros(6)
-        if type(velocity) is np.ndarray and velocity.dtype == np.float64 and math.isfinite(velocity.sum()):
-            if velocity.shape == (6,):  # the control-loop paths
-                return velocity.copy()
-            if velocity.shape == self._rows.shape:
-                out = np.zeros(6)
-                out[self._rows] = velocity
-                return out
+        if type(velocity) is np.ndarray and velocity.dtype == np.float64:  # the control-loop paths
+            if velocity.shape == (6,):
+                out = np.empty(6)
+                if finite_copy(velocity, out):
+                    return out
+            elif velocity.shape == self._rows.shape:
+                selected = np.empty(velocity.shape[0])
+                if finite_copy(velocity, selected):
+                    out = np.zeros(6)
+                    out[self._rows] = selected
+                    return out
         out = np.zeros(6)
         v = np.asarray(velocity, dtype=float)
         if v.shape == (len(self._rows),):

@@ -1,0 +1,61 @@
+"""Compiled checks of a FrameTask's target in the control loop: a pose (4 x 4 homogeneous matrix) and its
+feed-forward velocity are checked (finite; R orthonormal with det R = +1) and copied in one call."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._jit import kernel
+
+#: Results of :func:`store_pose`.
+STORED, POSE_NOT_FINITE, NOT_ROTATION, VELOCITY_NOT_FINITE = 0, 1, 2, 3
+
+
+@kernel
+def store_pose(H: np.ndarray, velocity: np.ndarray, tolerance: float, position_out: np.ndarray,
+               rotation_out: np.ndarray, velocity_out: np.ndarray) -> int:
+    """Copy the translation, rotation and velocity (6,) into the outputs when the pose is finite, its rotation a
+    rotation (largest entry of RᵀR − I and |det R − 1| at most ``tolerance``) and the velocity finite; else
+    return which check failed (the outputs are then partly written and must be discarded)."""
+    s = 0.0
+    for i in range(3):
+        for j in range(4):
+            s += H[i, j]
+    if not math.isfinite(s):
+        return POSE_NOT_FINITE
+    for j in range(3):
+        for k in range(j, 3):
+            dot = H[0, j] * H[0, k] + H[1, j] * H[1, k] + H[2, j] * H[2, k]
+            if abs(dot - (1.0 if j == k else 0.0)) > tolerance:
+                return NOT_ROTATION
+    det = (H[0, 0] * (H[1, 1] * H[2, 2] - H[1, 2] * H[2, 1]) - H[0, 1] * (H[1, 0] * H[2, 2] - H[1, 2] * H[2, 0])
+           + H[0, 2] * (H[1, 0] * H[2, 1] - H[1, 1] * H[2, 0]))
+    if abs(det - 1.0) > tolerance:
+        return NOT_ROTATION
+    s = 0.0
+    for i in range(6):
+        s += velocity[i]
+    if not math.isfinite(s):
+        return VELOCITY_NOT_FINITE
+    for i in range(3):
+        position_out[i] = H[i, 3]
+        for j in range(3):
+            rotation_out[i, j] = H[i, j]
+    for i in range(6):
+        velocity_out[i] = velocity[i]
+    return STORED
+
+
+@kernel
+def finite_copy(source: np.ndarray, out: np.ndarray) -> bool:
+    """Copy ``source`` into ``out`` (same length) when every value is finite; False (nothing usable) otherwise."""
+    s = 0.0
+    for i in range(source.shape[0]):
+        s += source[i]
+    if not math.isfinite(s):
+        return False
+    for i in range(source.shape[0]):
+        out[i] = source[i]
+    return True
