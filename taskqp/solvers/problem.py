@@ -31,8 +31,10 @@ from ..constraints.collision import CollisionConstraint
 from ..exceptions import InvalidInputError
 from ..tasks.avoidance import AvoidanceTask
 from ..tasks.base import Task
+from . import _fused_kernels as fk
 from . import _kernels as kern
 from .backends import DEFAULT_BACKEND, INFEASIBLE, OPTIMAL, WorkspaceCache, get_backend
+from .fused import FusedRows, bound_steps, unfusable_reason
 from .hqp import HierarchySolver
 from .qp import LinearConstraints, WeightedSolver
 
@@ -109,6 +111,13 @@ class Problem:
         self.layout: tuple[int, ...] = ()
         self.bound_steps: list[tuple[str, np.ndarray, np.ndarray]] = []
         self._set_layout([0] * len(self.tasks))
+        # built-in tasks and joint limits only: their rows, bounds and ("wqp") the QP in one compiled call
+        self.fused: FusedRows | None = None
+        if not (self.collision or self.avoidance) and unfusable_reason(robot, self.task_list, self.constraints) is None:
+            self.fused = FusedRows(robot, self.task_list, self.constraints)
+            counts = np.cumsum([0] + [len(level) for level in self.levels])
+            self._fused_level_starts = np.ascontiguousarray(self.fused.task_starts[counts])
+            self._no_istarts = np.zeros(len(self.levels) + 1, dtype=np.int64)
 
     def matches(self, robot: Any, stack: Any, constraints: Sequence[Constraint]) -> bool:
         """Same robot, same task objects level by level, same constraint objects (identity checks)."""
@@ -277,6 +286,10 @@ class Problem:
     # -- one step ----------------------------------------------------------------------------------------------
     def solve(self, state: State, lam: float, dt: float, qdot_previous: np.ndarray | None) -> Outcome:
         """q̇ and the Solution parts of "wqp" or "hqp" at ``state``."""
+        if self.fused is not None:
+            outcome = self._solve_fused(state, lam, dt)
+            if outcome is not None:
+                return outcome
         soft = self.write_task_rows(state)
         G, lower, upper, names, lb, ub, has_box, unprotected, empty = self.hard_rows(state, dt, qdot_previous)
         info: dict[str, Any] = {}
@@ -351,6 +364,55 @@ class Problem:
 
         halted = any(task.halts(state) for task in self.avoidance) if self.avoidance else False
         return x, status, self.residual_getter(x), active, halted, info
+
+    def _solve_fused(self, state: State, lam: float, dt: float) -> Outcome | None:
+        """The step in the fused kernel (``FusedRows``): None when it cannot decide (a task parameter not in array
+        form, NaN rows, empty bounds, the active-set method or a hierarchy level not concluding, a pinocchio
+        layout that cannot be viewed), and the general path then answers with its diagnostics."""
+        rows, placements = self.fused, state._placements
+        assert rows is not None
+        if placements is None or rows.refresh(state.q, state.model, state.data) is not None:
+            return None
+        lam2 = lam * lam
+        code = rows.run(state.q, placements, state.data.J, dt, lam2, self.method == "wqp")
+        if self.method == "hqp":
+            if code != fk.ROWS_READY:
+                return None
+            lb, ub = rows.lb, rows.ub
+            run = self.hierarchy.run(rows.Jr, rows.vel, rows.w, self._fused_level_starts, lam2, _RANK_TOL, lb, ub,
+                                     kern.box_state(lb, ub) == kern.BOX_OK, self._no_rows, _NO_ROWS, _NO_ROWS,
+                                     self._no_rows, _NO_ROWS, _NO_ROWS, self._no_istarts)
+            if run.status != OPTIMAL:
+                return None
+            x = run.x
+            info: dict[str, Any] = {k: v for k, v in run.info.items() if k in ("paths", "level_residuals", "retried")}
+        elif code == kern.SOLVED or code == fk.SOLVED_ACTIVE_SET:
+            x = rows.x.copy()
+            info = {"path": "closed_form" if code == kern.SOLVED else "active_set"}
+        else:
+            return None
+        rows.store_errors()
+        norms = np.empty(len(self.task_list))
+        kern.residual_norms(rows.Jr, rows.vel, rows.task_starts, x, norms)
+        tasks = self.task_list
+
+        def residuals() -> dict[str, float]:
+            return {task.name: float(n) for task, n in zip(tasks, norms, strict=True)}
+
+        if not self.constraints:
+            return x, "ok", residuals, list, False, info
+        lb, ub, q = rows.lb.copy(), rows.ub.copy(), state.q.copy()
+        robot, constraints, kinds = self.robot, self.constraints, self._kinds
+
+        def active() -> list[str]:
+            steps = bound_steps(robot, constraints, q, dt, kinds)  # each constraint's bounds at q: who binds
+            lc = object.__new__(LinearConstraints)
+            lc.G, lc.lower, lc.upper, lc.lb, lc.ub = self._no_rows, _NO_ROWS, _NO_ROWS, lb, ub
+            lc.names = []
+            lc.bound_names = bound_names(steps, lb, ub, x, robot.joint_names)
+            return lc.active(x)
+
+        return x, "ok", residuals, active, False, info
 
     def _run(self, lam2: float, G: np.ndarray, lower: np.ndarray, upper: np.ndarray, lb: np.ndarray,
              ub: np.ndarray, has_box: bool, soft_rows: list) -> tuple[np.ndarray, str, dict[str, Any], Any]:
