@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from .._jit import kernel
+from ._small_linalg import matmul, matvec, small_svd, tmatvec, weighted_gram
 
 _WIDEN = 1e-12  # a bound not containing the current point (by solver tolerance) is widened to it
 _SKIP_SVD = 1e-8  # last level: no SVD when λ² ≥ _SKIP_SVD ‖√W A‖²_F (truncation changes at most ~1e-7 relative)
@@ -231,10 +232,10 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
             Wb[i] = vel[r0 + i] * sw
             bb += Wb[i] * Wb[i]
         Zr = np.ascontiguousarray(Z[:, :r])
-        B = WA.copy() if zid else WA @ Zr
+        B = WA.copy() if zid else matmul(WA, Zr)
         rhs = Wb.copy()
         if not x_zero:
-            rhs -= WA @ x
+            rhs -= matvec(WA, x)
         rank = 0
         truncated = True
         sr = np.zeros(0)
@@ -247,7 +248,15 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
                 truncated = False
                 rank = -1
             else:
-                U, s, V = np.linalg.svd(B)
+                kk = min(mk, r)
+                U = np.empty((mk, kk))
+                s = np.empty(kk)
+                V = np.empty((r, r))
+                if not small_svd(B, U, s, V):  # the Jacobi rotations did not converge: LAPACK
+                    U_l, s_l, V_l = np.linalg.svd(B)
+                    U[:, :] = U_l[:, :kk]
+                    s[:] = s_l[:kk]
+                    V[:, :] = V_l
                 tol = rank_tol * math.sqrt(fro2)
                 for i in range(s.shape[0]):
                     if s[i] > tol:
@@ -255,7 +264,7 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
                 if rank:
                     sr = s[:rank].copy()
                     Vr = V[:rank].copy()
-                    cr = sr * (np.ascontiguousarray(U[:, :rank].T) @ rhs)
+                    cr = sr * tmatvec(U, rhs)[:rank]
                 for i in range(r):
                     for j in range(r):
                         Vt[i, j] = V[i, j]
@@ -263,16 +272,17 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
         if meta[M_CLOSED] == 1 and ns == 0:
             # ---- closed form (no hard constraints and no inequalities at this level or above) ----------------
             if not truncated:
-                N = B.T @ B
+                N = weighted_gram(B, np.ones(mk))
                 for i in range(r):
                     N[i, i] += lam2
                 z = np.empty(r)
-                if not _cholesky_solve(N, B.T @ rhs, z):  # λ² > 0 makes N positive definite
-                    z = np.linalg.lstsq(N, B.T @ rhs)[0]
+                Btr = tmatvec(B, rhs)
+                if not _cholesky_solve(N, Btr, z):  # λ² > 0 makes N positive definite
+                    z = np.linalg.lstsq(N, Btr)[0]
                 _hqp_shift(x, Z, z, zid)
                 meta[M_XZERO] = 0
             elif rank:
-                z = Vr.T @ (cr / (sr * sr + lam2))
+                z = tmatvec(Vr, cr / (sr * sr + lam2))
                 _hqp_shift(x, Z, z, zid)
                 meta[M_XZERO] = 0
                 if not last:
@@ -280,7 +290,7 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
                     r = meta[M_R]
                     if r:
                         Zn = np.ascontiguousarray(Z[:, :r])
-                        x -= Zn @ (np.ascontiguousarray(Zn.T) @ x)
+                        x -= matvec(Zn, tmatvec(Zn, x))
             paths[k] = P_CLOSED
             ranks[k] = rank
             continue
@@ -291,21 +301,21 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
         Hz = np.zeros((r, r))
         gz = np.zeros(r)
         if not truncated:
-            Hz = B.T @ B
+            Hz = weighted_gram(B, np.ones(mk))
             for i in range(r):
                 Hz[i, i] += qlam2
             Hz *= 2.0
-            gz = -2.0 * (B.T @ rhs)
+            gz = -2.0 * tmatvec(B, rhs)
         elif rank:
-            Hz = (Vr.T * (2.0 * sr * sr)) @ Vr
+            Hz = weighted_gram(Vr, 2.0 * sr * sr)
             for i in range(r):
                 Hz[i, i] += 2.0 * qlam2
-            gz = -2.0 * (Vr.T @ cr)
+            gz = -2.0 * tmatvec(Vr, cr)
         else:
             for i in range(r):
                 Hz[i, i] = 2.0 * qlam2
         if not x_zero:
-            gz += (2.0 * qlam2) * (x.copy() if zid else np.ascontiguousarray(Zr.T) @ x)
+            gz += (2.0 * qlam2) * (x.copy() if zid else tmatvec(Zr, x))
         if meta[M_BOXPEND] == 1 and not zid:  # the bounds become rows once x is parametrised
             meta[M_BOXPEND] = 0
         box_rows = has_box and meta[M_BOXPEND] == 0
@@ -429,7 +439,7 @@ def _hqp_lock(Z: np.ndarray, Vt: np.ndarray, meta: np.ndarray, rank: int) -> Non
     """Z ← Z V_n with V_n = Vt[rank:]ᵀ: lock the level's row space (Z the identity when meta says so)."""
     r = meta[M_R]
     Vn = Vt[rank:r, :r].T.copy()
-    Znew = Vn if meta[M_ZID] == 1 else np.ascontiguousarray(Z[:, :r]) @ Vn
+    Znew = Vn if meta[M_ZID] == 1 else matmul(np.ascontiguousarray(Z[:, :r]), Vn)
     n = Z.shape[0]
     for i in range(n):
         for j in range(r - rank):

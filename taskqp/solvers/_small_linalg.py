@@ -1,0 +1,212 @@
+"""Dense linear algebra on the small blocks of a control step (a few rows, up to a few dozen columns) in compiled
+loops: products and the singular value decomposition.
+
+From compiled code, ``A @ B`` and ``np.linalg.svd`` call BLAS and LAPACK, which for a 3 x 7 block cost more in
+set-up (Fortran-order copies, workspace queries) than in arithmetic; the loops here do the arithmetic only. The
+SVD is one-sided Jacobi (Hestenes): plane rotations orthogonalise the columns of B (or of Bᵀ when B is wide, so
+that only min(m, n) columns rotate). Its singular values have small relative error (Demmel & Veselić, "Jacobi's
+method is more accurate than QR", 1992), which the rank decisions of ``hqp`` rely on.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._jit import kernel
+
+#: Sweeps before giving up (a sweep visits every column pair; a few suffice at these sizes).
+_MAX_SWEEPS = 60
+_EPS = 2.220446049250313e-16
+
+
+# -- products --------------------------------------------------------------------------------------------------
+@kernel
+def matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A B."""
+    m, k = A.shape
+    n = B.shape[1]
+    C = np.zeros((m, n))
+    for i in range(m):
+        for a in range(k):
+            v = A[i, a]
+            if v != 0.0:
+                for j in range(n):
+                    C[i, j] += v * B[a, j]
+    return C
+
+
+@kernel
+def matvec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """A x."""
+    m, k = A.shape
+    y = np.empty(m)
+    for i in range(m):
+        s = 0.0
+        for a in range(k):
+            s += A[i, a] * x[a]
+        y[i] = s
+    return y
+
+
+@kernel
+def tmatvec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Aᵀ x."""
+    m, k = A.shape
+    y = np.zeros(k)
+    for i in range(m):
+        v = x[i]
+        for a in range(k):
+            y[a] += A[i, a] * v
+    return y
+
+
+@kernel
+def weighted_gram(A: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Aᵀ diag(d) A."""
+    m, k = A.shape
+    N = np.zeros((k, k))
+    for i in range(m):
+        for a in range(k):
+            v = A[i, a] * d[i]
+            if v != 0.0:
+                for b in range(k):
+                    N[a, b] += v * A[i, b]
+    return N
+
+
+# -- SVD -------------------------------------------------------------------------------------------------------
+@kernel
+def _orthogonalize_columns(A: np.ndarray, V: np.ndarray) -> bool:
+    """Rotate the columns of A (and of V alongside) until they are mutually orthogonal to working precision;
+    columns shorter than eps·‖A‖_F are zero and left alone. False when the sweeps did not converge."""
+    m, n = A.shape
+    fro2 = 0.0
+    for i in range(m):
+        for j in range(n):
+            fro2 += A[i, j] * A[i, j]
+    negligible = _EPS * _EPS * fro2
+    for _ in range(_MAX_SWEEPS):
+        rotated = False
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                alpha = 0.0
+                beta = 0.0
+                gamma = 0.0
+                for i in range(m):
+                    alpha += A[i, p] * A[i, p]
+                    beta += A[i, q] * A[i, q]
+                    gamma += A[i, p] * A[i, q]
+                if (gamma == 0.0 or alpha <= negligible or beta <= negligible
+                        or abs(gamma) <= _EPS * math.sqrt(alpha * beta)):
+                    continue
+                rotated = True
+                zeta = (beta - alpha) / (2.0 * gamma)
+                t = math.copysign(1.0, zeta) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
+                c = 1.0 / math.sqrt(1.0 + t * t)
+                sn = c * t
+                for i in range(m):
+                    a_p, a_q = A[i, p], A[i, q]
+                    A[i, p] = c * a_p - sn * a_q
+                    A[i, q] = sn * a_p + c * a_q
+                for i in range(V.shape[0]):
+                    v_p, v_q = V[i, p], V[i, q]
+                    V[i, p] = c * v_p - sn * v_q
+                    V[i, q] = sn * v_p + c * v_q
+        if not rotated:
+            return True
+    return False
+
+
+@kernel
+def _column_norms(A: np.ndarray) -> np.ndarray:
+    m, n = A.shape
+    norms = np.empty(n)
+    for j in range(n):
+        total = 0.0
+        for i in range(m):
+            total += A[i, j] * A[i, j]
+        norms[j] = math.sqrt(total)
+    return norms
+
+
+@kernel
+def _complete_rows(Vh: np.ndarray, k: int) -> None:
+    """Fill rows k.. of Vh (n x n) so that all rows are orthonormal, given orthonormal rows 0..k−1: each time the
+    unit vector with the largest part outside the rows so far, orthogonalised twice (Gram–Schmidt)."""
+    n = Vh.shape[0]
+    v = np.empty(n)
+    for row in range(k, n):
+        best, best_norm = 0, -1.0
+        for e in range(n):  # the unit vector e farthest from the span: 1 − Σ Vh[r, e]²
+            inside = 0.0
+            for r in range(row):
+                inside += Vh[r, e] * Vh[r, e]
+            if 1.0 - inside > best_norm:
+                best, best_norm = e, 1.0 - inside
+        for i in range(n):
+            v[i] = 1.0 if i == best else 0.0
+        for _ in range(2):
+            for r in range(row):
+                d = 0.0
+                for i in range(n):
+                    d += Vh[r, i] * v[i]
+                for i in range(n):
+                    v[i] -= d * Vh[r, i]
+        norm = 0.0
+        for i in range(n):
+            norm += v[i] * v[i]
+        norm = math.sqrt(norm)
+        for i in range(n):
+            Vh[row, i] = v[i] / norm
+
+
+@kernel
+def small_svd(B: np.ndarray, U: np.ndarray, s: np.ndarray, Vh: np.ndarray) -> bool:
+    """B (m x n) = U diag(s) Vh[:k] with k = min(m, n): s (k,) descending, U (m x k) and Vh (n x n) with
+    orthonormal columns and rows; rows k..n−1 of Vh (and the rows of zero singular values) span the null space of
+    B. False when the rotations did not converge (the caller then falls back to LAPACK)."""
+    m, n = B.shape
+    if m >= n:  # rotate the n columns of B: B V = A, A's columns σ_j u_j
+        A = B.copy()
+        V = np.zeros((n, n))
+        for j in range(n):
+            V[j, j] = 1.0
+        if not _orthogonalize_columns(A, V):
+            return False
+        norms = _column_norms(A)
+        order = np.argsort(-norms, kind="mergesort")
+        for a in range(n):
+            j = order[a]
+            for i in range(n):
+                Vh[a, i] = V[i, j]
+            s[a] = norms[j]
+            for i in range(m):
+                U[i, a] = A[i, j] / norms[j] if norms[j] > 0.0 else 0.0
+        return True
+    # wide: rotate the m columns of Bᵀ: Bᵀ W = P, so B = W Pᵀ with W orthogonal (m x m), P's columns σ_j v_j
+    P = np.ascontiguousarray(B.T)
+    W = np.zeros((m, m))
+    for j in range(m):
+        W[j, j] = 1.0
+    if not _orthogonalize_columns(P, W):
+        return False
+    norms = _column_norms(P)
+    order = np.argsort(-norms, kind="mergesort")
+    fro = 0.0
+    for j in range(m):
+        fro += norms[j] * norms[j]
+    tiny = _EPS * math.sqrt(fro)
+    kept = 0
+    for a in range(m):
+        j = order[a]
+        s[a] = norms[j]
+        for i in range(m):
+            U[i, a] = W[i, j]
+        if norms[j] > tiny:  # its right singular vector is P's column, normalised; the others are completed
+            for i in range(n):
+                Vh[kept, i] = P[i, j] / norms[j]
+            kept += 1
+    _complete_rows(Vh, kept)
+    return True
