@@ -120,15 +120,23 @@ def _orthogonalize_columns(A: np.ndarray, V: np.ndarray) -> bool:
 
 
 @kernel
-def _column_norms(A: np.ndarray) -> np.ndarray:
+def _column_norms(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The column norms of A and the column order by decreasing norm (insertion sort, stable: a handful of
+    columns)."""
     m, n = A.shape
     norms = np.empty(n)
+    order = np.empty(n, dtype=np.int64)
     for j in range(n):
         total = 0.0
         for i in range(m):
             total += A[i, j] * A[i, j]
         norms[j] = math.sqrt(total)
-    return norms
+        a = j
+        while a > 0 and norms[order[a - 1]] < norms[j]:
+            order[a] = order[a - 1]
+            a -= 1
+        order[a] = j
+    return norms, order
 
 
 @kernel
@@ -175,8 +183,7 @@ def small_svd(B: np.ndarray, U: np.ndarray, s: np.ndarray, Vh: np.ndarray) -> bo
             V[j, j] = 1.0
         if not _orthogonalize_columns(A, V):
             return False
-        norms = _column_norms(A)
-        order = np.argsort(-norms, kind="mergesort")
+        norms, order = _column_norms(A)
         for a in range(n):
             j = order[a]
             for i in range(n):
@@ -192,8 +199,7 @@ def small_svd(B: np.ndarray, U: np.ndarray, s: np.ndarray, Vh: np.ndarray) -> bo
         W[j, j] = 1.0
     if not _orthogonalize_columns(P, W):
         return False
-    norms = _column_norms(P)
-    order = np.argsort(-norms, kind="mergesort")
+    norms, order = _column_norms(P)
     fro = 0.0
     for j in range(m):
         fro += norms[j] * norms[j]
