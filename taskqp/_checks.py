@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any, Generic, TypeVar, overload
 
 import numpy as np
 
 from .exceptions import InvalidInputError, ShapeError
+
+_T = TypeVar("_T")
 
 
 def as_vector(value: object, size: int | None, what: str) -> np.ndarray:
@@ -40,10 +42,10 @@ def as_matrix(value: object, shape: tuple[int | None, int | None], what: str) ->
     return arr
 
 
-def positive(value: float, what: str, allow_zero: bool = False) -> float:
+def positive(value: object, what: str, allow_zero: bool = False) -> float:
     """Return ``value`` as a float, checking that it is finite and > 0 (>= 0 with ``allow_zero``)."""
     try:
-        x = float(value)
+        x = float(value)  # type: ignore[arg-type]  # number-like values; the rest is reported below
     except (TypeError, ValueError):
         raise InvalidInputError(f"{what}: expected a number, received {value!r}") from None
     if not np.isfinite(x) or x < 0 or (x == 0 and not allow_zero):
@@ -52,7 +54,7 @@ def positive(value: float, what: str, allow_zero: bool = False) -> float:
     return x
 
 
-def gain_vector(value: float | Sequence[float], size: int, what: str) -> np.ndarray:
+def gain_vector(value: object, size: int, what: str) -> np.ndarray:
     """A scalar or per-axis gain as a non-negative vector of length ``size``."""
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0:
@@ -63,7 +65,7 @@ def gain_vector(value: float | Sequence[float], size: int, what: str) -> np.ndar
     return arr
 
 
-class LazyList(Sequence):
+class LazyList(Sequence[str]):
     """A list built on first use by ``make()`` (row names read only when something is reported, critical
     points made only when iterated). ``length``, when known, answers ``len()`` without building the list."""
 
@@ -102,20 +104,30 @@ class LazyList(Sequence):
         return repr(self._list())
 
 
-class Checked:
+class Checked(Generic[_T]):
     """A public attribute validated on every write: ``check(instance, value)`` returns the value to store or
     raises the TaskqpError the constructor raises (constructors assign through it too, so the messages are the
-    same). A refused value leaves the attribute as it was. The descriptor has no ``__get__``: reads are plain
-    instance-dictionary reads, so the control loop pays nothing for the check."""
+    same). A refused value leaves the attribute as it was. The descriptor has no ``__get__`` at run time: reads
+    are plain instance-dictionary reads, so the control loop pays nothing for the check (type checkers see the
+    stored type through the ``__get__`` declared for them only)."""
 
     __slots__ = ("check", "name")
 
-    def __init__(self, check: Callable[[Any, Any], Any]) -> None:
+    def __init__(self, check: Callable[[Any, Any], _T]) -> None:
         self.check = check
         self.name = ""
 
     def __set_name__(self, owner: type, name: str) -> None:
         self.name = name
+
+    if TYPE_CHECKING:
+        @overload
+        def __get__(self, instance: None, owner: type) -> Checked[_T]: ...
+
+        @overload
+        def __get__(self, instance: object, owner: type) -> _T: ...
+
+        def __get__(self, instance: object, owner: type) -> Checked[_T] | _T: ...
 
     def __set__(self, instance: Any, value: Any) -> None:
         instance.__dict__[self.name] = self.check(instance, value)

@@ -85,7 +85,7 @@ class Controller:
         self._lam2 = self.damping * self.damping
         self.tasks: list[Task] = [task for level in self.levels for task in level]
         self._state: State | None = None
-        self._last: tuple[np.ndarray, str, dict[str, Any], float] | None = None
+        self._last: tuple[np.ndarray, str, dict[str, Any], float] | Solution | None = None
         self.fell_back = unfusable_reason(robot, self.tasks, self.constraints)
         self._note_pending = self.fell_back is not None
         if self.fell_back is None:

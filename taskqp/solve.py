@@ -190,12 +190,12 @@ def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: 
             return fast
     elif method in QP:
         problem = problem_for(state, stack, constraints, method, backend, reuse)
-        qdot, status, residuals, active, halted, info = problem.solve(state, lam, dt, qdot_previous)
-        if not all_finite(qdot):  # pragma: no cover - the solvers never return NaN
+        x, qp_status, qp_residuals, active, halted, qp_info = problem.solve(state, lam, dt, qdot_previous)
+        if not all_finite(x):  # pragma: no cover - the solvers never return NaN
             raise FloatingPointError(f"{method}: non-finite joint velocity; this is a bug, please report it")
         tasks = problem.task_list
-        return Solution(qdot, status, residuals, active, method, halted, _elapsed(start, compiled, info), info,
-                        lambda: {task.name: residual_unit(task) for task in tasks})
+        return Solution(x, qp_status, qp_residuals, active, method, halted, _elapsed(start, compiled, qp_info),
+                        qp_info, lambda: {task.name: residual_unit(task) for task in tasks})
     levels = normalize_stack(stack)
     terms = [[task.evaluate(state) for task in level] for level in levels]
     _check_terms(state, levels, terms)
@@ -429,6 +429,8 @@ def _paper(method: str, levels: list[list[Task]], terms: list[list[TaskTerms]], 
     if any(isinstance(t, AvoidanceTask) for t in levels[1 - avoid_at]):
         raise UnsupportedStackError(f"method {method!r}: the main level must not hold an AvoidanceTask")
     avoid: AvoidanceTerms = terms[avoid_at][0]  # type: ignore[assignment]
+    # an AvoidanceTask's terms always carry these (``AvoidanceTask.evaluate``)
+    assert avoid.alpha_h is not None and avoid.obstacle_weights is not None and avoid.critical is not None
     if avoid.rows_per_point != 1:
         raise UnsupportedStackError(f"method {method!r} uses the 1-D avoidance task (eq. 14); the 3-D task "
                                     f"(mode='3d') can be solved with 'nullspace' or 'hqp'")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -28,7 +29,7 @@ class ConstraintRows:
     G: np.ndarray
     lower: np.ndarray
     upper: np.ndarray
-    names: list[str]
+    names: Sequence[str]
     lb: np.ndarray | None = None
     ub: np.ndarray | None = None
     #: Points inside the protected distance that these rows cannot protect (e.g. a zero n^T J row, relaxed):

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import pinocchio as pin
@@ -37,6 +37,8 @@ def unfusable_reason(robot: Any, tasks: Sequence[Task], constraints: Sequence[Co
     """Why this robot, task list and constraint set cannot run in the fused kernel (None: they can)."""
     if robot.nq != robot.nv:
         return f"the robot has nq = {robot.nq} != nv = {robot.nv}"
+    base: type[Task]
+    methods: tuple[str, ...]
     for task in tasks:
         if isinstance(task, FrameTask):
             base, methods = FrameTask, _FRAME_METHODS
@@ -96,7 +98,8 @@ class FusedRows:
         self.tasks = list(tasks)
         self.constraints = list(constraints)
         nv = robot.nv
-        sizes = [len(t._rows) if isinstance(t, FrameTask) else (nv if isinstance(t, PostureTask) else len(t.joints))
+        sizes = [len(t._rows) if isinstance(t, FrameTask) else (nv if isinstance(t, PostureTask)
+                                                                  else len(cast(JointTask, t).joints))
                  for t in self.tasks]
         starts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
         M, T = int(starts[-1]), len(self.tasks)
@@ -288,12 +291,15 @@ class FusedRows:
         np.concatenate(positions + rotations + velocities + targets + feedforwards, out=self._step_block)
         scalar, kept = self._con_scalar, self._con_source
         for c, con, is_joint_limits, vector in self._con_plan:
+            source: np.ndarray
             if is_joint_limits:
-                scalar[c] = con.gain
-                source = con._accelerations(robot, self._nv)
+                limits = cast(JointLimits, con)
+                scalar[c] = limits.gain
+                source = limits._accelerations(robot, self._nv)
             else:
-                scalar[c] = con.scale
-                source = robot.v_max if con.v_max is None else con.v_max
+                speeds = cast(VelocityLimits, con)
+                scalar[c] = speeds.scale
+                source = robot.v_max if speeds.v_max is None else speeds.v_max
                 if not (type(source) is np.ndarray and source.shape == (self._nv,)):
                     return f"VelocityLimits: v_max of shape {np.shape(source)} for nv = {self._nv}"
             if source is not kept[c] or source.flags.writeable:  # a read-only array seen before holds its values

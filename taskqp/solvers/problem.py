@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import weakref
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -172,7 +172,7 @@ class Problem:
         same = True
         views = self.views
         for i, (task, k) in enumerate(self.tasks):
-            soft_task = self._is_avoidance[i] and task.inequality
+            soft_task = self._is_avoidance[i] and cast(AvoidanceTask, task).inequality
             m = None if soft_task else task.row_count(state)
             if m is not None and same and m == layout[i]:  # the common case: rows written in place
                 evaluated.append(None)
@@ -187,7 +187,7 @@ class Problem:
                     raise InvalidInputError(f"task {task.name!r}: Jacobian {J.shape} and velocity {v.shape} do not "
                                             f"fit nv = {nv}")
                 if soft_task:
-                    soft.append((k, terms, task))
+                    soft.append((k, terms, cast(AvoidanceTask, task)))
                     m = 0
                 else:
                     m = J.shape[0]
@@ -264,6 +264,7 @@ class Problem:
                     unprotected.extend(cr.unprotected)
         box = kern.box_state(lb, ub) if self.constraints else kern.BOX_NONE
         has_box = box != kern.BOX_NONE
+        names: Sequence[str]
         if not parts:
             G, lower, upper, names = self._no_rows, _NO_ROWS, _NO_ROWS, []
         elif len(parts) == 1:
@@ -355,7 +356,7 @@ class Problem:
             lc.bound_names = None
             if blb is not None and bub is not None:  # named by the kind of limit that set them, when asked
                 joints, box_lb, box_ub = self.robot.joint_names, blb, bub
-                lc.bound_names = LazyList(  # type: ignore[assignment]
+                lc.bound_names = LazyList(
                     lambda: bound_names(steps, box_lb, box_ub, x, joints), len(joints))
             out = lc.active(x)
             for _, Gk, lo_k, hi_k, nm_k in levels_soft:

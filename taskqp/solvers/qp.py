@@ -128,8 +128,8 @@ class LinearConstraints:
     upper: np.ndarray | None = None
     lb: np.ndarray | None = None
     ub: np.ndarray | None = None
-    names: list[str] | None = None
-    bound_names: list[str] | None = None
+    names: Sequence[str] | None = None
+    bound_names: Sequence[str] | None = None
 
     def __post_init__(self) -> None:
         G = np.asarray(self.G, dtype=float)

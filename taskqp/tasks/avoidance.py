@@ -153,7 +153,12 @@ class AvoidanceTask(Task):
         else:
             J = cs.jacobian.reshape(3 * len(cs), state.robot.nv)
             xdot = (speeds[:, None] * cs.normal).reshape(-1)
-            names = LazyList(lambda base=names: [f"{n}.{a}" for n in base for a in "xyz"])
+            point_names = names
+
+            def axis_names() -> list[str]:
+                return [f"{n}.{a}" for n in point_names for a in "xyz"]
+
+            names = LazyList(axis_names)
             per = 3
             weights = np.repeat(terms[:, ROW_WEIGHT], 3)
         self.last_error = error

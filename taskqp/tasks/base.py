@@ -8,6 +8,7 @@ target, ``e`` the error and ``K`` a positive gain (1/s). ``weight`` ranks tasks 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -29,7 +30,7 @@ class TaskTerms:
     velocity: np.ndarray   # (m,) desired task velocity ẋ
     error: np.ndarray      # (m,) task error e
     weights: np.ndarray    # (m,) row weights (the task weight repeated)
-    names: list[str]       # (m,) row labels for reports and infeasibility messages
+    names: Sequence[str]   # (m,) row labels for reports and infeasibility messages
 
 
 class Task:
@@ -125,11 +126,12 @@ class Task:
     @gain.setter
     def gain(self, value: float | np.ndarray) -> None:
         """K (1/s): a finite scalar >= 0 or one finite value >= 0 per task row."""
+        checked: float | np.ndarray
         if np.ndim(value) == 0:
-            value = positive(value, f"{self.name}.gain", allow_zero=True)
+            checked = positive(value, f"{self.name}.gain", allow_zero=True)
         else:
-            value = gain_vector(value, np.size(value), f"{self.name}.gain")
-        self._gain = value
+            checked = gain_vector(value, np.size(value), f"{self.name}.gain")
+        self._gain = checked
 
     def _feedforward_rows(self, state: State, m: int) -> np.ndarray:
         """ẋ_d as m float values (a scalar 0 gives shared read-only zeros)."""

@@ -30,7 +30,7 @@ class FrameTask(Task):
     task holds the pose it first sees.
     """
 
-    _allowed = AXES
+    _allowed: tuple[str, ...] = AXES
     unit = "m|rad"
 
     def __init__(self, frame: str, gain: float | np.ndarray = 10.0, weight: float = 1.0,
@@ -44,8 +44,8 @@ class FrameTask(Task):
         self._rows.flags.writeable = False
         self._all_rows = len(self._rows) == 6 and bool(np.all(self._rows == np.arange(6)))
         self._rotation_rows = bool((self._rows >= 3).any())
-        self.target_position: np.ndarray | None = None
-        self.target_rotation: np.ndarray | None = None
+        self.target_position = None
+        self.target_rotation = None
         self.target_velocity = np.zeros(6)  # [v (m/s); ω (rad/s)], world axes
 
     #: Target position p_d (m, world frame; None: the pose first seen).
@@ -152,6 +152,7 @@ class FrameTask(Task):
         if self.target_position is None or self.target_rotation is None:
             self._ensure_target(state)
         p, R = self.target_position, self.target_rotation  # checked when written
+        assert p is not None and R is not None  # set from the current pose above
         return p, R
 
     def compute_error(self, state: State) -> np.ndarray:

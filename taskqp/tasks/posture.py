@@ -24,7 +24,7 @@ class PostureTask(Task):
                  name: str = "posture") -> None:
         super().__init__(name, gain, weight)
         self.target = as_vector(target, None, f"{name} target")
-        self.target_velocity: np.ndarray | None = None
+        self.target_velocity = None
         self._identity: np.ndarray | None = None
         self._columns: np.ndarray | None = None
         self._checked: tuple[object, np.ndarray] | None = None

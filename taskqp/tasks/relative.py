@@ -31,7 +31,7 @@ class RelativeFrameTask(Task):
         super().__init__(name or f"relative:{frame_a}->{frame_b}", gain, weight)
         self.frame_a, self.frame_b = frame_a, frame_b
         self._rows = parse_axes(axes, AXES, self.name)
-        self.target: pin.SE3 | None = None
+        self.target = None
 
     def _check_target(self, value: pin.SE3 | np.ndarray | None) -> pin.SE3 | None:
         if value is None:
