@@ -8,7 +8,8 @@
   the scalar ``(J_do N)#`` of (17), the critical point), σ_min and the lost velocity.
 - ``unprotected``: a critical point of an AvoidanceTask inside its critical distance d_m that q̇ moves away
   at less than ``UNPROTECTED_FRACTION`` of its avoiding speed ẋ_o (15) (a zero row such as the base column, a
-  row in the null space of the main task, or a truncated term); ``info["unprotected"]``.
+  row in the null space of the main task, or a truncated term), or whose distance still shrinks because the
+  obstacle approaches faster than q̇ moves the point away (n^T J_o q̇ < n^T v_obstacle); ``info["unprotected"]``.
 - ``over_limits``: some |q̇_i| above ``OVER_LIMITS_FACTOR`` × the robot's velocity limit v_max,i (a command no
   velocity-controlled arm can follow); ``info["over_limits"]`` maps every joint above v_max,i (1×, also when
   the status stays "ok") to |q̇_i|/v_max,i. With ``scale_to_limits=True`` a q̇ above the limits is instead
@@ -61,7 +62,8 @@ def robust_policy(robust: bool | VariableDamping) -> VariableDamping | None:
 def unprotected_points(state: State, qdot: np.ndarray, levels: list[list[Task]],
                        terms: list[list[TaskTerms]]) -> Sequence[dict[str, Any]]:
     """Critical points inside d_m of an AvoidanceTask of the stack that ``qdot`` moves away at less than
-    ``UNPROTECTED_FRACTION`` of their avoiding speed: link, obstacle, distance (m), rate n^T J_o q̇ (m/s),
+    ``UNPROTECTED_FRACTION`` of their avoiding speed, or slower than the obstacle approaches them (the distance
+    shrinks): link, obstacle, distance (m), rate n^T J_o q̇ (m/s), the obstacle's approach speed n^T v (m/s),
     avoiding speed (m/s). A list-like sequence whose dicts are made on first access."""
     found: list[tuple[str, Any, np.ndarray, np.ndarray, np.ndarray]] = []
     count = 0
@@ -72,7 +74,8 @@ def unprotected_points(state: State, qdot: np.ndarray, levels: list[list[Task]],
                 continue
             speed = t.velocity if t.rows_per_point == 1 else task.desired_speeds(cs)  # type: ignore[attr-defined]
             rate = np.empty(len(cs))
-            flagged = _slow_points(cs.distance, task.d_m, cs.jacobian_1d, qdot, speed, UNPROTECTED_FRACTION, rate)
+            flagged = _slow_points(cs.distance, task.d_m, cs.jacobian_1d, qdot, speed, cs.normal,
+                                   cs.obstacle_velocity, UNPROTECTED_FRACTION, rate)
             if flagged.size:
                 found.append((task.name, cs, flagged, rate, speed))
                 count += flagged.size
@@ -81,7 +84,8 @@ def unprotected_points(state: State, qdot: np.ndarray, levels: list[list[Task]],
 
     def points() -> list[dict[str, Any]]:
         return [{"task": name, "link": cs.links[i], "obstacle": cs.obstacles[i], "distance": float(cs.distance[i]),
-                 "rate": float(rate[i]), "avoiding_speed": float(speed[i])}
+                 "rate": float(rate[i]), "approach": float(cs.normal[i] @ cs.obstacle_velocity[i]),
+                 "avoiding_speed": float(speed[i])}
                 for name, cs, flagged, rate, speed in found for i in flagged]
 
     return LazyList(points, count)
@@ -89,9 +93,10 @@ def unprotected_points(state: State, qdot: np.ndarray, levels: list[list[Task]],
 
 @kernel
 def _slow_points(distance: np.ndarray, d_m: float, rows: np.ndarray, qdot: np.ndarray, speed: np.ndarray,
-                 fraction: float, rate: np.ndarray) -> np.ndarray:
+                 normal: np.ndarray, obstacle_velocity: np.ndarray, fraction: float, rate: np.ndarray) -> np.ndarray:
     """Indices of the points with d < d_m whose rate n^T J_o q̇ (written into ``rate`` for them, m/s) is below
-    ``fraction`` × their avoiding speed; one compiled pass."""
+    ``fraction`` × their avoiding speed or below the obstacle's approach speed n^T v_obstacle (the distance rate
+    n^T J_o q̇ − n^T v_obstacle is negative); one compiled pass."""
     flagged = np.empty(distance.shape[0], dtype=np.int64)
     count = 0
     for i in range(distance.shape[0]):
@@ -101,7 +106,9 @@ def _slow_points(distance: np.ndarray, d_m: float, rows: np.ndarray, qdot: np.nd
         for c in range(qdot.shape[0]):
             r += rows[i, c] * qdot[c]
         rate[i] = r
-        if r < fraction * speed[i]:
+        approach = normal[i, 0] * obstacle_velocity[i, 0] + normal[i, 1] * obstacle_velocity[i, 1] \
+            + normal[i, 2] * obstacle_velocity[i, 2]
+        if r < fraction * speed[i] or r < approach:
             flagged[count] = i
             count += 1
     return flagged[:count]

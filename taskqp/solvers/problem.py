@@ -10,10 +10,11 @@ takes its problems with it; a copy of a State starts without any).
 
 When the hard constraints cannot all hold, the problem is solved again with its rows relaxed to their least
 violation (the elastic problem ``min ‖s‖²`` subject to the relaxed rows and the bounds, i.e. the slacks ranked
-above every task), bounds kept hard; joint position bounds (``Constraint.bounds_relaxable``) are dropped only
-when the bounds alone contradict each other. The status is then ``"relaxed"`` and ``info["relaxed"]`` names the
-rows. A collision pair already inside its safety distance d_s also gives ``"relaxed"`` (the constraint
-d ≥ d_s does not hold at that state; its damper row asks for recovery), with ``info["breached"]``.
+above every task), bounds kept hard; joint position bounds (``Constraint.bounds_relaxable``) are relaxed only
+when the bounds alone contradict each other, and then joint by joint by the least amount
+(``info["relaxed_joints"]``). The status is then ``"relaxed"`` and ``info["relaxed"]`` names the rows. A
+collision pair already inside its safety distance d_s also gives ``"relaxed"`` (the constraint d ≥ d_s does
+not hold at that state; its damper row asks for recovery), with ``info["breached"]``.
 """
 
 from __future__ import annotations
@@ -273,7 +274,8 @@ class Problem:
         soft_rows = [_inequality_rows(terms, k, task) for k, terms, task in soft] if soft else []
         if self.method == "wqp" and soft_rows:  # "wqp" keeps the inequality tasks' rows hard, after the constraints'
             G, lower, upper, names = _append(G, lower, upper, names, soft_rows)
-        if empty:  # contradictory bounds: drop the joint position bounds if that helps
+        if empty:  # contradictory bounds: relax the joint position bounds, by the least amount, if that helps
+            lb_all, ub_all = lb, ub
             G, lower, upper, names, lb, ub, has_box, _, empty = self.hard_rows(state, dt, qdot_previous, True)
             if self.method == "wqp" and soft_rows:
                 G, lower, upper, names = _append(G, lower, upper, names, soft_rows)
@@ -283,7 +285,10 @@ class Problem:
                             reason="the joint bounds of the constraints do not intersect; fallback: zero velocity")
                 return (np.zeros(self.nv), "infeasible", self.residual_getter(np.zeros(self.nv)), list, False,
                         info)
-            relaxed += [c.name for c in self.constraints if c.bounds_relaxable]
+            lb, ub, moved = _relax_position_bounds(lb_all, ub_all, lb, ub)
+            if moved:
+                relaxed += [c.name for c in self.constraints if c.bounds_relaxable]
+                info["relaxed_joints"] = {self.robot.joint_names[i]: v for i, v in moved.items()}
         x, status, run_info, problem = self._run(lam * lam, G, lower, upper, lb, ub, has_box, soft_rows)
         if status == INFEASIBLE:  # least violation of the hard rows, bounds kept: then the tasks
             x_lv, hit = _least_violation(G, lower, upper, lb, ub, has_box, self.cache)
@@ -431,6 +436,22 @@ def _level_rows(soft_rows: list, K: int, nv: int) -> tuple[np.ndarray, np.ndarra
     order = sorted(soft_rows, key=lambda part: part[0])  # stable: task order inside a level
     return (np.ascontiguousarray(np.concatenate([p[1] for p in order]).reshape(-1, nv)),
             np.concatenate([p[2] for p in order]), np.concatenate([p[3] for p in order]), istarts)
+
+
+def _relax_position_bounds(lb_all: np.ndarray, ub_all: np.ndarray, lb_hard: np.ndarray, ub_hard: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray, dict[int, float]]:
+    """The bounds of every constraint (``*_all``, contradictory somewhere) with the relaxable ones moved into the
+    box of the others (``*_hard``) by the least amount, joint by joint: a joint that the position bounds push
+    beyond its acceleration or velocity bound gets that bound (it brakes as hard as it may); the other joints
+    keep their position bounds. Returns (lb, ub, joint index → relaxation in rad/s, above 1e-9 (1 + |bound|))."""
+    lb = np.minimum(lb_all, ub_hard)
+    ub = np.maximum(ub_all, lb_hard)
+    crossed = ~(lb <= ub)  # the position bounds alone contradict each other there (q beyond both?): drop them
+    lb[crossed], ub[crossed] = lb_hard[crossed], ub_hard[crossed]
+    with np.errstate(invalid="ignore"):  # inf − inf where a joint has no bound: NaN, not counted
+        shift = np.maximum(lb_all - lb, ub - ub_all)
+    moved = {int(i): float(shift[i]) for i in np.flatnonzero(shift > _RELAX_MARGIN * (1.0 + np.abs(lb)))}
+    return lb, ub, moved
 
 
 def _least_violation(G: np.ndarray, lower: np.ndarray, upper: np.ndarray, lb: np.ndarray, ub: np.ndarray,
