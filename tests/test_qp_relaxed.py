@@ -130,3 +130,33 @@ def test_unprotected_points_give_status_unprotected(method: str) -> None:
         assert sol.status == "unprotected" and not sol.ok
         assert sol.info["unprotected"][0]["link"] == "lwr_link_0"
         assert "UNPROTECTED lwr_link_0-ball" in sol.report()
+
+
+@pytest.mark.parametrize("method", ["wqp", "hqp"])
+@pytest.mark.parametrize("excess", [1e-13, 0.5])
+def test_position_bounds_are_relaxed_joint_by_joint_by_the_least_amount(method: str, excess: float) -> None:
+    """Joint 4 moves towards its upper limit ``excess`` rad/s faster than its braking curve allows, so its
+    position bound lies below its acceleration bound (an empty box). The joint brakes as hard as it may
+    (q̇ = q̇_prev − a_max dt), the other joints keep their position bounds, and only a real excess is reported."""
+    r = lwr()
+    q = r.q_home.copy()
+    q[3] = r.q_max[3] - 0.05
+    limits = tq.JointLimits()
+    dt = 0.002
+    braking = limits.rows(tq.State(r, q), StepContext(dt, np.zeros(r.nv))).ub[3]  # speed of the braking curve
+    previous = np.zeros(r.nv)
+    previous[3] = braking + r.a_max[3] * dt + excess
+    target = q.copy()
+    target[3] += 1.0  # the posture pulls joint 4 on, past its limit
+    posture = tq.PostureTask(target, gain=50.0)
+    sol = tq.solve(tq.State(r, q), [[posture]] if method == "wqp" else [posture], method=method, dt=dt,
+                   constraints=[limits, tq.VelocityLimits(), tq.AccelerationLimits()], qdot_previous=previous)
+    assert sol.qdot[3] == pytest.approx(previous[3] - r.a_max[3] * dt, abs=1e-9)
+    others = np.arange(r.nv) != 3
+    assert np.all(np.abs(sol.qdot[others] - previous[others]) <= r.a_max[others] * dt * (1 + 1e-9))
+    if excess > 1e-9:
+        assert sol.status == "relaxed" and "joint_limits" in sol.info["relaxed"]
+        assert list(sol.info["relaxed_joints"]) == [r.joint_names[3]]
+        assert sol.info["relaxed_joints"][r.joint_names[3]] == pytest.approx(excess, rel=1e-6)
+    else:  # a rounding-level overlap is no relaxation
+        assert "joint_limits" not in sol.info.get("relaxed", [])

@@ -25,6 +25,7 @@ from .config import (
     DEFAULT_ROBOTS,
     MAX_DT,
     MAX_DURATION,
+    MAX_LEAD_TIME,
     MAX_OBSTACLES,
     MAX_REACTION_TIME,
     MAX_SPEED,
@@ -126,6 +127,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    default=d.reaction_time, help="reaction time of the QP methods' collision constraint, s: d_s and "
                                                  "d_i grow with approach speed × it plus the braking distance "
                                                  f"(default {d.reaction_time:g} = off)")
+    p.add_argument("--lead-time", type=_float_in(0.0, MAX_LEAD_TIME, "--lead-time", "s", open_low=False),
+                   default=d.lead_time, help="start every moving obstacle this long upstream on its path, s, so "
+                                             "that it approaches from farther away (default 0 = at its drawn "
+                                             "place near the arm)")
     p.add_argument("--results", type=Path, default=None,
                    help="JSON-lines results file, one episode per line, appended as episodes finish "
                         "(default out/campaign_<seed>.jsonl)")
@@ -145,7 +150,7 @@ def _config(args: argparse.Namespace) -> CampaignConfig:
         return CampaignConfig(robots=tuple(args.robots), methods=tuple(args.methods), speed=tuple(args.speed),
                               static_fraction=args.static_fraction, dt=tuple(args.dt), duration=tuple(args.duration),
                               obstacles=tuple(args.obstacles), accel_limit=args.accel_limit,
-                              reaction_time=args.reaction_time)
+                              reaction_time=args.reaction_time, lead_time=args.lead_time)
     except tq.InvalidInputError as exc:
         args.campaign_parser.error(str(exc))  # exits 2 with the usage
         raise
@@ -159,6 +164,8 @@ def _option_text(args: argparse.Namespace) -> str:
              f"--obstacles {args.obstacles[0]} {args.obstacles[1]}", f"--accel-limit {args.accel_limit:g}"]
     if args.reaction_time:
         parts.append(f"--reaction-time {args.reaction_time:g}")
+    if args.lead_time:
+        parts.append(f"--lead-time {args.lead_time:g}")
     return " ".join(parts)
 
 

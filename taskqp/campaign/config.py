@@ -26,6 +26,7 @@ MAX_DT = 0.1          # s
 MAX_DURATION = 60.0   # s
 MAX_OBSTACLES = 50
 MAX_REACTION_TIME = 1.0  # s
+MAX_LEAD_TIME = 10.0  # s
 
 
 @dataclass(frozen=True)
@@ -38,7 +39,9 @@ class CampaignConfig:
     avoidance task's critical and influence distances. ``accel_limit`` (rad/s²) is used for the robots that
     carry no acceleration limits of their own (``AccelerationLimits`` of the QP methods, and the referee's
     peak-acceleration check). ``reaction_time`` (s, 0 = off) is ``CollisionConstraint(reaction_time=...)`` of
-    the QP methods: d_s and d_i grow with the approach speed and the arm's braking distance.
+    the QP methods: d_s and d_i grow with the approach speed and the arm's braking distance. ``lead_time`` (s,
+    0 = off) starts every moving obstacle that many seconds upstream on its path (its drawn place reached after
+    ``lead_time``), so that it comes from outside the protective distance instead of appearing inside it.
     """
 
     robots: tuple[str, ...] = DEFAULT_ROBOTS
@@ -54,6 +57,7 @@ class CampaignConfig:
     d_i: float = 0.4
     accel_limit: float = 50.0
     reaction_time: float = 0.0
+    lead_time: float = 0.0
     kinds: tuple[str, ...] = field(default=OBSTACLE_KINDS)
 
     def __post_init__(self) -> None:
@@ -88,9 +92,17 @@ class CampaignConfig:
             raise InvalidInputError(f"campaign: reaction_time must lie in [0, {MAX_REACTION_TIME:g}] s, received "
                                     f"{self.reaction_time}")
 
+        if not (math.isfinite(self.lead_time) and 0.0 <= self.lead_time <= MAX_LEAD_TIME):
+            raise InvalidInputError(f"campaign: lead_time must lie in [0, {MAX_LEAD_TIME:g}] s, received "
+                                    f"{self.lead_time}")
+
     def to_dict(self) -> dict:
-        """The settings as JSON-ready data (lists for the ranges)."""
-        return json.loads(json.dumps(asdict(self)))
+        """The settings as JSON-ready data (lists for the ranges; ``lead_time`` only when set, so that the
+        fingerprints of earlier results files stay valid)."""
+        data = json.loads(json.dumps(asdict(self)))
+        if not self.lead_time:
+            data.pop("lead_time")
+        return data
 
     @classmethod
     def from_dict(cls, data: dict) -> CampaignConfig:

@@ -8,8 +8,9 @@ start) and the referee (the obstacles must start outside d_s), both built in the
 Obstacles are placed near a drawn point of the arm, at a clearance between d_s and d_i + 0.1 m from it, and
 kept only if the referee finds every link farther than d_s + ``START_MARGIN``; a moving obstacle heads at its
 episode's drawn speed toward another drawn point of the arm (as the arm stood at the start): one speed per
-episode, so that the speed bands of the report hold comparable numbers of episodes. Planar robots (the tool
-cannot leave the plane z = 0) get obstacles and targets in that plane.
+episode, so that the speed bands of the report hold comparable numbers of episodes. With ``lead_time`` a moving
+obstacle starts that many seconds upstream on its path (no extra draw: the episodes are otherwise the same).
+Planar robots (the tool cannot leave the plane z = 0) get obstacles and targets in that plane.
 """
 
 from __future__ import annotations
@@ -195,5 +196,9 @@ def _place_obstacle(config: CampaignConfig, rng: np.random.Generator, robot: tq.
             if planar:
                 heading[2] = 0.0
             spec["velocity"] = speed * heading / max(np.linalg.norm(heading), 1e-12)
+            if config.lead_time > 0.0 and speed > 0.0:  # start upstream when that start is clear of the arm too
+                upstream = {**spec, "position": position - spec["velocity"] * config.lead_time}
+                if Referee(robot, [build_obstacle(upstream)]).judge(q0).min_distance > config.d_s + START_MARGIN:
+                    spec = upstream
             return spec
     return None

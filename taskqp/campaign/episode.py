@@ -46,6 +46,8 @@ EXTREME_FACTOR = 10.0
 GOAL_TOLERANCE = 0.01     # m
 STUCK_WINDOW = 0.5        # s
 STUCK_PROGRESS = 0.01     # m
+#: A point is *movable* when |n^T J_o| exceeds this (m/rad): some joint moves it along the normal.
+MOVABLE_THRESHOLD = 1e-3
 #: Keys of a row that are measurements of time (they differ between runs; everything else must not).
 TIMING_KEYS = ("step_us_median", "episode_cpu_s", "episode_wall_s")
 
@@ -142,6 +144,12 @@ class _Episode:
     def target(self, frame: str, t: float) -> np.ndarray:
         return self.start[frame] + self.spec.target_offsets[frame] * _min_jerk(t / self.spec.move_time)
 
+    @property
+    def velocities(self) -> dict[str, np.ndarray]:
+        """Each obstacle's velocity by name, m/s (zero when static)."""
+        return {o.name: np.asarray(spec["velocity"], float) for o, spec in zip(self.obstacles, self.spec.obstacles,
+                                                                              strict=True)}
+
     def move_obstacles(self, t: float) -> None:
         for obstacle, spec in zip(self.obstacles, self.spec.obstacles, strict=True):
             if np.any(spec["velocity"]):
@@ -200,6 +208,8 @@ def _run(ep: _Episode, log: Trace | None) -> dict[str, Any]:
             verdict = referee.judge(q)
             library = referee.library_distances(state)
             m.referee(verdict, library, referee, t)
+            if verdict.min_distance < d_s:
+                m.breach(verdict, referee, state, ep.velocities, v_max, t)
             positions = [state.frame_position(task.frame) for task in ep.tools]
             error = max(float(np.linalg.norm((p - x)[ep.axes])) for p, x in zip(targets, positions, strict=True))
             errors.append(error)
@@ -254,6 +264,25 @@ class _Measures:
         self.accel_steps = self.chatter_steps = self.frozen_steps = self.extreme_ok_steps = 0
         self.nonfinite_steps = 0
         self.max_joint_speed = 0.0
+        self.below_ds_movable = self.below_ds_outrun = 0
+        self.first_breach: dict[str, Any] = {}
+
+    def breach(self, verdict: Any, referee: Referee, state: tq.State, velocities: dict[str, np.ndarray],
+               v_max: np.ndarray, t: float) -> None:
+        """Classify a step below d_s by the referee's closest pair: is its robot point movable (|n^T J_o| >
+        MOVABLE_THRESHOLD) and could it outrun the obstacle (its fastest retreat along n, Σ_c |n^T J_o,c| v_max,c,
+        at least the obstacle's approach speed n^T v_obstacle)?"""
+        link, obstacle = referee.keys[verdict.min_key]
+        rate = verdict.min_normal @ state.point_jacobian(link, verdict.min_point)  # n^T J_o, m/rad
+        approach = float(verdict.min_normal @ velocities[obstacle])                   # m/s, > 0 towards the robot
+        retreat = float(np.abs(rate) @ np.where(np.isfinite(v_max), v_max, 0.0))      # m/s
+        movable = float(np.linalg.norm(rate)) > MOVABLE_THRESHOLD
+        self.below_ds_movable += movable
+        self.below_ds_outrun += movable and retreat >= approach
+        if not self.first_breach:
+            self.first_breach = {"t": t, "link": link, "obstacle": obstacle, "distance": verdict.min_distance,
+                                 "normal_rate": float(np.linalg.norm(rate)), "approach_speed": approach,
+                                 "retreat_speed": retreat}
 
     def referee(self, verdict: Any, library: np.ndarray, referee: Referee, t: float) -> None:
         diff = np.abs(verdict.distance - library)
@@ -317,6 +346,8 @@ class _Measures:
                 "min_distance_at": self.min_where,
                 "steps_below_ds": self.below_ds, "steps_below_ds_ok": self.below_ds_ok,
                 "steps_below_zero": self.below_zero, "steps_below_zero_ok": self.below_zero_ok,
+                "steps_below_ds_movable": self.below_ds_movable, "steps_below_ds_outrun": self.below_ds_outrun,
+                "first_breach": self.first_breach,
                 "frozen_steps_below_ds": self.frozen_steps,
                 "referee_diff_primitive": self.referee_primitive, "referee_diff_box": self.referee_box,
                 "referee_diff_box_inside": self.referee_box_inside,

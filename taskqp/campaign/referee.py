@@ -35,6 +35,7 @@ class Verdict:
     min_distance: float           # m
     min_key: int                  # index into ``Referee.keys`` of the closest pair
     min_point: np.ndarray         # (3,) world point on the robot of the closest pair, m
+    min_normal: np.ndarray        # (3,) unit normal of the closest pair, from the obstacle to the robot
 
 
 class Referee:
@@ -87,7 +88,8 @@ class Referee:
         np.minimum.at(distance, self._pair_key, pair)
         best = int(np.argmin(pair))
         point = np.array(results[best].getNearestPoint1())
-        return Verdict(distance, float(pair[best]), int(self._pair_key[best]), point)
+        normal = -np.array(results[best].normal)  # coal's normal points from the robot shape to the obstacle
+        return Verdict(distance, float(pair[best]), int(self._pair_key[best]), point, normal)
 
     def library_distances(self, state: tq.State) -> np.ndarray:
         """The library's figure for every key (m): the minimum of ``state.critical_set(inf)`` per (link,
