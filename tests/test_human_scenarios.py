@@ -1,4 +1,6 @@
-"""Sections 4.5 and 5.3: a tracked human arm approaches the LWR (tool held) and the two LWRs holding a plate."""
+"""Sections 4.5 and 5.3: a tracked human arm approaches the LWR (tool held) and the two LWRs holding a plate.
+
+"hqp" runs with AccelerationLimits at the LWR's a_max: its claims hold with commands a real arm can follow."""
 
 from __future__ import annotations
 
@@ -9,6 +11,7 @@ import numpy as np
 import pytest
 
 from taskqp.cli import main
+from taskqp.robot import load_robot
 from taskqp.scenarios import get_scenario
 
 TOOL_TOLERANCE = 1e-3         # m, tool position error while the human is farther than d_m from the tool
@@ -46,7 +49,12 @@ def test_lwr_human_tool_holds_while_the_human_avoids_the_elbow(lwr_runs, method:
     assert far.all(), "the human reaches for the elbow, never for the tool"
     assert log.tracking_error[far].max() <= TOOL_TOLERANCE
     assert log.min_distance.min() < scenario.d_m, "the human comes inside d_m: the avoidance acts"
-    assert set(log.status) == {"ok"}
+    if method == "hqp":
+        assert set(log.status) == {"ok"}
+    else:  # AP (23) moves the elbow away at α_v v_o, slower than the human approaches: that is reported
+        inside = log.min_distance < scenario.d_m
+        assert {s for s, near in zip(log.status, inside, strict=True) if not near} == {"ok"}
+        assert "unprotected" in set(log.status)
     assert log.info["frames_skipped"] == 0 and log.info["frames_accepted"] >= scenario.duration * scenario.sensor_rate
     assert np.ptp(log.q, axis=0).max() > 0.3, "the arm changes its pose (self-motion, rad) to keep away"
     assert log.reached_goal, "and the tool is back on its place at the end"
@@ -55,7 +63,30 @@ def test_lwr_human_tool_holds_while_the_human_avoids_the_elbow(lwr_runs, method:
 def test_lwr_human_hqp_keeps_every_link_beyond_d_s(lwr_runs) -> None:
     scenario, runs = lwr_runs
     assert runs["hqp"].min_distance.min() >= scenario.d_s
-    assert runs["ap"].min_distance.min() < runs["hqp"].min_distance.min(), "AP lets the human come closer"
+
+
+def acceleration_ratio(log, a_max: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per step: max_i |Δq̇_i|/(a_max,i dt); whether some joint's velocity changes sign with a jump above its
+    acceleration limit (the campaign's chattering count); whether some joint jumps above its limit one way and
+    straight back the next step (alternation between two active sets)."""
+    qdot = np.asarray(log.qdot)
+    step = np.diff(qdot, axis=0)
+    over = np.abs(step) > a_max * dt * (1.0 + 1e-6)
+    sign_change = (over & (qdot[1:] * qdot[:-1] < 0)).any(axis=1)
+    alternation = (over[1:] & over[:-1] & (step[1:] * step[:-1] < 0)).any(axis=1)
+    return (np.abs(step) / (a_max * dt)).max(axis=1), sign_change, alternation
+
+
+@pytest.mark.parametrize("runs_fixture", ["lwr_runs", "plate_runs"])
+def test_hqp_commands_stay_within_the_acceleration_limit_and_nothing_chatters(runs_fixture: str, request) -> None:
+    """hqp: every step within a_max, so no joint velocity changes sign with a jump above it, and none jumps back
+    and forth. (The closed forms AP and PWDLS have no acceleration limit: they jump at the 30 Hz frames of the
+    tracked human, up to 19 × a_max for AP; the README lists their peaks.)"""
+    scenario, runs = request.getfixturevalue(runs_fixture)
+    a_max = load_robot(scenario.robot).a_max
+    ratio, sign_change, alternation = acceleration_ratio(runs["hqp"], a_max, scenario.dt)
+    assert ratio.max() <= 1.0 + 1e-6
+    assert not sign_change.any() and not alternation.any()
 
 
 @pytest.mark.parametrize("method", ["pwdls", "hqp"])

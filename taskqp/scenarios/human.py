@@ -14,7 +14,12 @@ synthetic one.
 
 The avoidance task uses the paper's avoiding velocity ẋ_o = α_v v_o (15) (``avoid_obstacle_velocity=False``);
 the estimated human velocity enters the QP collision constraint of ``"hqp"`` (the distance may not shrink faster
-than ξ (d − d_s)/(d_i − d_s) relative to the moving human).
+than ξ (d − d_s)/(d_i − d_s) relative to the moving human). ``"hqp"`` runs with ``AccelerationLimits`` at the
+robot's ``a_max`` (the LWR's assumed 12–22 rad/s², see robots/generate.py), as a real arm would: its commands
+never change a joint velocity faster than that. Under that limit the damper's gain ξ and the human's reach
+(2.7 s from the first keyframe to the elbow) are chosen so that the collision rows stay feasible while the
+tracked human velocity (finite differences of 30 Hz frames) steps from frame to frame; the relative-pose gain
+of the plate is 40 1/s so that the right hand follows the left one within 1 mm.
 
 The paper gives the robots (KUKA LWR, two for section 5.3), the controllers (AP (23), PWDLS (42)) and that the
 human is tracked by a Kinect calibrated with ≥ 4 point pairs; the camera pose, the human's path, distances and
@@ -31,7 +36,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..constraints import CollisionConstraint, JointLimits, VelocityLimits
+from ..constraints import AccelerationLimits, CollisionConstraint, JointLimits, VelocityLimits
 from ..exceptions import UnknownNameError
 from ..perception import HumanStream, HumanTracker, StreamPlayer, fit_rigid_transform, look_at, synthetic_human_arm
 from ..robot import BUNDLED, Robot, load_robot
@@ -171,7 +176,9 @@ class HumanScenario:
 
     @staticmethod
     def _limits(d_s: float, d_i: float, xi: float) -> list[Any]:
-        return [JointLimits(), VelocityLimits(), CollisionConstraint(d_s=d_s, d_i=d_i, xi=xi)]
+        """The hard constraints of ``"hqp"``: joint, velocity and acceleration limits (the robot's ``a_max``) and
+        the collision damper."""
+        return [JointLimits(), VelocityLimits(), AccelerationLimits(), CollisionConstraint(d_s=d_s, d_i=d_i, xi=xi)]
 
     def _finish(self, log: SimLog, method: str, tracker: HumanTracker, extra: Mapping[str, list[float]]) -> SimLog:
         log.method = method
@@ -366,9 +373,10 @@ LWR_HUMAN = register(LwrHumanScenario(
     robot="lwr",
     q_start=_LWR_HOME,
     shoulder=(0.20, 0.62, 1.05),
-    keyframes=((0.3, (0.20, 0.62, 0.52)), (2.3, (0.19, 0.14, 0.78)), (3.1, (0.19, 0.14, 0.78)),
-               (4.3, (0.20, 0.62, 0.52))),
-    duration=4.5,
+    keyframes=((0.3, (0.20, 0.62, 0.52)), (3.0, (0.19, 0.14, 0.78)), (3.6, (0.19, 0.14, 0.78)),
+               (4.6, (0.20, 0.62, 0.52))),
+    duration=5.0,
+    xi=1.5,
     methods=("ap", "hqp"),
     plane="yz",
 ))
@@ -380,10 +388,12 @@ PLATE = register(PlateScenario(
     robot="dual_lwr",
     q_start=_LWR_HOME + _LWR_HOME,
     shoulder=(0.20, 0.92, 1.05),
-    keyframes=((0.3, (0.20, 0.92, 0.52)), (2.3, (0.19, 0.44, 0.78)), (3.1, (0.19, 0.44, 0.78)),
-               (4.3, (0.20, 0.92, 0.52))),
-    duration=4.5,
+    keyframes=((0.3, (0.20, 0.92, 0.52)), (3.0, (0.19, 0.44, 0.78)), (3.6, (0.19, 0.44, 0.78)),
+               (4.6, (0.20, 0.92, 0.52))),
+    duration=5.0,
     dt=0.004,
+    xi=1.0,
+    plate_gain=40.0,
     methods=("pwdls", "hqp"),
     plane="xy",
 ))
