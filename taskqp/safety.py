@@ -9,7 +9,9 @@
 - ``unprotected``: a critical point of an AvoidanceTask inside its critical distance d_m that q̇ moves away
   at less than ``UNPROTECTED_FRACTION`` of its avoiding speed ẋ_o (15) (a zero row such as the base column, a
   row in the null space of the main task, or a truncated term), or whose distance still shrinks because the
-  obstacle approaches faster than q̇ moves the point away (n^T J_o q̇ < n^T v_obstacle); ``info["unprotected"]``.
+  obstacle approaches faster than q̇ moves the point away (n^T J_o q̇ < n^T v_obstacle), or that is already
+  closer than the task's stop distance d_b (in contact, d ≤ 0, when d_b is None) however fast it now retreats:
+  the avoidance did not keep it out; ``info["unprotected"]``.
 - ``over_limits``: some |q̇_i| above ``OVER_LIMITS_FACTOR`` × the robot's velocity limit v_max,i (a command no
   velocity-controlled arm can follow); ``info["over_limits"]`` maps every joint above v_max,i (1×, also when
   the status stays "ok") to |q̇_i|/v_max,i. With ``scale_to_limits=True`` a q̇ above the limits is instead
@@ -63,8 +65,9 @@ def unprotected_points(state: State, qdot: np.ndarray, levels: list[list[Task]],
                        terms: list[list[TaskTerms]]) -> Sequence[dict[str, Any]]:
     """Critical points inside d_m of an AvoidanceTask of the stack that ``qdot`` moves away at less than
     ``UNPROTECTED_FRACTION`` of their avoiding speed, or slower than the obstacle approaches them (the distance
-    shrinks): link, obstacle, distance (m), rate n^T J_o q̇ (m/s), the obstacle's approach speed n^T v (m/s),
-    avoiding speed (m/s). A list-like sequence whose dicts are made on first access."""
+    shrinks), or that lie inside the stop distance d_b (d ≤ 0 without one): link, obstacle, distance (m), rate
+    n^T J_o q̇ (m/s), the obstacle's approach speed n^T v (m/s), avoiding speed (m/s). A list-like sequence whose
+    dicts are made on first access."""
     found: list[tuple[str, Any, np.ndarray, np.ndarray, np.ndarray]] = []
     count = 0
     for level, level_terms in zip(levels, terms, strict=True):
@@ -74,7 +77,8 @@ def unprotected_points(state: State, qdot: np.ndarray, levels: list[list[Task]],
                 continue
             speed = t.velocity if t.rows_per_point == 1 else task.desired_speeds(cs)  # type: ignore[attr-defined]
             rate = np.empty(len(cs))
-            flagged = _slow_points(cs.distance, task.d_m, cs.jacobian_1d, qdot, speed, cs.normal,
+            floor = 0.0 if task.d_b is None else float(task.d_b)
+            flagged = _slow_points(cs.distance, task.d_m, floor, cs.jacobian_1d, qdot, speed, cs.normal,
                                    cs.obstacle_velocity, UNPROTECTED_FRACTION, rate)
             if flagged.size:
                 found.append((task.name, cs, flagged, rate, speed))
@@ -92,11 +96,12 @@ def unprotected_points(state: State, qdot: np.ndarray, levels: list[list[Task]],
 
 
 @kernel
-def _slow_points(distance: np.ndarray, d_m: float, rows: np.ndarray, qdot: np.ndarray, speed: np.ndarray,
-                 normal: np.ndarray, obstacle_velocity: np.ndarray, fraction: float, rate: np.ndarray) -> np.ndarray:
+def _slow_points(distance: np.ndarray, d_m: float, floor: float, rows: np.ndarray, qdot: np.ndarray,
+                 speed: np.ndarray, normal: np.ndarray, obstacle_velocity: np.ndarray, fraction: float,
+                 rate: np.ndarray) -> np.ndarray:
     """Indices of the points with d < d_m whose rate n^T J_o q̇ (written into ``rate`` for them, m/s) is below
     ``fraction`` × their avoiding speed or below the obstacle's approach speed n^T v_obstacle (the distance rate
-    n^T J_o q̇ − n^T v_obstacle is negative); one compiled pass."""
+    n^T J_o q̇ − n^T v_obstacle is negative), or whose distance is at most ``floor`` (m); one compiled pass."""
     flagged = np.empty(distance.shape[0], dtype=np.int64)
     count = 0
     for i in range(distance.shape[0]):
@@ -108,7 +113,7 @@ def _slow_points(distance: np.ndarray, d_m: float, rows: np.ndarray, qdot: np.nd
         rate[i] = r
         approach = normal[i, 0] * obstacle_velocity[i, 0] + normal[i, 1] * obstacle_velocity[i, 1] \
             + normal[i, 2] * obstacle_velocity[i, 2]
-        if r < fraction * speed[i] or r < approach:
+        if r < fraction * speed[i] or r < approach or distance[i] <= floor:
             flagged[count] = i
             count += 1
     return flagged[:count]

@@ -67,13 +67,17 @@ def test_campaign_runs_100_episodes_without_exception_nan_or_referee_disagreemen
     assert sum(g["episodes"] for g in summary["speed_bands"].values()) == 100
 
 
-@pytest.mark.xfail(strict=False, reason="issue 16: the library still breaches d_s with status ok, freezes when the "
-                                        "collision rows are infeasible, and the closed forms return extreme velocities")
 def test_campaign_has_no_silent_breach_and_no_limit_excess(campaign: dict) -> None:
+    """No step below d_s with status "ok", no QP step beyond a joint-position or velocity limit, no closed-form
+    |q̇|∞ above 10 × v_max with status "ok", never still while below d_s; the QPs (with AccelerationLimits) never
+    exceed the acceleration limit."""
     overall = campaign["output"]["summary"]["overall"]
+    rows = campaign["output"]["episodes"]
+    assert [r["index"] for r in rows if r["steps_below_ds_ok"]] == []
     assert overall["silent_breach"] == 0
     assert overall["limit_excess"] == 0
     assert overall["frozen"] == 0
+    assert [r["index"] for r in rows if r["method"] in ("hqp", "wqp") and r["accel_steps"]] == []
 
 
 def test_same_numbers_on_one_and_two_workers(campaign: dict, tmp_path: Path) -> None:

@@ -165,3 +165,52 @@ def test_robust_option_is_validated():
         tq.solve(state, [ee], method="dls", robust="yes")
     with pytest.raises(tq.InvalidInputError, match="sigma_threshold"):
         tq.VariableDamping(sigma_threshold=0.0)
+
+
+PROBE = (0.1, 0.35, 0.48)  # m, a point beside lwr's upper arm at home
+
+
+def _elbow_sphere(distance: float, velocity: np.ndarray) -> tuple[tq.State, tq.PositionTask]:
+    """lwr at home with a sphere beside the upper arm, ``distance`` (m) from its closest link along the normal,
+    moving at ``velocity`` (m/s, or a function of the normal)."""
+    robot = tq.load_robot("lwr")
+    probe = tq.State(robot, robot.q_home, tq.Scene([tq.Sphere(0.05, PROBE, name="ball")]))
+    cp = min(probe.critical_points(), key=lambda p: p.distance)
+    centre = cp.point_robot - (distance + 0.05) * cp.normal
+    ball = tq.Sphere(0.05, centre, name="ball")
+    ball.velocity = velocity(cp.normal) if callable(velocity) else velocity
+    state = tq.State(robot, robot.q_home, tq.Scene([ball]))
+    tool = tq.PositionTask("ee", gain=10.0)
+    tool.set_target(state.frame_position("ee"))
+    return state, tool
+
+
+@pytest.mark.parametrize("method", ["ap", "ex", "primary", "smooth"])
+def test_a_point_inside_d_m_losing_ground_to_the_obstacle_is_unprotected(method: str) -> None:
+    """A sphere 6 cm from the upper arm (inside d_m = 10 cm) approaching at 5 m/s: the avoiding speed (15) with v_o = 0.3 m/s and no approach term
+    moves the point away slower than the sphere comes, so the distance shrinks: "unprotected", with the rate and
+    the approach speed. The same sphere at rest: not unprotected."""
+    avoid = tq.AvoidanceTask(d_m=D_M, d_i=D_I, v_o=0.3, obstacle_velocity=False)
+    state, tool = _elbow_sphere(0.06, lambda n: 5.0 * n)
+    sol = tq.solve(state, _stack(method, [tool], avoid), method=method)
+    assert sol.status == "unprotected"
+    point = min(sol.info["unprotected"], key=lambda p: p["distance"])
+    assert point["approach"] == pytest.approx(5.0) and point["rate"] < point["approach"]
+    still, tool = _elbow_sphere(0.06, np.zeros(3))
+    assert "unprotected" not in tq.solve(still, _stack(method, [tool], avoid), method=method).info
+
+
+@pytest.mark.parametrize("method", ["ap", "ex"])
+def test_a_point_inside_the_stop_distance_or_in_contact_is_unprotected(method: str) -> None:
+    """The avoidance moves the point away, but it is already inside the stop distance d_b (or, without d_b, in
+    contact): the status says so."""
+    for distance, d_b in ((0.03, 0.05), (-0.01, None)):
+        state, tool = _elbow_sphere(distance, np.zeros(3))
+        avoid = tq.AvoidanceTask(d_m=D_M, d_i=D_I, v_o=0.3, d_b=d_b)
+        sol = tq.solve(state, _stack(method, [tool], avoid), method=method)
+        assert sol.status == "unprotected", (distance, sol.info)
+        point = min(sol.info["unprotected"], key=lambda p: p["distance"])
+        assert point["distance"] == pytest.approx(distance) and point["rate"] > 0.0  # it does retreat
+    state, tool = _elbow_sphere(0.03, np.zeros(3))
+    avoid = tq.AvoidanceTask(d_m=D_M, d_i=D_I, v_o=0.3)
+    assert "unprotected" not in tq.solve(state, _stack(method, [tool], avoid), method=method).info

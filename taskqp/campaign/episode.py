@@ -117,7 +117,9 @@ class _Episode:
                       for frame in robot.end_effectors]
         self.axes = [0, 1] if spec.planar else [0, 1, 2]
         self.start = {f: self.state.frame_position(f) for f in robot.end_effectors}
-        avoid = tq.AvoidanceTask(d_m=config.d_m, d_i=config.d_i, v_o=AVOID_SPEED)
+        # the closed forms' stop distance d_b is the campaign's d_s: inside it their status says "unprotected"
+        avoid = tq.AvoidanceTask(d_m=config.d_m, d_i=config.d_i, v_o=AVOID_SPEED,
+                                 d_b=None if spec.method in QP_METHODS else config.d_s)
         posture = tq.PostureTask(robot.q_home, gain=1.0, weight=POSTURE_WEIGHT)
         self.a_limit = acceleration_limit(robot, config)
         self.constraints: list[Any] = []
