@@ -151,6 +151,7 @@ def test_report_names_the_goals_and_the_failing_episodes(campaign: dict) -> None
     (["--obstacles", "3", "999"], "--obstacles"),
     (["--reaction-time", "-0.1"], "--reaction-time"),
     (["--reaction-time", "5"], "--reaction-time"),
+    (["--lead-time", "-1"], "--lead-time"),
 ])
 def test_bad_input_exits_2_with_usage(args: list[str], message: str, capsys: pytest.CaptureFixture) -> None:
     with pytest.raises(SystemExit) as exit_info:
@@ -207,7 +208,7 @@ def test_help_documents_every_option(capsys: pytest.CaptureFixture) -> None:
     text = capsys.readouterr().out
     for option in ("--episodes", "--seed", "--workers", "--scheduler", "--json", "--robots", "--methods", "--speed",
                    "--static-fraction", "--dt", "--duration", "--obstacles", "--accel-limit", "--reaction-time",
-                   "--results", "--resume", "--markdown", "--replay", "--out"):
+                   "--lead-time", "--results", "--resume", "--markdown", "--replay", "--out"):
         assert option in text
     assert "m/s" in text and "rad/s²" in text
 
@@ -231,3 +232,25 @@ def test_reaction_time_reaches_the_qp_collision_constraint(capsys: pytest.Captur
     assert any(isinstance(c, tq.AccelerationLimits) for c in episode.constraints)
     with pytest.raises(tq.InvalidInputError, match="reaction_time"):
         CampaignConfig(reaction_time=-1.0)
+
+
+def test_lead_time_starts_moving_obstacles_upstream_and_changes_nothing_else() -> None:
+    """--lead-time T: a moving obstacle starts T s back on its path (reaching its drawn place at t = T, the
+    episode otherwise the same draw); static obstacles stay; without it the fingerprint is the old one."""
+    from taskqp.campaign.draw import draw_episode
+    from taskqp.campaign.episode import robot_for
+
+    robot = robot_for("lwr")
+    base = CampaignConfig(robots=("lwr",), methods=("hqp",), static_fraction=0.0, obstacles=(1, 1))
+    led = CampaignConfig(robots=("lwr",), methods=("hqp",), static_fraction=0.0, obstacles=(1, 1), lead_time=0.5)
+    assert "lead_time" not in base.to_dict() and CampaignConfig.from_dict(led.to_dict()) == led
+    moved = 0
+    for index in range(4):
+        a, b = draw_episode(base, 3, index, robot), draw_episode(led, 3, index, robot)
+        assert np.array_equal(a.q0, b.q0) and a.dt == b.dt
+        for oa, ob in zip(a.obstacles, b.obstacles, strict=True):
+            assert np.array_equal(oa["velocity"], ob["velocity"])
+            upstream = oa["position"] - 0.5 * oa["velocity"]
+            assert np.allclose(ob["position"], upstream) or np.array_equal(ob["position"], oa["position"])
+            moved += bool(np.allclose(ob["position"], upstream))
+    assert moved >= 2

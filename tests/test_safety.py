@@ -187,9 +187,9 @@ def _elbow_sphere(distance: float, velocity: np.ndarray) -> tuple[tq.State, tq.P
 
 @pytest.mark.parametrize("method", ["ap", "ex", "primary", "smooth"])
 def test_a_point_inside_d_m_losing_ground_to_the_obstacle_is_unprotected(method: str) -> None:
-    """A sphere 6 cm from the upper arm (inside d_m = 10 cm) approaching at 5 m/s: the avoiding speed (15) with v_o = 0.3 m/s and no approach term
-    moves the point away slower than the sphere comes, so the distance shrinks: "unprotected", with the rate and
-    the approach speed. The same sphere at rest: not unprotected."""
+    """A sphere 6 cm from the upper arm (inside d_m = 10 cm) approaching at 5 m/s: the avoiding speed (15) with
+    v_o = 0.3 m/s and no approach term moves the point away slower than the sphere comes, so the distance
+    shrinks: "unprotected", with the rate and the approach speed. The same sphere at rest: not unprotected."""
     avoid = tq.AvoidanceTask(d_m=D_M, d_i=D_I, v_o=0.3, obstacle_velocity=False)
     state, tool = _elbow_sphere(0.06, lambda n: 5.0 * n)
     sol = tq.solve(state, _stack(method, [tool], avoid), method=method)

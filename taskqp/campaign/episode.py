@@ -7,6 +7,10 @@ recomputes every distance with coal, and q ← q ⊕ q̇ dt. The row records wha
 true minimum distance and where, breaches of d_s and of contact and whether the status was ``"ok"`` then
 (silent), limit excess, peak acceleration against the limit, non-finite velocities, the exception if any,
 statuses by kind, tracking error, stuck, the median step time, and the largest referee–library difference.
+A step below d_s is classified by the referee's closest pair: on a *movable* point (|n^T J_o| above
+``MOVABLE_THRESHOLD``) and on one that could *outrun* the obstacle (its fastest retreat along the normal,
+Σ_c |n^T J_o,c| v_max,c, at least the obstacle's approach speed); ``first_breach`` records the pair, its
+distance, |n^T J_o|, approach and retreat speeds at the first such step.
 
 Robots are loaded once per process (``robot_for``): a Dask worker keeps them, and its numba kernels, for all
 the episodes it runs.
