@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from .config import QP_METHODS
-from .episode import EXTREME_FACTOR
+from .episode import EXTREME_FACTOR, MOVABLE_THRESHOLD
 
 #: Upper edges of the obstacle-speed bands, m/s (an episode's band is that of its fastest obstacle).
 SPEED_BANDS = (0.5, 1.0, 1.5)
@@ -143,6 +143,18 @@ def _order(name: str) -> tuple[int, str]:
     return (50, name)
 
 
+def first_breach_kind(row: dict[str, Any]) -> str:
+    """The episode's first step below d_s, by the referee's closest pair: "none" (no breach), "fixed" (|n^T J_o| at
+    most MOVABLE_THRESHOLD), "slower" (movable, but its fastest retreat Σ|n^T J_o,c| v_max,c is below the
+    obstacle's approach speed) or "outrunnable"."""
+    first = row.get("first_breach") or {}
+    if not _FLAG["breach"](row) or not first:
+        return "none"
+    if first["normal_rate"] <= MOVABLE_THRESHOLD:
+        return "fixed"
+    return "outrunnable" if first["retreat_speed"] >= first["approach_speed"] else "slower"
+
+
 def goals(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """The measurable goals of the never-silently-unsafe issue, each with its count and met / not met."""
     qp = [r for r in rows if r.get("method") in QP_METHODS]
@@ -158,6 +170,12 @@ def goals(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
          sum(_n(r, "steps") for r in rows), "steps"),
         (f"lwr, wqp/hqp, obstacles up to {GOAL_SPEED:g} m/s: no episode below d_s",
          sum(1 for r in lwr_slow_qp if _FLAG["breach"](r)), len(lwr_slow_qp), "episodes"),
+        (f"lwr, wqp/hqp, up to {GOAL_SPEED:g} m/s: no first breach on a movable point (‖nᵀJ‖ > "
+         f"{MOVABLE_THRESHOLD:g} m/rad)",
+         sum(1 for r in lwr_slow_qp if first_breach_kind(r) in ("slower", "outrunnable")), len(lwr_slow_qp),
+         "episodes"),
+        (f"lwr, wqp/hqp, up to {GOAL_SPEED:g} m/s: no first breach on a point that could outrun the obstacle",
+         sum(1 for r in lwr_slow_qp if first_breach_kind(r) == "outrunnable"), len(lwr_slow_qp), "episodes"),
         ("wqp/hqp: no step above the acceleration limit", sum(_n(r, "accel_steps") for r in qp),
          sum(_n(r, "steps") for r in qp), "steps"),
         ("no chattering (sign change with a jump above the acceleration limit)",
