@@ -12,6 +12,7 @@ Dask is imported only here, when a campaign runs: without the ``campaign`` extra
 
 from __future__ import annotations
 
+import asyncio
 import json
 import math
 import os
@@ -187,8 +188,22 @@ def run_campaign(config: CampaignConfig, seed: int, episodes: int, workers: int 
         bar.close()
         if out is not None:
             out.close()
-        if client is not None:
-            client.close(timeout=5)
-        if cluster is not None:
-            cluster.close(timeout=5)
+        _shut_down(client, cluster)
     return [done[i] for i in wanted if i in done]
+
+
+#: Seconds the client and the embedded cluster get to close (worker processes are killed after that).
+CLOSE_TIMEOUT = 30
+
+
+def _shut_down(client: Any, cluster: Any) -> None:
+    """Close the client and the embedded cluster. Every row is already written: a worker that is slow to stop on
+    a loaded machine (Dask's close timing out) must not turn a finished campaign into a traceback."""
+    for part in (client, cluster):
+        if part is None:
+            continue
+        try:
+            part.close(timeout=CLOSE_TIMEOUT)
+        except (TimeoutError, asyncio.TimeoutError, OSError) as exc:  # the same class from Python 3.11 on
+            print(f"campaign: closing the Dask {type(part).__name__} timed out ({exc!r}); its workers are left to "
+                  "exit on their own, every episode was written", file=sys.stderr)
