@@ -443,14 +443,16 @@ def _relax_position_bounds(lb_all: np.ndarray, ub_all: np.ndarray, lb_hard: np.n
     """The bounds of every constraint (``*_all``, contradictory somewhere) with the relaxable ones moved into the
     box of the others (``*_hard``) by the least amount, joint by joint: a joint that the position bounds push
     beyond its acceleration or velocity bound gets that bound (it brakes as hard as it may); the other joints
-    keep their position bounds. Returns (lb, ub, joint index → relaxation in rad/s, above 1e-9 (1 + |bound|))."""
+    keep their position bounds. Returns (lb, ub, joint index → relaxation in rad/s, for the joints relaxed by
+    more than the rows' tolerance 1e-7 (1 + |bound|): a braking curve touching an acceleration bound to round-off
+    is no relaxation)."""
     lb = np.minimum(lb_all, ub_hard)
     ub = np.maximum(ub_all, lb_hard)
-    crossed = ~(lb <= ub)  # the position bounds alone contradict each other there (q beyond both?): drop them
+    crossed = ~(lb <= ub)  # the position bounds of a joint contradict each other: the other bounds only
     lb[crossed], ub[crossed] = lb_hard[crossed], ub_hard[crossed]
     with np.errstate(invalid="ignore"):  # inf − inf where a joint has no bound: NaN, not counted
         shift = np.maximum(lb_all - lb, ub - ub_all)
-    moved = {int(i): float(shift[i]) for i in np.flatnonzero(shift > _RELAX_MARGIN * (1.0 + np.abs(lb)))}
+    moved = {int(i): float(shift[i]) for i in np.flatnonzero(shift > _RELAX_TOL * (1.0 + np.abs(lb)))}
     return lb, ub, moved
 
 
