@@ -18,6 +18,7 @@ The number of rows is fixed (``max_rows``, default: every candidate pair): pairs
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -97,7 +98,7 @@ class CollisionConstraint(Constraint):
         G, lower, rows, links, obstacles, distance, margin = state._damper_rows(
             self.d_s, self.d_i, self.xi, size, previous, a_max, self.reaction_time)
         k = rows.shape[0]
-        relaxed = np.isneginf(lower[:k])
+        relaxed = lower[:k] == -math.inf  # a plain comparison: np.isneginf costs several µs per step
         self.last_unprotected = [] if not relaxed.any() else [
             {"link": links[rows[i]], "obstacle": obstacles[rows[i]], "distance": float(distance[i]),
              "margin": float(margin[i])}
