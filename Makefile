@@ -12,7 +12,7 @@ export NO_MKDOCS_2_WARNING := 1
 PIP    := $(BIN)/python -m pip install -q --no-compile $(if $(LOCK),-c $(LOCK))
 TEST_EXTRAS := test,bench,viz,docs
 
-.PHONY: demo compile test bench lint typecheck docs lock clean
+.PHONY: demo compile test test-min bench lint typecheck docs lock clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -47,6 +47,25 @@ docs: $(VENV)/.installed-test
 lock: $(VENV)/.installed-test
 	@echo "# versions \`make test\` passed with; rewritten by \`make lock\` (pyproject.toml keeps the ranges)" > $(LOCK)
 	$(BIN)/python -m pip freeze --exclude-editable --all | grep -v -E '^(pip|taskqp)==' >> $(LOCK)
+
+
+# make test-min: the suite with every direct dependency (core, test, bench and viz extras) at the lowest version
+# pyproject.toml allows, in a fresh .venv-min. uv resolves "lowest-direct" among the binary wheels for this
+# Python (their own dependencies at the newest they allow); the result is written to .venv-min/constraints-min.txt.
+MIN_VENV := .venv-min
+MIN_BIN  := $(MIN_VENV)/bin
+# the same three extras as the --extra flags below
+MIN_EXTRAS := test,bench,viz
+
+test-min:
+	rm -rf $(MIN_VENV)
+	$(PYTHON) -m venv $(MIN_VENV)
+	$(MIN_BIN)/python -m pip install -q uv
+	$(MIN_BIN)/uv pip compile pyproject.toml --extra test --extra bench --extra viz \
+		--resolution lowest-direct --only-binary :all: --python $(MIN_BIN)/python --quiet \
+		-o $(MIN_VENV)/constraints-min.txt
+	$(MIN_BIN)/python -m pip install -q --no-compile -c $(MIN_VENV)/constraints-min.txt -e ".[$(MIN_EXTRAS)]"
+	NUMBA_CACHE_DIR=$(CURDIR)/$(MIN_VENV)/numba-cache $(MIN_BIN)/python -m pytest $(PYTEST_ARGS)
 
 
 # make bench: a separate environment (.venv-bench: taskqp + mink + pink + placo, versions in

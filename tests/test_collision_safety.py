@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from taskqp.robots.generate import acceleration_limits
 
 import taskqp as tq
 from taskqp.constraints.base import StepContext
+from taskqp.robots.generate import acceleration_limits
 
 
 def _lwr_with(position: list[float], velocity: list[float] | None = None, radius: float = 0.05) -> tq.State:

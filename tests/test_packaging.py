@@ -1,4 +1,5 @@
-"""Packaging: the wheel ships the robots, a non-editable install loads every robot from outside the repo."""
+"""Packaging: the wheel holds every package folder found by discovery and the robots; a non-editable install
+loads every robot from outside the repo."""
 
 from __future__ import annotations
 
@@ -10,19 +11,38 @@ import venv
 import zipfile
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_wheel_install_loads_every_bundled_robot(tmp_path):
-    wheels = tmp_path / "wheels"
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory) -> Path:
+    """The wheel built from this checkout (no dependencies, no isolation: the build tools of this venv)."""
+    wheels = tmp_path_factory.mktemp("wheels")
     subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "--no-build-isolation", "-q",
-                    "-w", str(wheels)], check=True, cwd=tmp_path)
-    wheel = next(wheels.glob("taskqp-*.whl"))
-    names = zipfile.ZipFile(wheel).namelist()
+                    "-w", str(wheels)], check=True, cwd=wheels)
+    return next(wheels.glob("taskqp-*.whl"))
+
+
+def test_wheel_holds_every_package_folder_the_robots_and_the_licence(wheel):
+    """Package discovery (``[tool.setuptools.packages.find]``) leaves no folder of taskqp/ out and takes nothing
+    from outside it; the bundled URDFs, py.typed and the LICENSE ride along."""
+    names = set(zipfile.ZipFile(wheel).namelist())
+    packages = {p.relative_to(ROOT).as_posix() for p in (ROOT / "taskqp").rglob("__init__.py")}
+    assert "taskqp/robots/__init__.py" in packages
+    assert packages <= names, f"package folders missing from the wheel: {sorted(packages - names)}"
+    urdfs = {p.relative_to(ROOT).as_posix() for p in (ROOT / "taskqp" / "robots").glob("*.urdf")}
+    assert len(urdfs) == 5 and urdfs <= names, f"bundled URDFs missing from the wheel: {sorted(urdfs - names)}"
+    outside = {n for n in names if not n.startswith(("taskqp/", "taskqp-"))}
+    assert not outside, f"the wheel ships files from outside the package: {sorted(outside)}"
     licences = [n for n in names if n.endswith(".dist-info/licenses/LICENSE")]
-    assert licences, f"the wheel carries no LICENSE: {names}"
+    assert licences, f"the wheel carries no LICENSE: {sorted(names)}"
     assert "BSD 3-Clause" in zipfile.ZipFile(wheel).read(licences[0]).decode()
     assert "taskqp/py.typed" in names, "the wheel does not mark the package as typed"
+
+
+def test_wheel_install_loads_every_bundled_robot(wheel, tmp_path):
     scratch = tmp_path / "venv"
     venv.create(scratch, with_pip=False)
     python = scratch / "bin" / "python"
@@ -44,13 +64,3 @@ def test_wheel_install_loads_every_bundled_robot(tmp_path):
     assert location.startswith(site), f"taskqp imported from {location}, not from the wheel install"
     assert sizes == "[3, 4, 5, 7, 14]"
 
-
-def test_every_package_folder_is_listed_in_pyproject():
-    """robots/ ships as taskqp.robots (package-dir), which setuptools' discovery cannot express: the list is
-    explicit, and this test keeps it complete (a new subpackage missing from it would be left out of the wheel)."""
-    import re
-
-    text = (ROOT / "pyproject.toml").read_text()
-    listed = set(re.findall(r'"(taskqp(?:\.\w+)*)"', text.split("packages = [", 1)[1].split("]", 1)[0]))
-    found = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "taskqp").rglob("__init__.py")}
-    assert found | {"taskqp.robots"} == listed

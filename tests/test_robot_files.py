@@ -1,4 +1,4 @@
-"""The bundled URDFs in robots/: up to date with robots/generate.py, loadable by pinocchio and MuJoCo,
+"""The bundled URDFs in taskqp/robots/: up to date with taskqp/robots/generate.py, loadable by pinocchio and MuJoCo,
 the same kinematics in both, the documented dimensions, limits and collision shapes."""
 
 from __future__ import annotations
@@ -14,10 +14,10 @@ import pytest
 
 coal = pytest.importorskip("coal")
 
-ROBOTS_DIR = Path(__file__).resolve().parents[1] / "robots"
+ROBOTS_DIR = Path(__file__).resolve().parents[1] / "taskqp" / "robots"
 ROBOTS = ("planar3", "planar4", "planar5", "lwr", "dual_lwr")
 
-# The documented values (robots/README.md), written out here independently of the generator.
+# The documented values (taskqp/robots/README.md), written out here independently of the generator.
 DEG = math.pi / 180.0
 PLANAR_LENGTHS = {"planar3": [0.5] * 3, "planar4": [0.4] * 4, "planar5": [0.35] * 5}
 LWR_JOINTS = [f"lwr_joint_{i}" for i in range(1, 8)]
@@ -86,7 +86,7 @@ def load_generator():
 @pytest.mark.parametrize("name", ROBOTS)
 def test_file_matches_generator(name):
     gen = load_generator()
-    assert Path(path_of(name)).read_text() == gen.render(name), "stale file: run python robots/generate.py"
+    assert Path(path_of(name)).read_text() == gen.render(name), "stale file: run python taskqp/robots/generate.py"
 
 
 def test_generator_check_mode_passes():
