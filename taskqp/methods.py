@@ -135,7 +135,7 @@ def _obstacles(J_do_list: Sequence[ArrayLike], xdo_list: Sequence[ArrayLike] | A
         raise InvalidInputError(f"J_do_list / xdo_list: expected k rows of length {n} and k scalars "
                                 f"({exc})") from None
     if R.shape != (k, n):
-        raise ShapeError("J_do_list", f"{k} rows of shape (1, {n}) or ({n},)", np.shape(J_do_list))
+        raise ShapeError("J_do_list", f"{k} rows of shape (1, {n}) or ({n},)", R.shape)
     return as_matrix(R, (k, n), "J_do_list"), as_vector(xo, k, "xdo_list")
 
 

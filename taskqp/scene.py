@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import copy
 import itertools
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ._checks import as_matrix, as_vector, positive
 from .exceptions import InvalidInputError, UnknownNameError
@@ -25,7 +26,7 @@ class Obstacle:
 
     kind = "obstacle"
 
-    def __init__(self, position: Sequence[float], name: str | None, velocity: Sequence[float] | None,
+    def __init__(self, position: ArrayLike, name: str | None, velocity: ArrayLike | None,
                  rotation: np.ndarray | None, motion: Motion | None) -> None:
         self._scenes: list[Scene] = []
         self._name = _check_name(name) if name is not None else f"{self.kind}{next(_counter)}"
@@ -71,7 +72,7 @@ class Obstacle:
         return self._position
 
     @position.setter
-    def position(self, value: Sequence[float]) -> None:
+    def position(self, value: ArrayLike) -> None:
         self._position = _frozen(as_vector(value, 3, f"{self.name}.position"))
         self._touch(moved=True)
 
@@ -81,7 +82,7 @@ class Obstacle:
         return self._velocity
 
     @velocity.setter
-    def velocity(self, value: Sequence[float]) -> None:
+    def velocity(self, value: ArrayLike) -> None:
         self._velocity = _frozen(as_vector(value, 3, f"{self.name}.velocity"))
         self._touch(moved=True)
 
@@ -158,8 +159,8 @@ class Sphere(Obstacle):
 
     kind = "sphere"
 
-    def __init__(self, radius: float, position: Sequence[float] = (0.0, 0.0, 0.0), name: str | None = None,
-                 velocity: Sequence[float] | None = None, motion: Motion | None = None) -> None:
+    def __init__(self, radius: float, position: ArrayLike = (0.0, 0.0, 0.0), name: str | None = None,
+                 velocity: ArrayLike | None = None, motion: Motion | None = None) -> None:
         self._radius = positive(radius, "Sphere.radius")
         super().__init__(position, name, velocity, None, motion)
 
@@ -178,9 +179,9 @@ class Capsule(Obstacle):
 
     kind = "capsule"
 
-    def __init__(self, radius: float, length: float, position: Sequence[float] = (0.0, 0.0, 0.0),
+    def __init__(self, radius: float, length: float, position: ArrayLike = (0.0, 0.0, 0.0),
                  rotation: np.ndarray | None = None, name: str | None = None,
-                 velocity: Sequence[float] | None = None, motion: Motion | None = None) -> None:
+                 velocity: ArrayLike | None = None, motion: Motion | None = None) -> None:
         self._radius = positive(radius, "Capsule.radius")
         self._length = positive(length, "Capsule.length", allow_zero=True)
         super().__init__(position, name, velocity, rotation, motion)
@@ -205,12 +206,13 @@ class Capsule(Obstacle):
         self._touch(moved=False)
 
     @classmethod
-    def between(cls, a: Sequence[float], b: Sequence[float], radius: float, **kwargs: object) -> Capsule:
-        """Capsule whose axis runs from point ``a`` to point ``b`` (m)."""
-        a = as_vector(a, 3, "Capsule.between a")
-        b = as_vector(b, 3, "Capsule.between b")
-        return cls(radius, float(np.linalg.norm(b - a)), position=(a + b) / 2,
-                   rotation=rotation_z_to(b - a), **kwargs)  # type: ignore[arg-type]
+    def between(cls, a: ArrayLike, b: ArrayLike, radius: float, name: str | None = None,
+                velocity: ArrayLike | None = None, motion: Motion | None = None) -> Capsule:
+        """Capsule whose axis runs from point ``a`` to point ``b`` (m); the other arguments as the constructor's."""
+        start = as_vector(a, 3, "Capsule.between a")
+        end = as_vector(b, 3, "Capsule.between b")
+        return cls(radius, float(np.linalg.norm(end - start)), position=(start + end) / 2,
+                   rotation=rotation_z_to(end - start), name=name, velocity=velocity, motion=motion)
 
     def endpoints(self) -> tuple[np.ndarray, np.ndarray]:
         """World positions of the two ends of the axis, m."""
@@ -223,9 +225,9 @@ class Box(Obstacle):
 
     kind = "box"
 
-    def __init__(self, size: Sequence[float], position: Sequence[float] = (0.0, 0.0, 0.0),
+    def __init__(self, size: ArrayLike, position: ArrayLike = (0.0, 0.0, 0.0),
                  rotation: np.ndarray | None = None, name: str | None = None,
-                 velocity: Sequence[float] | None = None, motion: Motion | None = None) -> None:
+                 velocity: ArrayLike | None = None, motion: Motion | None = None) -> None:
         self._size = _frozen(_check_size(size))
         super().__init__(position, name, velocity, rotation, motion)
 
@@ -235,7 +237,7 @@ class Box(Obstacle):
         return self._size
 
     @size.setter
-    def size(self, value: Sequence[float]) -> None:
+    def size(self, value: ArrayLike) -> None:
         self._size = _frozen(_check_size(value))
         self._touch(moved=False)
 
@@ -257,7 +259,7 @@ class PointCloud(Obstacle):
         super().__init__(pts.mean(axis=0), name, None, None, None)
         self._point_velocities = _frozen(np.zeros_like(pts))
         if velocity is not None:
-            self.velocity = velocity  # type: ignore[assignment]
+            self.velocity = velocity
 
     @staticmethod
     def _check_points(points: np.ndarray, name: str | None) -> np.ndarray:
@@ -296,7 +298,7 @@ class PointCloud(Obstacle):
         return self._velocity
 
     @velocity.setter
-    def velocity(self, value: np.ndarray) -> None:
+    def velocity(self, value: ArrayLike) -> None:
         try:
             arr = np.asarray(value, dtype=float)
         except (TypeError, ValueError) as exc:
@@ -315,8 +317,13 @@ class PointCloud(Obstacle):
         """Velocity of every point, P x 3, m/s (read-only)."""
         return self._point_velocities
 
-    @Obstacle.position.setter
-    def position(self, value: Sequence[float]) -> None:
+    @property
+    def position(self) -> np.ndarray:
+        """Centroid of the points, m (read-only; assign to translate the whole cloud)."""
+        return self._position
+
+    @position.setter
+    def position(self, value: ArrayLike) -> None:
         new = as_vector(value, 3, f"{self.name}.position")
         self.points = self._points + (new - self._position)
 

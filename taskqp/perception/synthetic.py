@@ -52,7 +52,7 @@ def _perpendicular_unit(axis: np.ndarray, hint: np.ndarray) -> np.ndarray:
     return np.array([0.0, 1.0, 0.0])  # pragma: no cover
 
 
-def arm_skeleton(shoulder: np.ndarray, wrist: np.ndarray, lengths: Sequence[float], elbow_pole: np.ndarray
+def arm_skeleton(shoulder: np.ndarray, wrist: np.ndarray, lengths: np.ndarray, elbow_pole: np.ndarray
                  ) -> np.ndarray:
     """Shoulder, elbow, wrist, hand (4, 3) m of a two-link arm whose wrist is put at ``wrist`` (clamped to the
     reachable shell), the elbow bent towards ``elbow_pole``, the hand ``lengths[2]`` beyond the wrist along
@@ -74,7 +74,7 @@ def arm_skeleton(shoulder: np.ndarray, wrist: np.ndarray, lengths: Sequence[floa
 def synthetic_human_arm(keyframes: Sequence[tuple[float, ArrayLike]], shoulder: ArrayLike,
                         camera_to_base: pin.SE3 | np.ndarray | tuple[np.ndarray, np.ndarray] | None = None,
                         rate: float = 30.0, kind: str = "skeleton", noise: float = 0.0,
-                        lengths: Sequence[float] = (0.30, 0.27, 0.08), elbow_pole: ArrayLike = (0.0, 0.0, -1.0),
+                        lengths: ArrayLike = (0.30, 0.27, 0.08), elbow_pole: ArrayLike = (0.0, 0.0, -1.0),
                         n_cloud: int = 48, cloud_surface: float = 0.04, duration: float | None = None,
                         seed: int = 0) -> HumanStream:
     """A human arm reaching along a path, as camera frames stamped at ``rate`` Hz from t = 0.
@@ -100,9 +100,9 @@ def synthetic_human_arm(keyframes: Sequence[tuple[float, ArrayLike]], shoulder: 
         raise InvalidInputError(f"synthetic_human_arm: keyframe times must be finite and increasing, received {times}")
     S = as_vector(shoulder, 3, "synthetic_human_arm shoulder")
     pole = as_vector(elbow_pole, 3, "synthetic_human_arm elbow_pole")
-    lengths = as_vector(lengths, 3, "synthetic_human_arm lengths (upper arm, forearm, hand)")
-    if np.any(lengths <= 0):
-        raise InvalidInputError(f"synthetic_human_arm: lengths must be > 0 m, received {lengths}")
+    segments = as_vector(lengths, 3, "synthetic_human_arm lengths (upper arm, forearm, hand)")
+    if np.any(segments <= 0):
+        raise InvalidInputError(f"synthetic_human_arm: lengths must be > 0 m, received {segments}")
     rate = positive(rate, "synthetic_human_arm rate")
     noise = positive(noise, "synthetic_human_arm noise", allow_zero=True)
     R, t_cam = (np.eye(3), np.zeros(3)) if camera_to_base is None else as_rotation_translation(camera_to_base)
@@ -111,7 +111,7 @@ def synthetic_human_arm(keyframes: Sequence[tuple[float, ArrayLike]], shoulder: 
     if kind == "cloud":
         if int(n_cloud) < 1:
             raise InvalidInputError(f"synthetic_human_arm: n_cloud must be >= 1, received {n_cloud}")
-        share = np.maximum(1, np.round(int(n_cloud) * lengths / lengths.sum()).astype(int))
+        share = np.maximum(1, np.round(int(n_cloud) * segments / segments.sum()).astype(int))
         share[np.argmax(share)] += int(n_cloud) - share.sum()
         bone = np.repeat(np.arange(3), share)
         along = rng.uniform(0.0, 1.0, bone.size)
@@ -120,7 +120,7 @@ def synthetic_human_arm(keyframes: Sequence[tuple[float, ArrayLike]], shoulder: 
     for k in range(int(np.floor(end * rate + 1e-9)) + 1):
         t = k / rate
         wrist = _wrist_at(t, times, wrists)
-        joints = arm_skeleton(S, wrist, lengths, pole)
+        joints = arm_skeleton(S, wrist, segments, pole)
         if kind == "skeleton":
             pts = joints
         else:

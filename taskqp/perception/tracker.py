@@ -6,6 +6,7 @@ from __future__ import annotations
 import warnings
 from collections import deque
 from collections.abc import Sequence
+from typing import cast
 
 import numpy as np
 import pinocchio as pin
@@ -150,7 +151,7 @@ class HumanTracker:
                 self.obstacles = [self.scene.add(PointCloud(points, self.radius, name=self.name,
                                                             velocity=velocities))]
                 return
-            cloud: PointCloud = self.obstacles[0]  # type: ignore[assignment]
+            cloud = cast(PointCloud, self.obstacles[0])  # the cloud added above, first call
             cloud.points = points
             cloud.velocity = velocities
             return
@@ -159,13 +160,13 @@ class HumanTracker:
                 capsule = Capsule.between(points[i], points[j], self.radius, name=f"{self.name}_{i}_{j}")
                 self._lengths.append(capsule.length)
                 self.obstacles.append(self.scene.add(capsule))
-        for capsule, (i, j) in zip(self.obstacles, self.edges, strict=True):
+        for segment, (i, j) in zip(self.obstacles, self.edges, strict=True):
             a, b = points[i], points[j]
             axis = b - a
             if np.linalg.norm(axis) > 1e-9:
-                capsule.rotation = rotation_z_to(axis)
-            capsule.position = 0.5 * (a + b)
-            capsule.velocity = 0.5 * (velocities[i] + velocities[j])
+                segment.rotation = rotation_z_to(axis)
+            segment.position = 0.5 * (a + b)
+            segment.velocity = 0.5 * (velocities[i] + velocities[j])
 
     # -- queries ----------------------------------------------------------------------------------------
     def distance_to(self, point: ArrayLike) -> float:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -46,6 +46,10 @@ class ObstacleSpec:
 
 class ScenarioBase:
     """What every scenario shares: its parameters as a dict, and a fresh robot and scene."""
+
+    if TYPE_CHECKING:  # fields of every scenario dataclass
+        name: str
+        robot: str
 
     def params(self) -> dict[str, Any]:
         """Every parameter (SI units), as printed with the results and written into the JSON."""

@@ -17,13 +17,14 @@ Registration: importing this module registers both scenarios in ``taskqp.scenari
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 
 from ..constraints import AccelerationLimits, CollisionConstraint, JointLimits, VelocityLimits
 from ..exceptions import UnknownNameError
@@ -43,7 +44,7 @@ _LWR_SEED = (0.0, -0.5, 0.0, 1.6, 0.0, -1.0, 0.0)   # rad, the LWR's home config
 _TOOL_DOWN = np.diag([-1.0, 1.0, -1.0])   # R_y(pi): the tool z axis pointing down
 
 
-def minimum_jerk(p0: Sequence[float], p1: Sequence[float], duration: float,
+def minimum_jerk(p0: ArrayLike, p1: ArrayLike, duration: float,
                  samples: int = 301) -> tuple[np.ndarray, np.ndarray]:
     """A straight minimum-jerk reach from ``p0`` to ``p1`` (m) in ``duration`` s: times (T,) s, positions (T, 3) m.
 
@@ -56,7 +57,7 @@ def minimum_jerk(p0: Sequence[float], p1: Sequence[float], duration: float,
     return t, a + np.outer(s, b - a)
 
 
-def learn_reach(p0: Sequence[float], p1: Sequence[float], duration: float, n_basis: int = 30,
+def learn_reach(p0: ArrayLike, p1: ArrayLike, duration: float, n_basis: int = 30,
                 coupling: ObstacleCoupling | None = None) -> DMP:
     """A 3-D DMP (44)-(48) fitted to ``minimum_jerk(p0, p1, duration)``; ``coupling`` its term (49)-(53)."""
     t, y = minimum_jerk(p0, p1, duration)
@@ -98,6 +99,18 @@ def _sphere_mesh(center: np.ndarray, radius: float, n: int = 16) -> tuple[np.nda
 # ------------------------------------------------------------------------------------------------------------
 class _LearnedReach(ScenarioBase):
     """What the DMP scenarios share: a reach P1 -> P2 of duration tau learned as a DMP, run for 1.2 tau."""
+
+    if TYPE_CHECKING:  # fields and methods of both DMP scenario dataclasses
+        p1: tuple[float, float, float]
+        p2: tuple[float, float, float]
+        tau: float
+        n_basis: int
+        coupling: dict[str, float]
+        t_start: float
+        extra_time: float
+        dt: float
+
+        def start_configuration(self, robot: Robot) -> np.ndarray: ...
 
     @property
     def duration(self) -> float:

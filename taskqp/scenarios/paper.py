@@ -148,5 +148,5 @@ class _Followers:
             task.set_target(position, velocity=(line.sample(t + dt)[0] - position) / dt)
 
 
-register(PrioritiesScenario())  # type: ignore[arg-type]
+register(PrioritiesScenario())
 

@@ -87,7 +87,7 @@ class RealArmScenario(Scenario):
     def setup(self) -> tuple[Robot, Scene]:
         robot = load_example_robot(self.robot)
         boxes = [Box(size, position, name=name) for name, size, position in self.boxes]
-        return robot, Scene([o.make() for o in self.obstacles] + boxes)
+        return robot, Scene([*(o.make() for o in self.obstacles), *boxes])
 
     def start_configuration(self, robot: Robot) -> np.ndarray:
         task = PositionTask(self.tool, gain=1.0, axes=self.axes)

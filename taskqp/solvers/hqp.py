@@ -302,8 +302,8 @@ def as_rows(c: LinearConstraints | None, n: int, what: str) -> LinearConstraints
     if c.lb is None:
         return c if c.m else None
     return LinearConstraints(np.concatenate([c.G, np.eye(n)]),
-                             np.concatenate([c.lower, c.lb]),  # type: ignore[list-item]
-                             np.concatenate([c.upper, c.ub]),  # type: ignore[list-item]
+                             np.concatenate([c.lower, c.lb]),
+                             np.concatenate([c.upper, c.ub]),
                              names=c.row_names() + c.variable_names())
 
 
@@ -350,21 +350,24 @@ def solve_hierarchy(levels: Sequence[Level], n: int, damping: float = DEFAULT_DA
     vel = np.concatenate(b) if b else np.zeros(0)
     wr = np.concatenate(w) if w else np.zeros(0)
     istarts = np.zeros(K + 1, dtype=np.int64)
-    Gi_parts, lo_parts, hi_parts = [], [], []
+    Gi_parts: list[np.ndarray] = []
+    lo_parts: list[np.ndarray] = []
+    hi_parts: list[np.ndarray] = []
     for k in range(K):
         c = ineqs[k] if k < len(ineqs) else None
         istarts[k + 1] = istarts[k] + (0 if c is None else c.m)
-        if c is not None:
+        if c is not None and c.lower is not None and c.upper is not None:  # row bounds: filled at construction
             Gi_parts.append(c.G)
             lo_parts.append(c.lower)
             hi_parts.append(c.upper)
     Gi = np.ascontiguousarray(np.concatenate(Gi_parts)) if Gi_parts else np.zeros((0, n))
     lower_i = np.concatenate(lo_parts) if lo_parts else np.zeros(0)
     upper_i = np.concatenate(hi_parts) if hi_parts else np.zeros(0)
-    has_box = hard is not None and hard.lb is not None
-    lb = hard.lb if has_box else np.full(n, -math.inf)  # type: ignore[union-attr]
-    ub = hard.ub if has_box else np.full(n, math.inf)  # type: ignore[union-attr]
-    if hard is not None and hard.m:
+    if hard is not None and hard.lb is not None and hard.ub is not None:
+        has_box, lb, ub = True, hard.lb, hard.ub
+    else:
+        has_box, lb, ub = False, np.full(n, -math.inf), np.full(n, math.inf)
+    if hard is not None and hard.m and hard.lower is not None and hard.upper is not None:
         G, lower, upper = np.ascontiguousarray(hard.G), hard.lower, hard.upper
     else:
         G, lower, upper = np.zeros((0, n)), np.zeros(0), np.zeros(0)

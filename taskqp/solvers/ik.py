@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..robot import Robot
 from ..state import State
@@ -12,7 +13,7 @@ from ..tasks import Task
 from .closed_form import dls_pinv
 
 
-def inverse_kinematics(robot: Robot, q_seed: Sequence[float], tasks: list[Task], iterations: int = 300,
+def inverse_kinematics(robot: Robot, q_seed: ArrayLike, tasks: Sequence[Task], iterations: int = 300,
                        tolerance: float = 1e-12) -> np.ndarray:
     """A configuration (rad) meeting every task's target, by damped Newton steps (λ = 1e-4) from ``q_seed``."""
     q = np.array(q_seed, dtype=float)

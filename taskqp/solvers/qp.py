@@ -183,8 +183,8 @@ class LinearConstraints:
         rows = [c for c in items if c.m]
         if rows:
             G = np.concatenate([c.G for c in rows])
-            lower = np.concatenate([c.lower for c in rows])  # type: ignore[misc]
-            upper = np.concatenate([c.upper for c in rows])  # type: ignore[misc]
+            lower = np.concatenate([c.lower for c in rows])
+            upper = np.concatenate([c.upper for c in rows])
         else:
             G, lower, upper = np.zeros((0, n0)), np.zeros(0), np.zeros(0)
         names = None
@@ -193,9 +193,9 @@ class LinearConstraints:
         lb = ub = None
         bound_names = None
         for c in items:
-            if c.lb is not None:
+            if c.lb is not None and c.ub is not None:  # both or neither (__post_init__)
                 lb = c.lb if lb is None else np.maximum(lb, c.lb)
-                ub = c.ub if ub is None else np.minimum(ub, c.ub)  # type: ignore[type-var]
+                ub = c.ub if ub is None else np.minimum(ub, c.ub)
             if bound_names is None and c.bound_names is not None:
                 bound_names = c.bound_names
         return cls(G, lower, upper, lb, ub, names, bound_names)
@@ -235,10 +235,10 @@ class LinearConstraints:
     def violation(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Signed violations at x: rows (m,) and bounds (n,; zeros without bounds); 0 where satisfied."""
         v = self.G @ x
-        rows = np.maximum(v - self.upper, 0.0) + np.minimum(v - self.lower, 0.0)  # type: ignore[operator]
+        rows = np.maximum(v - self.upper, 0.0) + np.minimum(v - self.lower, 0.0)
         if self.lb is None:
             return rows, np.zeros(self.n)
-        bounds = np.maximum(x - self.ub, 0.0) + np.minimum(x - self.lb, 0.0)  # type: ignore[operator]
+        bounds = np.maximum(x - self.ub, 0.0) + np.minimum(x - self.lb, 0.0)
         return rows, bounds
 
     def active(self, x: np.ndarray, tol: float = 1e-7) -> list[str]:
@@ -319,7 +319,7 @@ class WeightedSolver:
         ``"closed_form"`` or ``"qp"``. Raises InvalidInputError on NaN or inf in the rows.
         """
         n, H, f = self.n, self.H, self.f
-        x = np.empty(n)
+        x: np.ndarray = np.empty(n)
         code = kern.wqp_solve(Jr, vel, w, lam2, lb, ub, has_box, G, lower, upper, H, f, x)
         if code == kern.NOT_FINITE:
             raise InvalidInputError("weighted QP: NaN or inf in the objective rows")
@@ -453,8 +453,8 @@ def diagnose_infeasibility(constraints: LinearConstraints, backend: str | Backen
         C[m:, n + m:] = -np.eye(n)
         lo.append(constraints.lb)
         hi.append(constraints.ub)
-    lo_all = np.concatenate(lo)  # type: ignore[arg-type]
-    hi_all = np.concatenate(hi)  # type: ignore[arg-type]
+    lo_all: np.ndarray = np.concatenate(lo)  # type: ignore[arg-type]
+    hi_all: np.ndarray = np.concatenate(hi)  # type: ignore[arg-type]
     res = get_backend(backend).solve_once(H, np.zeros(nv), C, hi_all, lo_all, check=False)
     if not res.ok:  # pragma: no cover - the elastic problem is always feasible
         return constraints.row_names() + (constraints.variable_names() if box else []), np.zeros(n)

@@ -7,10 +7,11 @@ Units: positions in m, velocities in m/s; ``v = tau ydot`` is the DMP's phase ve
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from typing import Any, Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._checks import as_vector, positive
 from ..exceptions import InvalidInputError, ShapeError
@@ -180,7 +181,7 @@ class ObstacleCoupling:
             return 0.0
         return 1.0 / (1.0 + math.exp(a))
 
-    def term(self, y: Sequence[float], v: Sequence[float], o: Sequence[float],
+    def term(self, y: ArrayLike, v: ArrayLike, o: ArrayLike,
              radius: float = 0.0) -> np.ndarray:
         """``C_t`` of eq. (49)-(53) for one obstacle at ``o`` (m, a sphere of ``radius`` m), DMP at ``y`` (m).
 
@@ -193,7 +194,7 @@ class ObstacleCoupling:
         r = positive(radius, "obstacle radius", allow_zero=True)
         return np.array(self._term(y[0], y[1], y[2], v[0], v[1], v[2], o[0], o[1], o[2], r))
 
-    def __call__(self, y: Sequence[float], yd: Sequence[float], obstacles: Iterable[Any],
+    def __call__(self, y: ArrayLike, yd: ArrayLike, obstacles: Iterable[Any],
                  tau: float = 1.0) -> np.ndarray:
         """Sum of ``C_t`` (49) over ``obstacles`` for the DMP at ``y`` (m) moving with ``yd`` (m/s).
 

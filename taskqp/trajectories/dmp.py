@@ -23,11 +23,12 @@ Typical use::
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._checks import as_vector, positive
 from ..exceptions import InvalidInputError, ShapeError, TaskqpError
@@ -153,7 +154,7 @@ class DMP:
         self._beta_z = self._alpha_z / 4.0 if beta_z is None else positive(beta_z, "DMP.beta_z")
         self._alpha_x = 4.6 if alpha_x is None else positive(alpha_x, "DMP.alpha_x")
         self._build_basis()
-        self.coupling = coupling  # type: ignore[assignment]
+        self.coupling = coupling
         self.goal_scaling = bool(goal_scaling)
         self.phase_stop = phase_stop
         self.tau: float | None = None              # demonstrated duration, s
@@ -215,7 +216,7 @@ class DMP:
         xa = np.asarray(x, dtype=float)
         return np.exp(-self.widths * (xa[..., None] - self.centers) ** 2)
 
-    def fit(self, t: Sequence[float], y: Sequence[float] | np.ndarray,
+    def fit(self, t: ArrayLike, y: ArrayLike,
             method: Literal["lstsq", "lwr"] = "lstsq") -> DMP:
         """Learn the weights eq. (46) from a demonstration; returns ``self``.
 
@@ -255,7 +256,7 @@ class DMP:
             raise InvalidInputError(f"DMP.fit method: expected 'lwr' or 'lstsq', received {method!r}")
         ts = t_arr - t_arr[0]
         tau = float(ts[-1])
-        edge = 2 if ts.shape[0] >= 3 else 1
+        edge: Literal[1, 2] = 2 if ts.shape[0] >= 3 else 1
         yd = np.gradient(y_arr, ts, axis=0, edge_order=edge)
         ydd = np.gradient(yd, ts, axis=0, edge_order=edge)
         y0, g = y_arr[0].copy(), y_arr[-1].copy()
@@ -286,10 +287,10 @@ class DMP:
         """The forcing term eq. (46) ``f(x)`` (dofs,) at phase ``x`` (without goal scaling)."""
         self._require_fit()
         psi = self.basis(float(x))
-        return self.weights @ psi * (float(x) / psi.sum())  # type: ignore[operator]
+        return self.weights @ psi * (float(x) / psi.sum())
 
     # -- online stepping -------------------------------------------------------------------------------
-    def reset(self, start: Sequence[float] | float | None = None, goal: Sequence[float] | float | None = None,
+    def reset(self, start: ArrayLike | None = None, goal: ArrayLike | None = None,
               tau: float | None = None) -> DMPState:
         """Start a new motion for ``step``: phase ``x = 1`` eq. (48), ``y = start``, ``z`` = demonstrated start.
 
@@ -314,11 +315,11 @@ class DMP:
         return self.state.y
 
     @y.setter
-    def y(self, value: Sequence[float] | float) -> None:
+    def y(self, value: ArrayLike) -> None:
         st = self.state
         st.y[:] = as_vector(value, self.dofs, "DMP.y")
 
-    def push(self, dy: Sequence[float] | float, dyd: Sequence[float] | float | None = None) -> None:
+    def push(self, dy: ArrayLike, dyd: ArrayLike | None = None) -> None:
         """Perturb the online DMP: ``y += dy`` (m) and optionally ``ydot += dyd`` (m/s).
 
         The attractor (44)-(45) is critically damped and ``f`` depends on the phase only, so the state returns
@@ -330,8 +331,8 @@ class DMP:
             st.z += st.tau * as_vector(dyd, self.dofs, "DMP.push dyd")
 
     def step(self, dt: float, obstacles: Iterable[Any] | None = None,
-             external: Sequence[float] | None = None,
-             actual: Sequence[float] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+             external: ArrayLike | None = None,
+             actual: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advance the online DMP by ``dt`` (s) and return ``(y, yd, ydd)``, each (dofs,) (copies).
 
         ``y`` (m) and ``yd`` (m/s) are the new state; ``ydd`` (m/s^2) the acceleration applied over the step,
@@ -354,8 +355,8 @@ class DMP:
         return st.y.copy(), st.z / st.tau, acc
 
     # -- batch ---------------------------------------------------------------------------------------
-    def rollout(self, dt: float = 0.002, goal: Sequence[float] | float | None = None,
-                tau: float | None = None, start: Sequence[float] | float | None = None,
+    def rollout(self, dt: float = 0.002, goal: ArrayLike | None = None,
+                tau: float | None = None, start: ArrayLike | None = None,
                 obstacles: Iterable[Any] | None = None, duration: float | None = None) -> DMPRollout:
         """Integrate the DMP eq. (44)-(48), with the coupling term (49)-(53) added by eq. (54) when ``obstacles``
         are given.
@@ -374,7 +375,7 @@ class DMP:
         moving = bool(parsed) and any(item[3] is not None and np.any(np.asarray(item[3]) != 0)
                                       for item in parsed)  # type: ignore[union-attr]
         n = math.floor(T / dt + 1e-9) + 1
-        dofs = self.dofs
+        dofs = st.y.shape[0]
         ts = np.empty(n)
         Y = np.empty((n, dofs))
         YD = np.empty((n, dofs))
@@ -423,16 +424,17 @@ class DMP:
                                     f"position) DMP, this one has {self.dofs} DOFs")
 
     def _new_state(self, start: Any, goal: Any, tau: Any) -> DMPState:
-        self._require_fit()
-        y0 = self.start.copy() if start is None else as_vector(start, self.dofs, "DMP start")  # type: ignore[union-attr]
-        g = self.goal.copy() if goal is None else as_vector(goal, self.dofs, "DMP goal")  # type: ignore[union-attr]
+        if (self.weights is None or self.start is None or self.goal is None or self.dofs is None or self.tau is None
+                or self._z0 is None or self._flat is None or self._demo_disp is None):  # all set together by fit
+            raise self._not_fitted()
+        y0 = self.start.copy() if start is None else as_vector(start, self.dofs, "DMP start")
+        g = self.goal.copy() if goal is None else as_vector(goal, self.dofs, "DMP goal")
         tau_v = self.tau if tau is None else positive(tau, "DMP tau")
-        scale = np.ones(self.dofs)  # type: ignore[arg-type]
+        scale = np.ones(self.dofs)
         if self.goal_scaling:
-            disp = self._demo_disp
-            scale = np.where(self._flat, 1.0, (g - y0) / np.where(self._flat, 1.0, disp))
-        return DMPState(t=0.0, x=1.0, y=y0.copy(), z=self._z0.copy(), start=y0, goal=g,  # type: ignore[union-attr]
-                        tau=float(tau_v), scale=scale)  # type: ignore[arg-type]
+            scale = np.where(self._flat, 1.0, (g - y0) / np.where(self._flat, 1.0, self._demo_disp))
+        return DMPState(t=0.0, x=1.0, y=y0.copy(), z=self._z0.copy(), start=y0, goal=g, tau=float(tau_v),
+                        scale=scale)
 
     def _derivative(self, st: DMPState, parsed: list[tuple[Any, ...]] | None,
                     ext: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:

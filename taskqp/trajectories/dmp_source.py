@@ -29,11 +29,12 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._checks import as_vector, positive
 from ..exceptions import InvalidInputError
@@ -103,10 +104,10 @@ class DMPTarget:
     without stepping.
     """
 
-    def __init__(self, dmp: DMP, obstacles: Any = None, goal: Sequence[float] | None = None,
-                 tau: float | None = None, start: Sequence[float] | None = None, t0: float = 0.0,
+    def __init__(self, dmp: DMP, obstacles: Any = None, goal: ArrayLike | None = None,
+                 tau: float | None = None, start: ArrayLike | None = None, t0: float = 0.0,
                  margin: float = 0.0, max_step: float = 0.002,
-                 actual: Callable[[], Sequence[float]] | None = None, far: float | None = None) -> None:
+                 actual: Callable[[], ArrayLike] | None = None, far: float | None = None) -> None:
         if not isinstance(dmp, DMP):
             raise InvalidInputError(f"DMPTarget: expected a taskqp DMP, received {type(dmp).__name__}")
         if not dmp.is_fitted:
@@ -129,7 +130,7 @@ class DMPTarget:
         self._feed_t = 0.0
 
     # -- state ------------------------------------------------------------------------------------------
-    def reset(self, start: Sequence[float] | None = None, goal: Sequence[float] | None = None,
+    def reset(self, start: ArrayLike | None = None, goal: ArrayLike | None = None,
               tau: float | None = None) -> None:
         """Restart the motion at phase ``x = 1`` (48); arguments left None keep the constructor's values."""
         s0, g0, tau0 = self._init
@@ -152,7 +153,7 @@ class DMPTarget:
         return self.dmp.state.goal.copy()
 
     @goal.setter
-    def goal(self, value: Sequence[float]) -> None:
+    def goal(self, value: ArrayLike) -> None:
         self.dmp.state.goal[:] = as_vector(value, 3, "DMPTarget.goal")
 
     @property

@@ -19,6 +19,7 @@ from .._checks import as_matrix, as_vector, positive
 from ..exceptions import InvalidInputError, ShapeError
 
 Array = NDArray[np.float64]
+Mask = NDArray[np.bool_]
 
 __all__ = ["CartesianPath", "CircleTrajectory", "LineTrajectory", "TrapezoidalProfile"]
 
@@ -75,7 +76,7 @@ class TrapezoidalProfile:
         self.duration = 2.0 * self.t_accel + self.t_cruise
         self.triangular = self.v_peak < self.v_max
 
-    def _phases(self, t: ArrayLike) -> tuple[Array, bool, Array, Array, Array, Array]:
+    def _phases(self, t: ArrayLike) -> tuple[Array, bool, Mask, Mask, Mask, Array]:
         arr, scalar = _times(t)
         tc = np.clip(arr, 0.0, self.duration)
         t1, t2 = self.t_accel, self.t_accel + self.t_cruise
@@ -297,7 +298,7 @@ class CartesianPath:
             A[-1, -2], A[-1, -1], b[-1] = h[-1], 2.0 * h[-1], -6.0 * slope[-1]
         else:  # natural: S''(t_0) = S''(t_K-1) = 0
             A[0, 0] = A[-1, -1] = 1.0
-        return np.linalg.solve(A, b)
+        return np.asarray(np.linalg.solve(A, b), dtype=np.float64)
 
     def _setup_rotations(self) -> None:
         R, h = self.rotations, self._h

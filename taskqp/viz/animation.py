@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from itertools import pairwise
 from pathlib import Path
 
@@ -10,11 +10,12 @@ import numpy as np
 import pinocchio as pin
 from meshcat.animation import Animation, AnimationClip, AnimationTrack
 from meshcat.path import Path as MeshcatPath
+from numpy.typing import ArrayLike
 
 from .._checks import as_matrix, as_vector
 from ..exceptions import InvalidInputError, UnknownNameError
 from ..robot import Robot
-from ..scene import Scene
+from ..scene import Obstacle, Scene
 from .meshcat_protocol import pack_transform
 from .meshcat_scene import line_object, obstacle_matrix, obstacle_path, target_path, trace_path
 from .meshcat_view import MeshcatView
@@ -24,7 +25,7 @@ MAX_FRAMES = 3000       # frames in one animation (long logs get a lower frame r
 MAX_TRACE_POINTS = 2000
 
 
-def subsample_indices(times: Sequence[float] | np.ndarray, fps: float = MAX_FPS) -> np.ndarray:
+def subsample_indices(times: ArrayLike, fps: float = MAX_FPS) -> np.ndarray:
     """Indices of the samples kept for an animation at ``fps`` frames per second of ``times`` (s).
 
     The sample nearest to each frame time t0 + k / fps is kept; the first and the last are always kept.
@@ -52,7 +53,7 @@ def _clip(frames: list[float], matrices: np.ndarray, fps: float) -> AnimationCli
                          fps=fps)
 
 
-def record_animation(robot: Robot, times: Sequence[float] | np.ndarray, qs: np.ndarray, scene: Scene | None = None,
+def record_animation(robot: Robot, times: ArrayLike, qs: np.ndarray, scene: Scene | None = None,
                      obstacle_positions: Mapping[str, np.ndarray] | None = None, targets: np.ndarray | None = None,
                      path: str | Path = "out/run.html", fps: float | None = None,
                      ee_frame: str | None = None) -> Path:
@@ -73,11 +74,12 @@ def record_animation(robot: Robot, times: Sequence[float] | np.ndarray, qs: np.n
     tools = list(robot.end_effectors) if ee_frame is None else [ee_frame]
     for frame in tools:
         robot.frame_id(frame)
-    moving: dict[str, np.ndarray] = {}
+    moving: dict[str, tuple[Obstacle, np.ndarray]] = {}  # name -> (scene obstacle, (T, 3) positions)
     for name, value in (obstacle_positions or {}).items():
         if scene is None or name not in scene:
             raise UnknownNameError("obstacle", name, [] if scene is None else scene.names)
-        moving[name] = as_matrix(value, (len(t), 3), f"record_animation: obstacle_positions[{name!r}]")
+        moving[name] = (scene[name], as_matrix(value, (len(t), 3),
+                                               f"record_animation: obstacle_positions[{name!r}]"))
     target_log = None if targets is None else as_matrix(targets, (len(t), 3), "record_animation: targets")
     rate = MAX_FPS if fps is None else float(fps)
     if t[-1] > t[0]:
@@ -118,8 +120,8 @@ def record_animation(robot: Robot, times: Sequence[float] | np.ndarray, qs: np.n
         points = np.vstack([trace[::step, i], trace[-1:, i]])
         if len(points) >= 2:
             view.vis[trace_path(frame)].set_object(line_object(points))
-    for name, positions in moving.items():
-        base = obstacle_matrix(scene[name])
+    for name, (obstacle, positions) in moving.items():
+        base = obstacle_matrix(obstacle)
         poses = np.repeat(base[None], len(keep), axis=0)
         poses[:, :3, 3] = positions[keep]
         node = obstacle_path(name)

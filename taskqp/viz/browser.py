@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..exceptions import TaskqpError
 
@@ -167,7 +168,7 @@ def object_position(page: Any, path: str) -> np.ndarray | None:
     return None if matrix is None else matrix[:3, 3]
 
 
-def wait_for_position(page: Any, path: str, expected: Sequence[float], tol: float = 1e-3,
+def wait_for_position(page: Any, path: str, expected: ArrayLike, tol: float = 1e-3,
                       timeout: float = 5.0) -> np.ndarray:
     """Poll until node ``path`` is within ``tol`` (m) of ``expected``; returns the last position read."""
     target = np.asarray(expected, dtype=float)

@@ -80,9 +80,12 @@ def lower_property(path: str, key: str, value: Any) -> dict:
 
 # -- windows -------------------------------------------------------------------------------------------------
 class Window(Protocol):
-    server_proc: subprocess.Popen | None
-    web_url: str | None
-    zmq_url: str | None
+    @property
+    def server_proc(self) -> subprocess.Popen | None: ...
+    @property
+    def web_url(self) -> str | None: ...
+    @property
+    def zmq_url(self) -> str | None: ...
 
     def send(self, command: Any) -> None: ...
     def push(self, kind: str, path: str, payload: bytes, key: str = "") -> None: ...
@@ -105,7 +108,7 @@ class LiveWindow:
         self.zmq_url = zmq_url
         self.server_proc = server_proc
         self._timeout_ms = int(timeout * 1000)
-        self._socket = zmq.Context.instance().socket(zmq.DEALER)
+        self._socket: zmq.Socket[bytes] = zmq.Context.instance().socket(zmq.DEALER)
         self._socket.setsockopt(zmq.LINGER, 0)
         self._socket.connect(zmq_url)
         self._pending: list[list[bytes]] | None = None

@@ -22,6 +22,7 @@ import meshcat
 import meshcat.geometry as mg
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 
 from ..exceptions import InvalidInputError
 from ..robot import Robot
@@ -205,7 +206,7 @@ def _robot_extent(robot: Robot) -> tuple[np.ndarray, float, bool]:
 _Z_UP = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
 
 
-def set_camera(vis: meshcat.Visualizer, eye: Sequence[float], target: Sequence[float], fov: float = 40.0) -> None:
+def set_camera(vis: meshcat.Visualizer, eye: ArrayLike, target: ArrayLike, fov: float = 40.0) -> None:
     """Put meshcat's default camera at ``eye`` looking at ``target`` (world frame, m); ``fov`` in degrees.
 
     meshcat 0.3.2's orbit controls always look at (and orbit around) the three.js origin, so the scene root
@@ -253,7 +254,8 @@ def _style(vis: meshcat.Visualizer, center: np.ndarray, reach: float) -> None:
     half = cell * np.ceil(1.6 * reach / cell)
     grid = vis[GRID_PATH]
     grid.set_object(line_object(grid_segments(half, cell), GRID_COLOR, segments=True))
-    grid.set_transform(homogeneous(np.eye(3), [center[0] - center[0] % cell, center[1] - center[1] % cell, 0.0]))
+    corner = np.array([center[0] - center[0] % cell, center[1] - center[1] % cell, 0.0])  # m, on the grid
+    grid.set_transform(homogeneous(np.eye(3), corner))
 
 
 def build_scene_tree(vis: meshcat.Visualizer, robot: Robot, scene: Scene | None = None,

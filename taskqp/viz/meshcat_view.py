@@ -20,6 +20,7 @@ import meshcat.geometry as mg
 import numpy as np
 import pinocchio as pin
 import umsgpack
+from numpy.typing import ArrayLike
 
 from ..exceptions import InvalidInputError, TaskqpError
 from ..robot import Robot
@@ -249,7 +250,7 @@ class MeshcatView:
             self._critical_visible = True
 
     # -- camera, export, shutdown ------------------------------------------------------------------------------
-    def set_camera(self, eye: Sequence[float], target: Sequence[float], fov: float = 40.0) -> None:
+    def set_camera(self, eye: ArrayLike, target: ArrayLike, fov: float = 40.0) -> None:
         """Camera at ``eye`` looking at ``target`` (world frame, m), vertical field of view ``fov`` (deg)."""
         with self._window.batch():
             set_camera(self.vis, eye, target, fov)

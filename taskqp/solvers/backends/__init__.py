@@ -128,7 +128,7 @@ def get_backend(name: str | Backend | None = None) -> Backend:
         return name
     if name is None:
         name = DEFAULT_BACKEND
-    backend = _BACKENDS.get(name)  # type: ignore[arg-type]
+    backend = _BACKENDS.get(name)
     if backend is not None:
         return backend
     spec = _SPECS.get(name) if isinstance(name, str) else None

@@ -34,15 +34,17 @@ def _control_points(state: State, control_points: Sequence[ControlPoint], plane:
         raise InvalidInputError("control_points: at least one control point (frame name or callable) is needed")
     points, jacobians = [], []
     for k, cp in enumerate(control_points):
+        point: ArrayLike
+        jacobian: ArrayLike
         if isinstance(cp, str):
-            p, J = state.frame_position(cp), state.frame_jacobian(cp)[:3]
+            point, jacobian = state.frame_position(cp), state.frame_jacobian(cp)[:3]
         elif callable(cp):
-            p, J = cp(state)
+            point, jacobian = cp(state)
         else:
             raise InvalidInputError(f"control_points[{k}]: expected a frame name or a callable state -> "
                                     f"(point, jacobian), received {type(cp).__name__}")
-        p = np.asarray(p, dtype=float)
-        J = np.asarray(J, dtype=float)
+        p = np.asarray(point, dtype=float)
+        J = np.asarray(jacobian, dtype=float)
         if p.shape == (3,) and J.shape == (3, state.robot.nv):
             p, J = p[rows], J[rows]
         if p.shape != (2,) or J.shape != (2, state.robot.nv):
