@@ -20,7 +20,7 @@ import pinocchio as pin
 
 from ._checks import LazyList, as_vector
 from .exceptions import InvalidInputError
-from .geometry import hull_table
+from .geometry import convex_kernels, hull_table
 from .geometry import pair_kernels as kernels
 from .geometry import solid_kernels as solid_kernels
 from .robot import Robot
@@ -340,7 +340,7 @@ class State:
                             + [cap[i] for i, _ in self._self_capsules])
         self._base_obstacles = names_p * n_caps + names_s * n_caps + [cap[j] for _, j in self._self_capsules]
         self._has_points, self._has_solids = bool(sizes[0]), bool(sizes[1])
-        self._warm = np.zeros((sum(sizes), 2), dtype=np.int64)  # GJK support vertices, kept between updates
+        self._warm = convex_kernels.gjk_memory(sum(sizes))  # each row's last GJK simplex, kept between updates
         # rows that are exact without GJK (no hull on either side): done from the start of every update
         hull_of = self._hulls[0]
         exact = np.concatenate([np.repeat(hull_of < 0, len(names_p)), np.repeat(hull_of < 0, len(names_s)),

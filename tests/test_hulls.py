@@ -37,8 +37,8 @@ def test_gjk_equals_coal_for_every_other_shape():
     part = hulls.convex_part(rng.normal(size=(120, 3)) * [0.05, 0.03, 0.1], True)
     P, start, nb = part.points, part.neighbours_start, part.neighbours
     hull = _coal_hull(P)
-    work, iwork = ck.gjk_workspace()
-    out, warm = np.zeros(ck.OUT_SIZE), np.zeros(2, dtype=np.int64)
+    simplex, work, iwork = ck.gjk_workspace()
+    out, warm = np.zeros(ck.OUT_SIZE), ck.gjk_memory(1)[0]
     apart = 0
     for trial in range(200):
         R, t = pin.exp3(rng.normal(size=3)), rng.normal(size=3) * 0.1
@@ -61,8 +61,8 @@ def test_gjk_equals_coal_for_every_other_shape():
             geo_b[:12], kind_b = np.concatenate([Rb.ravel(order="F"), c]), ck.HULL
             shape, tf = hull, coal.Transform3s(Rb, c)
         n = (t - c) / np.linalg.norm(t - c)
-        d = ck.gjk(ck.HULL, geo_a, 0, len(P), kind_b, geo_b, 0, len(P), P, start, nb, warm, *n, np.inf, work,
-                   iwork, out)
+        d = ck.gjk(ck.HULL, geo_a, 0, len(P), kind_b, geo_b, 0, len(P), P, start, nb, warm, *n, np.inf, simplex,
+                   work, iwork, out)
         result = coal.DistanceResult()
         expected = coal.distance(hull, coal.Transform3s(R, t), shape, tf, coal.DistanceRequest(), result)
         if d < 0.0:
@@ -79,15 +79,15 @@ def test_gjk_equals_coal_for_every_other_shape():
 def test_early_stop_bounds_the_distance():
     """With stop_above below the distance, GJK answers −2 and a lower bound between stop_above and it."""
     part = hulls.convex_part(np.random.default_rng(2).normal(size=(60, 3)) * 0.05, True)
-    work, iwork = ck.gjk_workspace()
-    out, warm = np.zeros(ck.OUT_SIZE), np.zeros(2, dtype=np.int64)
+    simplex, work, iwork = ck.gjk_workspace()
+    out, warm = np.zeros(ck.OUT_SIZE), ck.gjk_memory(1)[0]
     geo_a = np.concatenate([np.eye(3).ravel(), np.zeros(3)])
     geo_b = np.zeros(15)
     geo_b[:3] = [0.6, 0.1, 0.0]
     args = (ck.HULL, geo_a, 0, len(part.points), ck.POINT, geo_b, 0, 0, part.points, part.neighbours_start,
             part.neighbours, warm, -1.0, 0.0, 0.0)
-    exact = ck.gjk(*args, np.inf, work, iwork, out)
-    assert ck.gjk(*args, 0.3, work, iwork, out) == -2.0
+    exact = ck.gjk(*args, np.inf, simplex, work, iwork, out)
+    assert ck.gjk(*args, 0.3, simplex, work, iwork, out) == -2.0
     assert 0.3 < out[6] <= exact + 1e-12
 
 
@@ -144,3 +144,29 @@ def test_non_convex_mesh_is_never_farther(tmp_path, mesh):
         assert notch_distance > 0.02  # the parts follow the notch (truth 0.04); the single hull fills it
     else:
         assert notch_distance < 0.0
+
+
+def test_warm_restart_equals_a_cold_start_along_a_motion():
+    """GJK restarted from each pair's last simplex (the control-rate path) gives the distance of a cold start at
+    every step of a small motion, for every kind of other shape, and for a memory left by another pair."""
+    rng = np.random.default_rng(5)
+    part = hulls.convex_part(rng.normal(size=(150, 3)) * [0.05, 0.03, 0.1], True)
+    P, start, nb = part.points, part.neighbours_start, part.neighbours
+    simplex, work, iwork = ck.gjk_workspace()
+    out = np.zeros(ck.OUT_SIZE)
+    shapes = [(ck.POINT, np.r_[0.3, 0.1, 0.0, np.zeros(12)]),
+              (ck.SEGMENT, np.r_[0.3, -0.1, 0.0, 0.0, 0.2, 0.05, np.zeros(9)]),
+              (ck.BOX, np.r_[0.3, 0.0, 0.1, np.eye(3).ravel(order="F"), 0.05, 0.02, 0.03]),
+              (ck.HULL, np.r_[np.eye(3).ravel(order="F"), 0.5, 0.0, 0.05, np.zeros(3)])]
+    for kind_b, geo_b in shapes:
+        warm = ck.gjk_memory(1)[0]
+        warm[2:5] = [2, len(P) + 5, 0]  # stale memory (an id this hull lacks): a cold start, not a wrong answer
+        for step in range(40):
+            R = pin.exp3(np.array([0.0, 0.02, 0.01]) * step)
+            geo_a = np.concatenate([R.ravel(order="F"), [0.002 * step, 0.0, 0.0]])
+            args = (ck.HULL, geo_a, 0, len(P), kind_b, geo_b, 0, len(P), P, start, nb)
+            warm_d = ck.gjk(*args, warm, 1.0, 0.0, 0.0, np.inf, simplex, work, iwork, out)
+            cold_d = ck.gjk(*args, ck.gjk_memory(1)[0], 1.0, 0.0, 0.0, np.inf, simplex, work, iwork, out)
+            assert cold_d > 0.0, (kind_b, step)
+            assert warm_d == pytest.approx(cold_d, abs=1e-12), (kind_b, step)
+        assert warm[2] > 0  # a simplex is remembered

@@ -10,7 +10,9 @@ B a point, a segment (capsule axis), a box or another hull. Radii are subtracted
 its core shape grown by its radius, so the signed distance stays exact while the core shapes are apart. When
 the cores touch or overlap GJK gives no depth: the row keeps its capsule value (a deeper, conservative
 penetration). The closest simplex point uses the Voronoi-region tests of Ericson's "Real-Time Collision
-Detection" (ch. 5.1), with the origin as the query point. The helpers are inlined into ``gjk`` (numba
+Detection" (ch. 5.1), with the origin as the query point. Each pair keeps its final simplex (as support ids)
+between calls, and GJK restarts from it at the new poses: at control rate the closest features rarely change,
+so most queries end after one support evaluation. The helpers are inlined into ``gjk`` (numba
 ``inline="always"``): as separate calls, their array arguments' reference counting made ``gjk`` 4–5× slower.
 """
 
@@ -28,60 +30,114 @@ _SCAN_LIMIT = 24
 _MAX_ITERATIONS = 64
 _RELATIVE_GAP = 1e-12   # stop when ‖v‖² − v·w ≤ this · ‖v‖² (distance exact to ~1e-12 relative)
 _TOUCH = 1e-20          # m²: cores closer than 1e-10 m are treated as touching (no GJK depth)
+#: A pair's GJK memory (``warm``): the last support vertex of A and of B (where the climbs start), then the size
+#: of the last final simplex and its support ids on A (3) and on B (3).
+WARM_COLUMNS = 9
+_SIMPLEX = 2
+
+
+# Scratch layout (``gjk_workspace``): ``simplex`` (6, 4, 3) rows 0–2 the simplex (Minkowski, A and B points), rows
+# 3–5 a copy used while reducing it; ``work``: weights [0:4], trial weights [4:8], support points of A [8:11] and
+# B [11:14]; ``iwork``: kept vertices [0:4], trial vertices [4:8], support ids of A [8:12] and B [12:16], copy
+# [16:24]. The kernels index these parameters with offsets and make no views: numba counts the references of
+# every view along every exit path, which cost more than the arithmetic of a GJK iteration.
+_LAM, _TRIAL_LAM, _SA, _SB = 0, 4, 8, 11
+_KEEP, _TRIAL, _IDS = 0, 4, 8
 
 
 @kernel(inline="always")
 def _support(kind: int, geo: np.ndarray, start: int, count: int, points: np.ndarray, nb_start: np.ndarray,
-             nb: np.ndarray, warm: np.ndarray, side: int, dx: float, dy: float, dz: float,
-             out: np.ndarray) -> None:
-    """out = the point of shape (kind, geo) farthest along (dx, dy, dz), world frame.
+             nb: np.ndarray, warm: np.ndarray, side: int, dx: float, dy: float, dz: float, work: np.ndarray,
+             o: int) -> int:
+    """work[o:o + 3] = the point of shape (kind, geo) farthest along (dx, dy, dz), world frame; returns its id
+    (see ``_vertex``).
 
     POINT: geo[0:3]; SEGMENT: a = geo[0:3], u = geo[3:6]; BOX: centre geo[0:3], rotation column-major
     geo[3:12], half edges geo[12:15]; HULL: rotation column-major geo[0:9], translation geo[9:12], vertices
     points[start:start + count] in the hull's frame, ``warm[side]`` the last support vertex (updated)."""
     if kind == POINT:
-        out[0], out[1], out[2] = geo[0], geo[1], geo[2]
-    elif kind == SEGMENT:
-        t = 1.0 if geo[3] * dx + geo[4] * dy + geo[5] * dz > 0.0 else 0.0
-        out[0], out[1], out[2] = geo[0] + t * geo[3], geo[1] + t * geo[4], geo[2] + t * geo[5]
-    elif kind == BOX:
-        out[0], out[1], out[2] = geo[0], geo[1], geo[2]
+        work[o], work[o + 1], work[o + 2] = geo[0], geo[1], geo[2]
+        return 0
+    if kind == SEGMENT:
+        end = 1 if geo[3] * dx + geo[4] * dy + geo[5] * dz > 0.0 else 0
+        work[o], work[o + 1], work[o + 2] = geo[0] + end * geo[3], geo[1] + end * geo[4], geo[2] + end * geo[5]
+        return end
+    if kind == BOX:
+        corner = 0
+        x, y, z = geo[0], geo[1], geo[2]
         for k in range(3):
             c = 3 + 3 * k
-            s = geo[12 + k] if geo[c] * dx + geo[c + 1] * dy + geo[c + 2] * dz > 0.0 else -geo[12 + k]
-            out[0] += s * geo[c]
-            out[1] += s * geo[c + 1]
-            out[2] += s * geo[c + 2]
+            s = -geo[12 + k]
+            if geo[c] * dx + geo[c + 1] * dy + geo[c + 2] * dz > 0.0:
+                s = geo[12 + k]
+                corner += 1 << k
+            x += s * geo[c]
+            y += s * geo[c + 1]
+            z += s * geo[c + 2]
+        work[o], work[o + 1], work[o + 2] = x, y, z
+        return corner
+    lx = geo[0] * dx + geo[1] * dy + geo[2] * dz  # HULL: Rᵀ d
+    ly = geo[3] * dx + geo[4] * dy + geo[5] * dz
+    lz = geo[6] * dx + geo[7] * dy + geo[8] * dz
+    if count <= _SCAN_LIMIT:
+        best, best_dot = start, -math.inf
+        for v in range(start, start + count):
+            d = points[v, 0] * lx + points[v, 1] * ly + points[v, 2] * lz
+            if d > best_dot:
+                best, best_dot = v, d
+    else:  # steepest ascent on the vertex graph: a local maximum of a linear function is global
+        best = warm[side]
+        if best < start or best >= start + count:
+            best = start
+        best_dot = points[best, 0] * lx + points[best, 1] * ly + points[best, 2] * lz
+        while True:
+            step, step_dot = -1, best_dot
+            for e in range(nb_start[best], nb_start[best + 1]):
+                n = nb[e]
+                d = points[n, 0] * lx + points[n, 1] * ly + points[n, 2] * lz
+                if d > step_dot:
+                    step, step_dot = n, d
+            if step < 0:
+                break
+            best, best_dot = step, step_dot
+        warm[side] = best
+    x, y, z = points[best, 0], points[best, 1], points[best, 2]
+    work[o] = geo[0] * x + geo[3] * y + geo[6] * z + geo[9]
+    work[o + 1] = geo[1] * x + geo[4] * y + geo[7] * z + geo[10]
+    work[o + 2] = geo[2] * x + geo[5] * y + geo[8] * z + geo[11]
+    return best
+
+
+@kernel(inline="always")
+def _vertex(kind: int, geo: np.ndarray, start: int, count: int, points: np.ndarray, index: int,
+            work: np.ndarray, o: int) -> bool:
+    """work[o:o + 3] = the support point with id ``index`` of shape (kind, geo), world frame: POINT 0; SEGMENT 0
+    (a) or 1 (a + u); BOX a corner, bit k set for +half edge k; HULL a vertex index. False for an id the shape
+    does not have (work then unchanged). One exit, as in every helper here (see the scratch layout note)."""
+    x, y, z = geo[0], geo[1], geo[2]
+    if kind == POINT:
+        valid = index == 0
+    elif kind == SEGMENT:
+        valid = index == 0 or index == 1
+        x, y, z = x + index * geo[3], y + index * geo[4], z + index * geo[5]
+    elif kind == BOX:
+        valid = 0 <= index < 8
+        for k in range(3):
+            c = 3 + 3 * k
+            s = geo[12 + k] if (index >> k) & 1 else -geo[12 + k]
+            x += s * geo[c]
+            y += s * geo[c + 1]
+            z += s * geo[c + 2]
     else:
-        lx = geo[0] * dx + geo[1] * dy + geo[2] * dz  # Rᵀ d
-        ly = geo[3] * dx + geo[4] * dy + geo[5] * dz
-        lz = geo[6] * dx + geo[7] * dy + geo[8] * dz
-        if count <= _SCAN_LIMIT:
-            best, best_dot = start, -math.inf
-            for v in range(start, start + count):
-                d = points[v, 0] * lx + points[v, 1] * ly + points[v, 2] * lz
-                if d > best_dot:
-                    best, best_dot = v, d
-        else:  # steepest ascent on the vertex graph: a local maximum of a linear function is global
-            best = warm[side]
-            if best < start or best >= start + count:
-                best = start
-            best_dot = points[best, 0] * lx + points[best, 1] * ly + points[best, 2] * lz
-            while True:
-                step, step_dot = -1, best_dot
-                for e in range(nb_start[best], nb_start[best + 1]):
-                    n = nb[e]
-                    d = points[n, 0] * lx + points[n, 1] * ly + points[n, 2] * lz
-                    if d > step_dot:
-                        step, step_dot = n, d
-                if step < 0:
-                    break
-                best, best_dot = step, step_dot
-            warm[side] = best
-        x, y, z = points[best, 0], points[best, 1], points[best, 2]
-        out[0] = geo[0] * x + geo[3] * y + geo[6] * z + geo[9]
-        out[1] = geo[1] * x + geo[4] * y + geo[7] * z + geo[10]
-        out[2] = geo[2] * x + geo[5] * y + geo[8] * z + geo[11]
+        valid = start <= index < start + count
+        if valid:
+            px, py, pz = points[index, 0], points[index, 1], points[index, 2]
+            x = geo[0] * px + geo[3] * py + geo[6] * pz + geo[9]
+            y = geo[1] * px + geo[4] * py + geo[7] * pz + geo[10]
+            z = geo[2] * px + geo[5] * py + geo[8] * pz + geo[11]
+    if valid:
+        work[o], work[o + 1], work[o + 2] = x, y, z
+    return valid
 
 
 @kernel(inline="always")
@@ -90,55 +146,58 @@ def _dot(S: np.ndarray, i: int, j: int) -> float:
 
 
 @kernel(inline="always")
-def _triangle(S: np.ndarray, a: int, b: int, c: int, keep: np.ndarray, lam: np.ndarray) -> int:
-    """Closest point of triangle (S[0,a], S[0,b], S[0,c]) to the origin: the kept vertices (``keep``) and
-    their barycentric weights (``lam``); returns how many are kept (Ericson 5.1.5, query point 0)."""
+def _triangle(S: np.ndarray, a: int, b: int, c: int, iwork: np.ndarray, ko: int, work: np.ndarray,
+              lo: int) -> int:
+    """Closest point of triangle (S[0,a], S[0,b], S[0,c]) to the origin: the kept vertices (iwork[ko:]) and
+    their barycentric weights (work[lo:]); returns how many are kept (Ericson 5.1.5, query point 0)."""
     aa, ab, ac, bb, bc, cc = _dot(S, a, a), _dot(S, a, b), _dot(S, a, c), _dot(S, b, b), _dot(S, b, c), _dot(S, c, c)
     d1, d2 = aa - ab, aa - ac        # (b − a)·(0 − a), (c − a)·(0 − a)
     if d1 <= 0.0 and d2 <= 0.0:
-        keep[0], lam[0] = a, 1.0
+        iwork[ko], work[lo] = a, 1.0
         return 1
     d3, d4 = ab - bb, ab - bc        # (b − a)·(0 − b), (c − a)·(0 − b)
     if d3 >= 0.0 and d4 <= d3:
-        keep[0], lam[0] = b, 1.0
+        iwork[ko], work[lo] = b, 1.0
         return 1
     vc = d1 * d4 - d3 * d2
     if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0 and d1 - d3 > 0.0:
         v = d1 / (d1 - d3)
-        keep[0], keep[1], lam[0], lam[1] = a, b, 1.0 - v, v
+        iwork[ko], iwork[ko + 1], work[lo], work[lo + 1] = a, b, 1.0 - v, v
         return 2
     # (b − a)·(0 − c), (c − a)·(0 − c)
     d5, d6 = ac - bc, ac - cc
     if d6 >= 0.0 and d5 <= d6:
-        keep[0], lam[0] = c, 1.0
+        iwork[ko], work[lo] = c, 1.0
         return 1
     vb = d5 * d2 - d1 * d6
     if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0 and d2 - d6 > 0.0:
         w = d2 / (d2 - d6)
-        keep[0], keep[1], lam[0], lam[1] = a, c, 1.0 - w, w
+        iwork[ko], iwork[ko + 1], work[lo], work[lo + 1] = a, c, 1.0 - w, w
         return 2
     va = d3 * d6 - d5 * d4
     if va <= 0.0 and d4 - d3 >= 0.0 and d5 - d6 >= 0.0 and (d4 - d3) + (d5 - d6) > 0.0:
         w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        keep[0], keep[1], lam[0], lam[1] = b, c, 1.0 - w, w
+        iwork[ko], iwork[ko + 1], work[lo], work[lo + 1] = b, c, 1.0 - w, w
         return 2
     denom = va + vb + vc
     if denom <= 0.0:  # degenerate (collinear) triangle: the best of its edges is found by the callers' tests
-        keep[0], lam[0] = a, 1.0
+        iwork[ko], work[lo] = a, 1.0
         return 1
     v, w = vb / denom, vc / denom
-    keep[0], keep[1], keep[2], lam[0], lam[1], lam[2] = a, b, c, 1.0 - v - w, v, w
+    iwork[ko], iwork[ko + 1], iwork[ko + 2] = a, b, c
+    work[lo], work[lo + 1], work[lo + 2] = 1.0 - v - w, v, w
     return 3
 
 
 @kernel(inline="always")
-def _combine(S: np.ndarray, keep: np.ndarray, lam: np.ndarray, m: int) -> float:
-    """‖Σ lam_i S[0, keep_i]‖²."""
+def _combine(S: np.ndarray, iwork: np.ndarray, ko: int, work: np.ndarray, lo: int, m: int) -> float:
+    """‖Σ_i work[lo + i] S[0, iwork[ko + i]]‖²."""
     x = y = z = 0.0
     for i in range(m):
-        x += lam[i] * S[0, keep[i], 0]
-        y += lam[i] * S[0, keep[i], 1]
-        z += lam[i] * S[0, keep[i], 2]
+        k, w = iwork[ko + i], work[lo + i]
+        x += w * S[0, k, 0]
+        y += w * S[0, k, 1]
+        z += w * S[0, k, 2]
     return x * x + y * y + z * z
 
 
@@ -154,27 +213,26 @@ def _outside(S: np.ndarray, a: int, b: int, c: int, d: int) -> bool:
 
 
 @kernel(inline="always")
-def _reduce(S: np.ndarray, T: np.ndarray, n: int, lam: np.ndarray, keep: np.ndarray, trial: np.ndarray,
-            trial_lam: np.ndarray) -> int:
-    """Replace the simplex S[:, :n] (rows: Minkowski points, A points, B points) by its smallest face that
-    holds the point closest to the origin, with barycentric weights ``lam``; returns its size (4: the origin
-    is inside the tetrahedron)."""
+def _reduce(S: np.ndarray, n: int, work: np.ndarray, iwork: np.ndarray) -> int:
+    """Replace the simplex S[0:3, :n] (and its support ids) by its smallest face that holds the point closest
+    to the origin, with barycentric weights work[_LAM:]; returns its size (4: the origin is inside the
+    tetrahedron, the simplex is left as it was)."""
+    m = 1
     if n == 1:
-        lam[0] = 1.0
-        return 1
-    if n == 2:
+        iwork[_KEEP], work[_LAM] = 0, 1.0
+    elif n == 2:
         d = _dot(S, 1, 1) - 2.0 * _dot(S, 0, 1) + _dot(S, 0, 0)
         t = (_dot(S, 0, 0) - _dot(S, 0, 1)) / d if d > 0.0 else 0.0
         if t <= 0.0:
-            keep[0], lam[0], m = 0, 1.0, 1
+            iwork[_KEEP], work[_LAM] = 0, 1.0
         elif t >= 1.0:
-            keep[0], lam[0], m = 1, 1.0, 1
+            iwork[_KEEP], work[_LAM] = 1, 1.0
         else:
-            keep[0], keep[1], lam[0], lam[1], m = 0, 1, 1.0 - t, t, 2
+            iwork[_KEEP], iwork[_KEEP + 1], work[_LAM], work[_LAM + 1], m = 0, 1, 1.0 - t, t, 2
     elif n == 3:
-        m = _triangle(S, 0, 1, 2, keep, lam)
+        m = _triangle(S, 0, 1, 2, iwork, _KEEP, work, _LAM)
     else:
-        m, best = 0, math.inf
+        m, best = 4, math.inf
         for f in range(4):
             if f == 0:
                 a, b, c, d = 0, 1, 2, 3
@@ -184,92 +242,140 @@ def _reduce(S: np.ndarray, T: np.ndarray, n: int, lam: np.ndarray, keep: np.ndar
                 a, b, c, d = 0, 3, 1, 2
             else:
                 a, b, c, d = 1, 3, 2, 0
-            if not _outside(S, a, b, c, d):
-                continue
-            k = _triangle(S, a, b, c, trial, trial_lam)
-            dist = _combine(S, trial, trial_lam, k)
-            if dist < best:
-                best, m = dist, k
-                for i in range(k):
-                    keep[i], lam[i] = trial[i], trial_lam[i]
-        if m == 0:
-            return 4
-    for i in range(m):
-        for s in range(3):
-            for c in range(3):
-                T[s, i, c] = S[s, keep[i], c]
-    for i in range(m):
-        for s in range(3):
-            for c in range(3):
-                S[s, i, c] = T[s, i, c]
+            if _outside(S, a, b, c, d):
+                k = _triangle(S, a, b, c, iwork, _TRIAL, work, _TRIAL_LAM)
+                dist = _combine(S, iwork, _TRIAL, work, _TRIAL_LAM, k)
+                if dist < best:
+                    best, m = dist, k
+                    for i in range(k):
+                        iwork[_KEEP + i], work[_LAM + i] = iwork[_TRIAL + i], work[_TRIAL_LAM + i]
+    if m < 4:
+        for i in range(m):
+            k = iwork[_KEEP + i]
+            iwork[_IDS + 8 + i], iwork[_IDS + 12 + i] = iwork[_IDS + k], iwork[_IDS + 4 + k]
+            for s in range(3):
+                for c in range(3):
+                    S[3 + s, i, c] = S[s, k, c]
+        for i in range(m):
+            iwork[_IDS + i], iwork[_IDS + 4 + i] = iwork[_IDS + 8 + i], iwork[_IDS + 12 + i]
+            for s in range(3):
+                for c in range(3):
+                    S[s, i, c] = S[3 + s, i, c]
     return m
+
+
+@kernel(inline="always")
+def _remember(warm: np.ndarray, iwork: np.ndarray, n: int) -> None:
+    """Keep the final simplex's support ids for the pair's next call."""
+    warm[_SIMPLEX] = n
+    for i in range(n):
+        warm[_SIMPLEX + 1 + i], warm[_SIMPLEX + 4 + i] = iwork[_IDS + i], iwork[_IDS + 4 + i]
+
+
+@kernel(inline="always")
+def _push(S: np.ndarray, i: int, work: np.ndarray) -> None:
+    """Simplex point i from the support points of A and B in ``work``."""
+    for c in range(3):
+        a, b = work[_SA + c], work[_SB + c]
+        S[0, i, c], S[1, i, c], S[2, i, c] = a - b, a, b
 
 
 @kernel
 def gjk(kind_a: int, geo_a: np.ndarray, start_a: int, count_a: int, kind_b: int, geo_b: np.ndarray, start_b: int,
         count_b: int, points: np.ndarray, nb_start: np.ndarray, nb: np.ndarray, warm: np.ndarray,
-        nx: float, ny: float, nz: float, stop_above: float, work: np.ndarray, iwork: np.ndarray,
-        out: np.ndarray) -> float:
+        nx: float, ny: float, nz: float, stop_above: float, simplex: np.ndarray, work: np.ndarray,
+        iwork: np.ndarray, out: np.ndarray) -> float:
     """Distance (m) between the core shapes A and B, their closest points in out[0:3] (A) and out[3:6] (B);
     −1 when they touch or overlap; −2 as soon as the distance is known to exceed ``stop_above`` (m), with that
-    lower bound in out[6]. (nx, ny, nz): a guess of the direction from B to A. ``work``, ``iwork``: scratch
-    from ``gjk_workspace``."""
-    S = work[:36].reshape(3, 4, 3)
-    T = work[36:72].reshape(3, 4, 3)
-    lam = work[72:76]
-    keep = iwork[:4]
-    trial = iwork[4:8]
-    trial_lam = work[76:80]
-    sa = work[80:83]
-    sb = work[83:86]
-    _support(kind_a, geo_a, start_a, count_a, points, nb_start, nb, warm, 0, -nx, -ny, -nz, sa)
-    _support(kind_b, geo_b, start_b, count_b, points, nb_start, nb, warm, 1, nx, ny, nz, sb)
-    for c in range(3):
-        S[0, 0, c], S[1, 0, c], S[2, 0, c] = sa[c] - sb[c], sa[c], sb[c]
-    n = 1
-    lam[0] = 1.0
-    vx, vy, vz = S[0, 0, 0], S[0, 0, 1], S[0, 0, 2]
+    lower bound in out[6]. (nx, ny, nz): a guess of the direction from B to A. ``warm`` (``WARM_COLUMNS``) is
+    the pair's memory from its last call: GJK restarts from that call's final simplex (the same support ids at
+    the new poses), so a pair that moved a little is done in one or two iterations; the guess is then unused.
+    ``simplex``, ``work``, ``iwork``: scratch from ``gjk_workspace``."""
+    S = simplex
+    n = 0
+    m = warm[_SIMPLEX]
+    if 0 < m < 4:  # the last simplex at the new poses (any points of A − B are a valid start)
+        valid = True
+        for i in range(m):
+            iwork[_IDS + i], iwork[_IDS + 4 + i] = warm[_SIMPLEX + 1 + i], warm[_SIMPLEX + 4 + i]
+            valid = (valid and _vertex(kind_a, geo_a, start_a, count_a, points, iwork[_IDS + i], work, _SA)
+                     and _vertex(kind_b, geo_b, start_b, count_b, points, iwork[_IDS + 4 + i], work, _SB))
+            _push(S, i, work)
+        if valid:
+            n = _reduce(S, m, work, iwork)
+    if n == 0 or n == 4:  # cold start: one support point along the guess
+        iwork[_IDS] = _support(kind_a, geo_a, start_a, count_a, points, nb_start, nb, warm, 0, -nx, -ny, -nz,
+                               work, _SA)
+        iwork[_IDS + 4] = _support(kind_b, geo_b, start_b, count_b, points, nb_start, nb, warm, 1, nx, ny, nz,
+                                   work, _SB)
+        _push(S, 0, work)
+        n = 1
+        work[_LAM] = 1.0
+    vx = vy = vz = 0.0
+    for i in range(n):
+        vx += work[_LAM + i] * S[0, i, 0]
+        vy += work[_LAM + i] * S[0, i, 1]
+        vz += work[_LAM + i] * S[0, i, 2]
+    warm[_SIMPLEX] = 0
+    result = 0.0  # one exit (below): numba's reference-count pruning gives up on many return paths
     for _ in range(_MAX_ITERATIONS):
         vv = vx * vx + vy * vy + vz * vz
         if vv < _TOUCH:
-            return -1.0
-        _support(kind_a, geo_a, start_a, count_a, points, nb_start, nb, warm, 0, -vx, -vy, -vz, sa)
-        _support(kind_b, geo_b, start_b, count_b, points, nb_start, nb, warm, 1, vx, vy, vz, sb)
-        wx, wy, wz = sa[0] - sb[0], sa[1] - sb[1], sa[2] - sb[2]
+            result = -1.0
+            break
+        id_a = _support(kind_a, geo_a, start_a, count_a, points, nb_start, nb, warm, 0, -vx, -vy, -vz, work, _SA)
+        id_b = _support(kind_b, geo_b, start_b, count_b, points, nb_start, nb, warm, 1, vx, vy, vz, work, _SB)
+        wx, wy, wz = work[_SA] - work[_SB], work[_SA + 1] - work[_SB + 1], work[_SA + 2] - work[_SB + 2]
         vw = vx * wx + vy * wy + vz * wz
         if vw > 0.0 and vw * vw > stop_above * stop_above * vv:  # v·w/‖v‖ bounds the distance from below
             out[6] = vw / math.sqrt(vv)
-            return -2.0
+            result = -2.0
+            break
         if vv - vw <= _RELATIVE_GAP * vv:
             break
-        for c in range(3):
-            S[0, n, c], S[1, n, c], S[2, n, c] = sa[c] - sb[c], sa[c], sb[c]
-        n = _reduce(S, T, n + 1, lam, keep, trial, trial_lam)
+        iwork[_IDS + n], iwork[_IDS + 4 + n] = id_a, id_b
+        _push(S, n, work)
+        n = _reduce(S, n + 1, work, iwork)
         if n == 4:
-            return -1.0
+            result = -1.0
+            break
         ux = uy = uz = 0.0
         for i in range(n):
-            ux += lam[i] * S[0, i, 0]
-            uy += lam[i] * S[0, i, 1]
-            uz += lam[i] * S[0, i, 2]
+            ux += work[_LAM + i] * S[0, i, 0]
+            uy += work[_LAM + i] * S[0, i, 1]
+            uz += work[_LAM + i] * S[0, i, 2]
         progress = ux * ux + uy * uy + uz * uz < vv
         vx, vy, vz = ux, uy, uz
         if not progress:  # rounding: v is as close as it gets
             break
-    for c in range(6):
-        out[c] = 0.0
-    for i in range(n):
-        for c in range(3):
-            out[c] += lam[i] * S[1, i, c]
-            out[3 + c] += lam[i] * S[2, i, c]
-    vv = vx * vx + vy * vy + vz * vz
-    return math.sqrt(vv) if vv >= _TOUCH else -1.0
+    if result == 0.0:
+        vv = vx * vx + vy * vy + vz * vz
+        if vv < _TOUCH:
+            result = -1.0
+        else:
+            result = math.sqrt(vv)
+            for c in range(6):
+                out[c] = 0.0
+            for i in range(n):
+                for c in range(3):
+                    out[c] += work[_LAM + i] * S[1, i, c]
+                    out[3 + c] += work[_LAM + i] * S[2, i, c]
+    if result != -1.0:
+        _remember(warm, iwork, n)
+    return result
 
 
-def gjk_workspace() -> tuple[np.ndarray, np.ndarray]:
-    """Scratch memory of ``gjk`` (floats, integers), reused across calls."""
-    return np.zeros(86), np.zeros(8, dtype=np.int64)
+def gjk_workspace() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Scratch memory of ``gjk`` (simplex, floats, integers), reused across calls."""
+    return np.zeros(SIMPLEX_SHAPE), np.zeros(WORK_SIZE), np.zeros(IWORK_SIZE, dtype=np.int64)
+
+
+def gjk_memory(pairs: int) -> np.ndarray:
+    """A fresh GJK memory per pair, (pairs, WARM_COLUMNS): ``gjk`` of pair k takes row k as ``warm``."""
+    return np.zeros((pairs, WARM_COLUMNS), dtype=np.int64)
 
 
 #: Size of ``gjk``'s output array: closest points of A and B, then the lower bound of an early stop.
 OUT_SIZE = 7
+#: Scratch sizes of ``gjk``: the simplex and its copy (Minkowski, A and B points), floats, integers.
+SIMPLEX_SHAPE, WORK_SIZE, IWORK_SIZE = (6, 4, 3), 14, 24

@@ -13,8 +13,9 @@ robot point, other point, other point's velocity.
 Rows whose core shapes overlap keep their capsule values (a deeper penetration than the hull's: conservative).
 
 Hull data: ``hull_range`` (H, 2) first vertex and count in ``hull_points`` (V, 3, joint frames, m), the vertex
-graph in ``nb_start`` (V + 1) / ``nb`` (global vertex indices); ``warm`` (rows, 2) the last support vertices of
-each row, kept between updates (the supports then climb a step or two).
+graph in ``nb_start`` (V + 1) / ``nb`` (global vertex indices); ``warm`` (rows, ``convex_kernels.WARM_COLUMNS``)
+each row's GJK memory, kept between updates (GJK restarts from the row's last simplex; the supports climb a step
+or two).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import math
 import numpy as np
 
 from .._jit import kernel
-from .convex_kernels import BOX, HULL, OUT_SIZE, POINT, SEGMENT, gjk
+from .convex_kernels import BOX, HULL, IWORK_SIZE, OUT_SIZE, POINT, SEGMENT, SIMPLEX_SHAPE, WORK_SIZE, gjk
 from .pair_kernels import _perpendicular, _to_world
 
 
@@ -59,8 +60,9 @@ def refine_points(placements: np.ndarray, capsules: np.ndarray, capsule_joint: n
     """Hull link × point group rows (layout of ``pair_kernels.pair_table``): per group the point with the
     smallest exact distance, skipping points whose capsule distance already exceeds the best found."""
     n_groups = groups.shape[0]
-    work = np.zeros(86)
-    iwork = np.zeros(8, dtype=np.int64)
+    simplex = np.zeros(SIMPLEX_SHAPE)
+    work = np.zeros(WORK_SIZE)
+    iwork = np.zeros(IWORK_SIZE, dtype=np.int64)
     out = np.empty(OUT_SIZE)
     geo_b = np.zeros(15)
     for link in range(capsules.shape[0]):
@@ -90,7 +92,7 @@ def refine_points(placements: np.ndarray, capsules: np.ndarray, capsule_joint: n
                 geo_b[0], geo_b[1], geo_b[2] = points[p, 0], points[p, 1], points[p, 2]
                 s = norm if norm > 1e-12 else 1.0
                 d = gjk(HULL, placement, start, count, POINT, geo_b, 0, 0, hull_points, nb_start, nb, warm[r],
-                        ex / s, ey / s, ez / s, min(best, stop_above) + r_p, work, iwork, out)
+                        ex / s, ey / s, ez / s, min(best, stop_above) + r_p, simplex, work, iwork, out)
                 if d == -2.0:  # farther than the best point or the range asked for
                     bound = min(bound, out[6] - r_p)
                     continue
@@ -125,8 +127,9 @@ def refine_solids(placements: np.ndarray, capsule_joint: np.ndarray, capsule_hul
                   stop_above: float) -> None:
     """Hull link × solid obstacle rows (layout of ``solid_kernels.solid_table``; capsule or box obstacles)."""
     n_solids = solids.shape[0]
-    work = np.zeros(86)
-    iwork = np.zeros(8, dtype=np.int64)
+    simplex = np.zeros(SIMPLEX_SHAPE)
+    work = np.zeros(WORK_SIZE)
+    iwork = np.zeros(IWORK_SIZE, dtype=np.int64)
     out = np.empty(OUT_SIZE)
     geo_b = np.zeros(15)
     for link in range(capsule_hull.shape[0]):
@@ -150,7 +153,7 @@ def refine_solids(placements: np.ndarray, capsule_joint: np.ndarray, capsule_hul
                 for i in range(15):
                     geo_b[i] = solid[1 + i]
             d = gjk(HULL, placement, hull_range[h, 0], hull_range[h, 1], kind, geo_b, 0, 0, hull_points, nb_start,
-                    nb, warm[r], row[1], row[2], row[3], stop_above + r_b, work, iwork, out)
+                    nb, warm[r], row[1], row[2], row[3], stop_above + r_b, simplex, work, iwork, out)
             _store(row, d, out, 0.0, r_b, done, r)
 
 
@@ -161,8 +164,9 @@ def refine_self(placements: np.ndarray, capsules: np.ndarray, capsule_joint: np.
                 stop_above: float) -> None:
     """Self-collision rows (layout of ``solid_kernels.self_table``) where either shape has a hull: hull or
     capsule axis against hull or capsule axis, radii subtracted after."""
-    work = np.zeros(86)
-    iwork = np.zeros(8, dtype=np.int64)
+    simplex = np.zeros(SIMPLEX_SHAPE)
+    work = np.zeros(WORK_SIZE)
+    iwork = np.zeros(IWORK_SIZE, dtype=np.int64)
     out = np.empty(OUT_SIZE)
     geo_a = np.zeros(15)
     geo_b = np.zeros(15)
@@ -175,7 +179,7 @@ def refine_self(placements: np.ndarray, capsules: np.ndarray, capsule_joint: np.
         kind_a, r_a, sa, ca = _core(placements[capsule_joint[i]], capsules[i], hi, hull_range, geo_a)
         kind_b, r_b, sb, cb = _core(placements[capsule_joint[j]], capsules[j], hj, hull_range, geo_b)
         d = gjk(kind_a, geo_a, sa, ca, kind_b, geo_b, sb, cb, hull_points, nb_start, nb, warm[k], row[1], row[2],
-                row[3], stop_above + r_a + r_b, work, iwork, out)
+                row[3], stop_above + r_a + r_b, simplex, work, iwork, out)
         _store(row, d, out, r_a, r_b, done, k)
 
 
