@@ -230,7 +230,8 @@ class State:
 
     def frame_jacobian(self, frame: str) -> np.ndarray:
         """6 x nv Jacobian of ``frame``, world-aligned axes at the frame origin (linear rows first)."""
-        return pin.getFrameJacobian(self.model, self.data, self.robot.frame_id(frame), _WORLD_ALIGNED)
+        J = pin.getFrameJacobian(self.model, self.data, self.robot.frame_id(frame), _WORLD_ALIGNED)
+        return J if J.ndim == 2 else J.reshape(6, self.robot.nv)
 
     def frame_placements(self) -> np.ndarray:
         """World placements of every frame (nframes x 12, read-only): per row the rotation column-major (9),
@@ -241,7 +242,7 @@ class State:
         """3 x nv Jacobian of the world ``point`` (m) rigidly attached to ``link`` (a frame name)."""
         joint = self.model.frames[self.robot.frame_id(link)].parentJoint
         p = as_vector(point, 3, "point_jacobian point")
-        J = self.data.J
+        J = self._joint_jacobians()
         return (J[:3] + np.cross(J[3:].T, p).T) * self._support[joint]
 
     def critical_set(self, influence: float) -> CriticalSet:
@@ -250,7 +251,8 @@ class State:
         if cached is not None:
             return cached
         self._refine(float(influence))
-        block = kernels.critical_rows(self._table, self._table_joints, self._support, self.data.J, float(influence))
+        block = kernels.critical_rows(self._table, self._table_joints, self._support, self._joint_jacobians(),
+                                      float(influence))
         k, nv = kernels, self.robot.nv
         rows = block[:, k.ROW_INDEX]
         links, obstacles = self._pair_links, self._pair_obstacles
@@ -279,8 +281,8 @@ class State:
         margins = np.empty(self._table.shape[0])
         previous = np.zeros(nv) if qdot_previous is None else qdot_previous
         accel = np.full(nv, 1e30) if a_max is None else a_max  # no limit: no braking distance
-        k = kernels.damper_rows(self._table, self._table_joints, self._support, self.data.J, float(d_s), float(d_i),
-                                float(xi), G, lower, rows, previous, accel, float(reaction_time), margins)
+        k = kernels.damper_rows(self._table, self._table_joints, self._support, self._joint_jacobians(), float(d_s),
+                                float(d_i), float(xi), G, lower, rows, previous, accel, float(reaction_time), margins)
         rows = rows[:k]
         return (G, lower, rows, self._pair_links, self._pair_obstacles, self._table[rows, kernels.DISTANCE],
                 margins[:k])
@@ -308,6 +310,11 @@ class State:
         return float(self._table[k, kernels.DISTANCE]), self._pair_links[k], self._pair_obstacles[k]
 
     # -- internals ---------------------------------------------------------------------------------------------
+    def _joint_jacobians(self) -> np.ndarray:
+        """``data.J`` (6 x nv, world frame, linear rows first); pinocchio hands a one-joint robot's back 1-D."""
+        J = self.data.J
+        return J if J.ndim == 2 else J.reshape(6, self.robot.nv)
+
     def _rebuild_obstacles(self) -> None:
         """The pair table's layout: robot capsules × point-like obstacles (spheres, clouds), × solid obstacles
         (capsules, boxes), the robot's capsule pairs (self-collision), then pairs with non-primitive robot
