@@ -272,7 +272,9 @@ class State:
         (G (size x nv), lower (size,), the K active rows' pair indices, the pair link and obstacle names they
         index, the K rows' distances (m) and speed margins (m)); rows K..size−1 relaxed. ``size`` must be at
         least ``pair_count()``. ``reaction_time`` > 0 (s) grows d_s and d_i per pair with its approach speed and
-        the braking distance from ``qdot_previous`` (rad/s) and ``a_max`` (rad/s²). See ``CollisionConstraint``."""
+        the braking distance from ``qdot_previous`` (rad/s) and ``a_max`` (rad/s²). See ``CollisionConstraint``.
+        Mesh rows are exact up to each active row's grown influence d_i + m: active rows still holding their
+        capsule's distance are refined and the rows written again."""
         self._refine(float(d_i))
         nv = self.robot.nv
         G = np.empty((size, nv))
@@ -281,8 +283,15 @@ class State:
         margins = np.empty(self._table.shape[0])
         previous = np.zeros(nv) if qdot_previous is None else qdot_previous
         accel = np.full(nv, 1e30) if a_max is None else a_max  # no limit: no braking distance
-        k = kernels.damper_rows(self._table, self._table_joints, self._support, self._joint_jacobians(), float(d_s),
-                                float(d_i), float(xi), G, lower, rows, previous, accel, float(reaction_time), margins)
+        J = self._joint_jacobians()
+        arguments = (self._table, self._table_joints, self._support, J, float(d_s), float(d_i), float(xi), G, lower,
+                     rows, previous, accel, float(reaction_time), margins)
+        k = kernels.damper_rows(*arguments)
+        if reaction_time > 0.0 and k and len(self._hulls[1]):
+            pending = self._done[rows[:k]] == 0
+            if pending.any():  # refined rows only grow and their margins are recomputed: one more pass suffices
+                self._refine(float(d_i + np.max(margins[:k][pending])))
+                k = kernels.damper_rows(*arguments)
         rows = rows[:k]
         return (G, lower, rows, self._pair_links, self._pair_obstacles, self._table[rows, kernels.DISTANCE],
                 margins[:k])

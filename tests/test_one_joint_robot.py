@@ -63,3 +63,16 @@ def test_one_joint_collision_rows(robot):
     G, lower, _, names = tq.CollisionConstraint(d_s=0.05, d_i=0.5).damper(state)
     assert G.shape == (2, 1) and np.all(np.isfinite(lower)) and np.all(np.isfinite(G))
     assert sorted(names) == ["collision:arm-ball", "collision:tool-ball"]
+
+
+def test_speed_margin_rows_of_a_hull_link_are_exact(robot):
+    """With ``reaction_time`` the damper's influence grows per pair (d_i + m); a hull link (the tool box) beyond
+    d_i but within d_i + m enters with its exact distance, not its containing capsule's (smaller) one.
+    Ball approaching along −y at 1 m/s, T_r = 0.2 s, no previous q̇: m = 0.2 m, the box face 0.3 m away."""
+    ball = tq.Sphere(0.05, [0.6, 0.4, 0.0], velocity=[0.0, -1.0, 0.0], name="ball")
+    state = tq.State(robot, np.array([0.0]), tq.Scene([ball]))
+    d_s, d_i, xi = 0.05, 0.2, 0.5
+    _, lower, _, names = tq.CollisionConstraint(d_s=d_s, d_i=d_i, xi=xi, reaction_time=0.2).damper(state)
+    row = list(names).index("collision:tool-ball")
+    exact, margin, approach = 0.3, 0.2, 1.0
+    assert lower[row] == pytest.approx(-xi * (exact - d_s - margin) / (d_i - d_s) + approach, abs=1e-9)
