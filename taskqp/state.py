@@ -20,7 +20,7 @@ import pinocchio as pin
 
 from ._checks import LazyList, as_vector
 from .exceptions import InvalidInputError
-from .geometry import hull_table
+from .geometry import convex_kernels, hull_table
 from .geometry import pair_kernels as kernels
 from .geometry import solid_kernels as solid_kernels
 from .robot import Robot
@@ -230,7 +230,8 @@ class State:
 
     def frame_jacobian(self, frame: str) -> np.ndarray:
         """6 x nv Jacobian of ``frame``, world-aligned axes at the frame origin (linear rows first)."""
-        return pin.getFrameJacobian(self.model, self.data, self.robot.frame_id(frame), _WORLD_ALIGNED)
+        J = pin.getFrameJacobian(self.model, self.data, self.robot.frame_id(frame), _WORLD_ALIGNED)
+        return J if J.ndim == 2 else J.reshape(6, self.robot.nv)
 
     def frame_placements(self) -> np.ndarray:
         """World placements of every frame (nframes x 12, read-only): per row the rotation column-major (9),
@@ -241,7 +242,7 @@ class State:
         """3 x nv Jacobian of the world ``point`` (m) rigidly attached to ``link`` (a frame name)."""
         joint = self.model.frames[self.robot.frame_id(link)].parentJoint
         p = as_vector(point, 3, "point_jacobian point")
-        J = self.data.J
+        J = self._joint_jacobians()
         return (J[:3] + np.cross(J[3:].T, p).T) * self._support[joint]
 
     def critical_set(self, influence: float) -> CriticalSet:
@@ -250,7 +251,8 @@ class State:
         if cached is not None:
             return cached
         self._refine(float(influence))
-        block = kernels.critical_rows(self._table, self._table_joints, self._support, self.data.J, float(influence))
+        block = kernels.critical_rows(self._table, self._table_joints, self._support, self._joint_jacobians(),
+                                      float(influence))
         k, nv = kernels, self.robot.nv
         rows = block[:, k.ROW_INDEX]
         links, obstacles = self._pair_links, self._pair_obstacles
@@ -270,7 +272,9 @@ class State:
         (G (size x nv), lower (size,), the K active rows' pair indices, the pair link and obstacle names they
         index, the K rows' distances (m) and speed margins (m)); rows K..size−1 relaxed. ``size`` must be at
         least ``pair_count()``. ``reaction_time`` > 0 (s) grows d_s and d_i per pair with its approach speed and
-        the braking distance from ``qdot_previous`` (rad/s) and ``a_max`` (rad/s²). See ``CollisionConstraint``."""
+        the braking distance from ``qdot_previous`` (rad/s) and ``a_max`` (rad/s²). See ``CollisionConstraint``.
+        Mesh rows are exact up to each active row's grown influence d_i + m: active rows still holding their
+        capsule's distance are refined and the rows written again."""
         self._refine(float(d_i))
         nv = self.robot.nv
         G = np.empty((size, nv))
@@ -279,8 +283,15 @@ class State:
         margins = np.empty(self._table.shape[0])
         previous = np.zeros(nv) if qdot_previous is None else qdot_previous
         accel = np.full(nv, 1e30) if a_max is None else a_max  # no limit: no braking distance
-        k = kernels.damper_rows(self._table, self._table_joints, self._support, self.data.J, float(d_s), float(d_i),
-                                float(xi), G, lower, rows, previous, accel, float(reaction_time), margins)
+        J = self._joint_jacobians()
+        arguments = (self._table, self._table_joints, self._support, J, float(d_s), float(d_i), float(xi), G, lower,
+                     rows, previous, accel, float(reaction_time), margins)
+        k = kernels.damper_rows(*arguments)
+        if reaction_time > 0.0 and k and len(self._hulls[1]):
+            pending = self._done[rows[:k]] == 0
+            if pending.any():  # refined rows only grow and their margins are recomputed: one more pass suffices
+                self._refine(float(d_i + np.max(margins[:k][pending])))
+                k = kernels.damper_rows(*arguments)
         rows = rows[:k]
         return (G, lower, rows, self._pair_links, self._pair_obstacles, self._table[rows, kernels.DISTANCE],
                 margins[:k])
@@ -308,6 +319,11 @@ class State:
         return float(self._table[k, kernels.DISTANCE]), self._pair_links[k], self._pair_obstacles[k]
 
     # -- internals ---------------------------------------------------------------------------------------------
+    def _joint_jacobians(self) -> np.ndarray:
+        """``data.J`` (6 x nv, world frame, linear rows first); pinocchio hands a one-joint robot's back 1-D."""
+        J = self.data.J
+        return J if J.ndim == 2 else J.reshape(6, self.robot.nv)
+
     def _rebuild_obstacles(self) -> None:
         """The pair table's layout: robot capsules × point-like obstacles (spheres, clouds), × solid obstacles
         (capsules, boxes), the robot's capsule pairs (self-collision), then pairs with non-primitive robot
@@ -340,7 +356,7 @@ class State:
                             + [cap[i] for i, _ in self._self_capsules])
         self._base_obstacles = names_p * n_caps + names_s * n_caps + [cap[j] for _, j in self._self_capsules]
         self._has_points, self._has_solids = bool(sizes[0]), bool(sizes[1])
-        self._warm = np.zeros((sum(sizes), 2), dtype=np.int64)  # GJK support vertices, kept between updates
+        self._warm = convex_kernels.gjk_memory(sum(sizes))  # each row's last GJK simplex, kept between updates
         # rows that are exact without GJK (no hull on either side): done from the start of every update
         hull_of = self._hulls[0]
         exact = np.concatenate([np.repeat(hull_of < 0, len(names_p)), np.repeat(hull_of < 0, len(names_s)),
