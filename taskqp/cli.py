@@ -14,12 +14,13 @@ import math
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from . import __version__
 from ._extras import require
+from .demo_figures import BackgroundFigures, method_figures, scenario_figures
 from .exceptions import TaskqpError
 from .scenarios import SCENARIOS, get_scenario
 from .sim import SimLog
@@ -64,6 +65,9 @@ def _parser() -> argparse.ArgumentParser:
     compile_ = sub.add_parser("compile", help="compile the numba kernels ahead of time (once per install), in parallel")
     compile_.add_argument("--processes", type=_positive_int, default=None,
                           help="compiling processes (default: one per core, at most one per kernel group)")
+    compile_.add_argument("--all", action="store_true", dest="everything",
+                          help="also the kernels of every obstacle shape (default: those the demo and the README's "
+                               "quick start use; the others compile on first use)")
     _add_campaign(sub)
     for command in sub.choices.values():
         command.set_defaults(usage=command.format_usage)  # printed above a usage error found after parsing
@@ -166,9 +170,10 @@ class ProgressLines:
 
 
 def run_methods(scenario: Any, methods: Sequence[str], duration: float | None = None,
-                progress: bool | None = None) -> dict[str, SimLog]:
+                progress: bool | None = None, on_done: Callable[[str, SimLog], None] | None = None
+                ) -> dict[str, SimLog]:
     """Simulate every method of ``methods`` on ``scenario``: a progress bar on a terminal (stderr), progress
-    lines otherwise; ``progress=False`` shows neither."""
+    lines otherwise; ``progress=False`` shows neither. ``on_done(method, log)`` is called after each run."""
     logs = {}
     for m in methods:
         if progress is False:
@@ -179,6 +184,8 @@ def run_methods(scenario: Any, methods: Sequence[str], duration: float | None = 
             total = round((duration if duration is not None else scenario.duration) / scenario.dt) + 1
             logs[m] = scenario.run(m, progress=False, on_step=ProgressLines(f"{scenario.name} {m}", total),
                                    duration=duration)
+        if on_done is not None:
+            on_done(m, logs[m])
     return logs
 
 
@@ -248,26 +255,8 @@ def write_outputs(scenario: Any, logs: dict[str, SimLog], out: Path, plots: bool
 
 
 def _write_plots(scenario: Any, logs: dict[str, SimLog], out: Path) -> list[Path]:
-    from .viz import plots
-
-    written: list[Path] = []
-    robot, scene = scenario.setup()
-    line = (scenario.p1, scenario.p2) if hasattr(scenario, "p1") else None
-    for method, log in logs.items():
-        written.append(plots.plot_three_panel(log, out / f"{scenario.name}_{method}_three_panel.png",
-                                          d_m=scenario.d_m, d_s=getattr(scenario, "d_s", None)))
-        written.append(plots.plot_arm_motion(robot, log, list(scene), out / f"{scenario.name}_{method}_arm.png",
-                                         line=line, plane=scenario.plane))
-    written.append(plots.plot_method_comparison(logs, out / f"{scenario.name}_comparison.png", d_m=scenario.d_m))
-    if hasattr(scenario, "extra_figures"):
-        written.extend(scenario.extra_figures(logs, out))
-    if hasattr(scenario, "priorities"):
-        sets = [scenario.priorities(m) for m in scenario.methods]
-        q0 = scenario.start_configuration(robot)
-        written.append(plots.plot_priority_ellipses(robot, q0, list(scenario.frames), sets,
-                                                    out / f"{scenario.name}_ellipses.png", a=scenario.a,
-                                                    damping=scenario.damping))
-    return written
+    written = [path for method, log in logs.items() for path in method_figures(scenario, method, log, out)]
+    return written + scenario_figures(scenario, logs, out)
 
 
 def record(scenario: Any, logs: dict[str, SimLog], out: Path) -> Path:
@@ -288,9 +277,17 @@ def _demo(args: argparse.Namespace) -> int:
         require("taskqp demo's figures, animation and live view", "viz", "meshcat", "matplotlib")
     print(f"scenario {scenario.name}: {scenario.description}")
     print("parameters:\n" + format_params(scenario), flush=True)
-    logs = run_methods(scenario, methods, args.duration)
-    print(_table(scenario, comparison(scenario, logs)))
-    written = write_outputs(scenario, logs, args.out, plots=not args.no_plots, html=not args.no_html)
+    if args.no_plots:
+        logs = run_methods(scenario, methods, args.duration)
+        print(_table(scenario, comparison(scenario, logs)))
+        written = write_outputs(scenario, logs, args.out, plots=False, html=not args.no_html)
+    else:  # each method's figures are drawn by a second process while the next method runs
+        with BackgroundFigures(scenario, args.out) as figures:
+            logs = run_methods(scenario, methods, args.duration, on_done=figures.submit)
+            print(_table(scenario, comparison(scenario, logs)), flush=True)
+            written = figures.finish(logs)
+        if not args.no_html:
+            written.append(record(scenario, logs, args.out))
     for path in written:
         print(f"wrote {path}")
     if args.screenshot:
@@ -365,7 +362,8 @@ def _scenarios(_: argparse.Namespace) -> int:
 def _compile(args: argparse.Namespace) -> int:
     from .compile import compile_kernels
 
-    report = compile_kernels(args.processes, announce=lambda line: print(line, flush=True))
+    report = compile_kernels(args.processes, announce=lambda line: print(line, flush=True),
+                             everything=args.everything)
     print(report.summary(), flush=True)
     return 0
 

@@ -1,10 +1,15 @@
-"""``taskqp compile`` (or ``python -m taskqp.compile``): compile every kernel ahead of time, in parallel.
+"""``taskqp compile`` (or ``python -m taskqp.compile``): compile the kernels ahead of time, in parallel.
 
 The kernels compile on first use and numba caches them on disk (taskqp/_jit.py). Compiling them means calling
 them with the argument types the library really passes, so this module runs small real problems through the
 public API instead of listing signatures: a list that other modules' changes would silently outdate. The
 problems are split into groups that share few kernels, one process per group, up to one per core, since a
 numba compile is single-threaded; each process writes its kernels to the shared cache.
+
+By default it compiles what ``taskqp demo`` and the README's quick start run (``make demo`` calls it): the
+largest kernel, ``hqp_run``, alone takes about half of the compile time, so its group is the critical path and
+the other group is kept lighter. ``--all`` adds the kernels of the other obstacle shapes (capsule, box, point
+cloud); any kernel left out compiles on its first use instead, announced by one line.
 """
 
 from __future__ import annotations
@@ -16,6 +21,9 @@ from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
+
+#: What the announcement says the default compile takes (measured on the 2-core development machine).
+COMPILE_ESTIMATE = "about 30 s on 2 cores"
 
 
 @dataclass
@@ -35,7 +43,8 @@ class CompileReport:
 
 
 def _hierarchy() -> None:
-    """The README's quick start (lwr, ``hqp`` with limits and collision rows) and the demo's ``hqp`` run."""
+    """The README's quick start (lwr, ``hqp`` with limits and collision rows) and the demo's ``hqp`` run: the
+    kernels of the state (pairs, critical points), of the tasks and limits, and ``hqp_run``."""
     import taskqp as tq
     from taskqp.scenarios import get_scenario
 
@@ -52,17 +61,22 @@ def _hierarchy() -> None:
     get_scenario("planar5-line").run("hqp", progress=False, duration=0.02)
 
 
-def _weighted_and_closed_forms() -> None:
-    """The demo's other methods (closed forms, the paper's controllers, ``wqp``) and every obstacle shape."""
-    import numpy as np
-
-    import taskqp as tq
+def _demo_methods() -> None:
+    """The demo's other methods on planar5-line: the closed forms, the paper's controllers and ``wqp``."""
     from taskqp.scenarios import get_scenario
 
     scenario = get_scenario("planar5-line")
     for method in scenario.methods:
         if method != "hqp":
             scenario.run(method, progress=False, duration=0.02)
+
+
+def _obstacle_shapes() -> None:
+    """Every obstacle shape on lwr (sphere, capsule, box, point cloud) with ``wqp``: the solid kernels."""
+    import numpy as np
+
+    import taskqp as tq
+
     robot = tq.load_robot("lwr")
     scene = tq.Scene([tq.Sphere(radius=0.1, position=[0.4, 0.3, 0.6], name="ball"),
                       tq.Capsule(radius=0.05, length=0.3, position=[0.3, -0.4, 0.5], name="bar"),
@@ -75,34 +89,39 @@ def _weighted_and_closed_forms() -> None:
     tq.solve(state, [[ee, tq.PostureTask(robot.q_home)]], method="wqp", constraints=limits)
 
 
-GROUPS: dict[str, Callable[[], None]] = {"hierarchy": _hierarchy,
-                                         "weighted and closed forms": _weighted_and_closed_forms}
+#: The groups ``taskqp compile`` runs by default (what the demo and the quick start use), largest first.
+GROUPS: dict[str, Callable[[], None]] = {"hierarchy": _hierarchy, "demo methods": _demo_methods}
+#: The groups ``taskqp compile --all`` adds.
+EXTRA_GROUPS: dict[str, Callable[[], None]] = {"obstacle shapes": _obstacle_shapes}
 
 
 def _run_group(name: str) -> tuple[float, int]:
     from . import _jit
 
     _jit.set_announce(False)
-    GROUPS[name]()
+    {**GROUPS, **EXTRA_GROUPS}[name]()
     return _jit.compile_seconds(), _jit.compiled_kernels()
 
 
-def compile_kernels(processes: int | None = None, announce: Callable[[str], None] | None = None) -> CompileReport:
-    """Compile (or load from the cache) every kernel the library and the demo use; ``processes`` defaults to the
-    number of cores, at most one per group."""
-    processes = max(1, min(processes or os.cpu_count() or 1, len(GROUPS)))
+def compile_kernels(processes: int | None = None, announce: Callable[[str], None] | None = None,
+                    everything: bool = False) -> CompileReport:
+    """Compile (or load from the cache) the kernels the demo and the quick start use (``everything``: also
+    those of every obstacle shape); ``processes`` defaults to the number of cores, at most one per group."""
+    groups = [*GROUPS, *EXTRA_GROUPS] if everything else list(GROUPS)
+    processes = max(1, min(processes or os.cpu_count() or 1, len(groups)))
     started = time.perf_counter()
     if announce is not None:
-        announce(f"taskqp: compiling taskqp's kernels, once per install ({processes} processes; about 30 s on 2 "
-                 "cores, a second when they are cached) ...")
+        announce(f"taskqp: compiling taskqp's kernels, once per install ({processes} processes; {COMPILE_ESTIMATE}"
+                 ", a second when they are cached) ...")
     with ProcessPoolExecutor(max_workers=processes, mp_context=get_context("spawn")) as pool:
-        results = dict(zip(GROUPS, pool.map(_run_group, GROUPS), strict=True))
+        results = dict(zip(groups, pool.map(_run_group, groups), strict=True))
     seconds = time.perf_counter() - started
     return CompileReport(seconds, sum(k for _, k in results.values()), processes, results)
 
 
-def main() -> int:
-    report = compile_kernels(announce=lambda line: print(line, flush=True))
+def main(argv: list[str] | None = None) -> int:
+    everything = "--all" in (sys.argv[1:] if argv is None else argv)
+    report = compile_kernels(announce=lambda line: print(line, flush=True), everything=everything)
     print(report.summary(), flush=True)
     return 0
 

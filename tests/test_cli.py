@@ -26,7 +26,7 @@ OPTIONS = {
     "compare": ["scenario", "--methods", "--duration", "--json"],
     "bench": ["--quick", "--json", "--steps"],
     "scenarios": [],
-    "compile": ["--processes"],
+    "compile": ["--processes", "--all"],
 }
 
 
