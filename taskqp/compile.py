@@ -99,8 +99,9 @@ def _run_group(name: str) -> tuple[float, int]:
     from . import _jit
 
     _jit.set_announce(False)
+    seconds, kernels = _jit.compile_seconds(), _jit.compiled_kernels()  # a process may run several groups
     {**GROUPS, **EXTRA_GROUPS}[name]()
-    return _jit.compile_seconds(), _jit.compiled_kernels()
+    return _jit.compile_seconds() - seconds, _jit.compiled_kernels() - kernels
 
 
 def compile_kernels(processes: int | None = None, announce: Callable[[str], None] | None = None,
