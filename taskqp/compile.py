@@ -112,7 +112,8 @@ def compile_kernels(processes: int | None = None, announce: Callable[[str], None
     processes = max(1, min(processes or os.cpu_count() or 1, len(groups)))
     started = time.perf_counter()
     if announce is not None:
-        announce(f"taskqp: compiling taskqp's kernels, once per install ({processes} processes; {COMPILE_ESTIMATE}"
+        plural = "process" if processes == 1 else "processes"
+        announce(f"taskqp: compiling taskqp's kernels, once per install ({processes} {plural}; {COMPILE_ESTIMATE}"
                  ", a second when they are cached) ...")
     with ProcessPoolExecutor(max_workers=processes, mp_context=get_context("spawn")) as pool:
         results = dict(zip(groups, pool.map(_run_group, groups), strict=True))
