@@ -1,5 +1,5 @@
 # make demo: create .venv, install taskqp with its viz extra, compile the kernels, run the main demo.
-# make test: the same set-up plus the test, bench and docs extras, then ruff, the docs build and pytest.
+# make test: the same set-up plus the test, bench and docs extras, then ruff, mypy, the docs build and pytest.
 # Installs are constrained to requirements.lock (the versions `make test` last passed with; `make lock`
 # rewrites it from .venv); `make demo LOCK=` installs the newest versions pyproject.toml allows instead.
 PYTHON ?= python3
@@ -34,6 +34,7 @@ demo: compile
 
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check .
+	$(BIN)/mypy
 	$(BIN)/mkdocs build --strict --quiet --site-dir site
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 

@@ -65,7 +65,7 @@ def gain_vector(value: object, size: int, what: str) -> np.ndarray:
     return arr
 
 
-class LazyList(Sequence[str]):
+class LazyList(Sequence[Any]):
     """A list built on first use by ``make()`` (row names read only when something is reported, critical
     points made only when iterated). ``length``, when known, answers ``len()`` without building the list."""
 

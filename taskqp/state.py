@@ -14,6 +14,7 @@ from __future__ import annotations
 import copy
 import ctypes
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -382,12 +383,14 @@ class State:
         self._points = np.concatenate(blocks) if blocks else np.zeros((0, 7))
         self._groups = np.array(groups, dtype=np.int64).reshape(-1, 2)
         solids = np.zeros((len(self._solid_obstacles), solid_kernels.SOLID_COLUMNS))
-        for row, o in zip(solids, self._solid_obstacles, strict=True):
-            if isinstance(o, Capsule):
-                row[0], shape = solid_kernels.CAPSULE, (0.5 * o.length, o.radius, 0.0)
+        for row, solid in zip(solids, self._solid_obstacles, strict=True):
+            shape: tuple[float, float, float] | np.ndarray
+            if isinstance(solid, Capsule):
+                row[0], shape = solid_kernels.CAPSULE, (0.5 * solid.length, solid.radius, 0.0)
             else:
-                row[0], shape = solid_kernels.BOX, 0.5 * o.size
-            row[1:4], row[4:13], row[13:16], row[16:19] = o.position, o.rotation.ravel(order="F"), shape, o.velocity
+                row[0], shape = solid_kernels.BOX, 0.5 * solid.size
+            row[1:4], row[4:13], row[13:16], row[16:19] = (solid.position, solid.rotation.ravel(order="F"), shape,
+                                                           solid.velocity)
         self._solids = solids
 
     def _fill_table(self, placements: np.ndarray) -> None:
@@ -432,7 +435,10 @@ def _hull_arrays(shapes: Sequence) -> tuple[np.ndarray, ...]:
     """The robot's convex hulls as the hull kernels read them: per shape its hull index (−1: none), per hull
     (first vertex, count), the vertices (joint frames, m) and the vertex graph (CSR, global indices)."""
     hull_of = np.full(len(shapes), -1, dtype=np.int64)
-    ranges, points, starts, neighbours = [], [], [np.zeros(1, dtype=np.int64)], []
+    ranges: list[tuple[int, int]] = []
+    points: list[np.ndarray] = []
+    starts: list[np.ndarray] = [np.zeros(1, dtype=np.int64)]
+    neighbours: list[np.ndarray] = []
     first = 0
     for k, shape in enumerate(shapes):
         part = shape.hull
@@ -449,7 +455,7 @@ def _hull_arrays(shapes: Sequence) -> tuple[np.ndarray, ...]:
             np.concatenate(starts), np.concatenate(neighbours) if neighbours else np.zeros(0, dtype=np.int64))
 
 
-def _placement_rows(placements: object, count: int) -> np.ndarray | None:
+def _placement_rows(placements: Any, count: int) -> np.ndarray | None:
     """A zero-copy (count, 12) view of pinocchio's placement vector ``data.oMi`` or ``data.oMf``: each row the
     rotation (column-major) then the translation, as pinocchio stores an SE3. None when the memory is not laid
     out that way (checked placement by placement)."""
@@ -476,5 +482,5 @@ def _check_flag(value: object, what: str) -> bool:
     return bool(value)
 
 
-def _copy_placement_rows(placements: object) -> np.ndarray:
+def _copy_placement_rows(placements: Any) -> np.ndarray:
     return np.array([np.concatenate([m.rotation.ravel(order="F"), m.translation]) for m in placements])

@@ -10,6 +10,7 @@ import hashlib
 import json
 import math
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 from ..exceptions import InvalidInputError
 
@@ -107,7 +108,7 @@ class CampaignConfig:
     @classmethod
     def from_dict(cls, data: dict) -> CampaignConfig:
         """The inverse of ``to_dict``."""
-        fields = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
         return cls(**fields)
 
     def fingerprint(self, seed: int) -> str:

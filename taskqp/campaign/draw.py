@@ -135,7 +135,7 @@ def _direction(rng: np.random.Generator, planar: bool) -> np.ndarray:
         angle = rng.uniform(0.0, 2.0 * np.pi)
         return np.array([np.cos(angle), np.sin(angle), 0.0])
     v = rng.normal(size=3)
-    return v / max(np.linalg.norm(v), 1e-12)
+    return v / max(float(np.linalg.norm(v)), 1e-12)
 
 
 def _rotation(rng: np.random.Generator, planar: bool) -> np.ndarray:
@@ -195,7 +195,7 @@ def _place_obstacle(config: CampaignConfig, rng: np.random.Generator, robot: tq.
             heading = aim - position
             if planar:
                 heading[2] = 0.0
-            spec["velocity"] = speed * heading / max(np.linalg.norm(heading), 1e-12)
+            spec["velocity"] = speed * heading / max(float(np.linalg.norm(heading)), 1e-12)
             if config.lead_time > 0.0 and speed > 0.0:  # start upstream when that start is clear of the arm too
                 upstream = {**spec, "position": position - spec["velocity"] * config.lead_time}
                 if Referee(robot, [build_obstacle(upstream)]).judge(q0).min_distance > config.d_s + START_MARGIN:

@@ -91,7 +91,7 @@ class Trace:
     tracking_error: list[float] = field(default_factory=list)
     min_distance: list[float] = field(default_factory=list)
     status: list[str] = field(default_factory=list)
-    obstacle_positions: dict[str, list[np.ndarray]] = field(default_factory=dict)
+    obstacle_positions: dict[str, Any] = field(default_factory=dict)  # lists while recording; arrays()
 
     def arrays(self) -> Trace:
         """The same trace with numpy arrays (what the plots read)."""

@@ -75,9 +75,9 @@ class Referee:
 
     def judge(self, q: np.ndarray) -> Verdict:
         """True distances at ``q`` (rad) with the obstacles where they are now."""
-        for gid, obstacle, point in self._obstacle_geoms:
+        for gid, obstacle, index in self._obstacle_geoms:
             if isinstance(obstacle, tq.PointCloud):
-                placement = pin.SE3(np.eye(3), np.array(obstacle.points[point]))
+                placement = pin.SE3(np.eye(3), np.array(obstacle.points[index]))
             else:
                 placement = pin.SE3(obstacle.rotation, np.array(obstacle.position))
             self.geometry.geometryObjects[gid].placement = placement

@@ -11,6 +11,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 import taskqp as tq
 
 from .config import CampaignConfig
@@ -33,8 +35,9 @@ def replay_episode(config: CampaignConfig, seed: int, index: int, out: Path) -> 
     stem = out / f"campaign_{seed}_{index}"
     written = []
     if len(log.t):
-        written.append(record_animation(robot, log.t, log.q, scene=scene, obstacle_positions=log.obstacle_positions,
-                                        targets=log.ee_target, path=stem.with_suffix(".html")))
+        written.append(record_animation(robot, log.t, np.asarray(log.q), scene=scene,
+                                        obstacle_positions=log.obstacle_positions, targets=np.asarray(log.ee_target),
+                                        path=stem.with_suffix(".html")))
         title = (f"campaign seed {seed}, episode {index}: {row['robot']} / {row['method']}, "
                  f"fastest obstacle {row['max_speed']:.2f} m/s, dt {row['dt'] * 1e3:.1f} ms")
         written.append(plots.plot_three_panel(log, f"{stem}_three_panel.png", d_m=config.d_m, d_s=config.d_s,
