@@ -76,3 +76,20 @@ def test_speed_margin_rows_of_a_hull_link_are_exact(robot):
     row = list(names).index("collision:tool-ball")
     exact, margin, approach = 0.3, 0.2, 1.0
     assert lower[row] == pytest.approx(-xi * (exact - d_s - margin) / (d_i - d_s) + approach, abs=1e-9)
+
+
+@pytest.mark.parametrize("method", ["wqp", "hqp", "dls"])
+def test_one_joint_robot_solves_a_tool_task(robot: tq.Robot, method: str) -> None:
+    """The tool's y position follows its target (the one joint turns the tool about z): every method solves the
+    1-column problem, and the closed loop converges."""
+    state = tq.State(robot, np.array([0.0]))
+    task = tq.PositionTask("tool", gain=5.0, axes="y")
+    task.set_target(np.array([0.6, 0.3, 0.0]))
+    constraints = [tq.JointLimits(), tq.VelocityLimits()] if method != "dls" else []
+    q = np.array([0.0])
+    for _ in range(400):
+        state.update(q)
+        sol = tq.solve(state, [task], method, constraints, dt=0.01)
+        assert sol.status == "ok" and sol.qdot.shape == (1,)
+        q = robot.integrate(q, sol.qdot, 0.01)
+    assert state.frame_position("tool")[1] == pytest.approx(0.3, abs=1e-3)

@@ -37,6 +37,8 @@ def unfusable_reason(robot: Any, tasks: Sequence[Task], constraints: Sequence[Co
     """Why this robot, task list and constraint set cannot run in the fused kernel (None: they can)."""
     if robot.nq != robot.nv:
         return f"the robot has nq = {robot.nq} != nv = {robot.nv}"
+    if robot.nv < 2:  # pinocchio hands back a one-joint robot's Jacobians as 6-vectors
+        return "the robot has a single joint"
     base: type[Task]
     methods: tuple[str, ...]
     for task in tasks:

@@ -165,6 +165,8 @@ class FrameTask(Task):
     def compute_jacobian(self, state: State) -> np.ndarray:
         """Rows of the world-aligned frame Jacobian (6 x nv)."""
         J = pin.getFrameJacobian(state.model, state.data, self._frame_id(state), _WORLD_ALIGNED)
+        if J.ndim == 1:  # pinocchio returns a one-joint robot's Jacobian as a 6-vector
+            J = J.reshape(6, 1)
         return J if self._all_rows else J[self._rows]
 
     def row_count(self, state: State) -> int:
@@ -182,6 +184,8 @@ class FrameTask(Task):
         fid = self._frame_id(state)
         target, rotation = self.targets(state)
         J6 = pin.getFrameJacobian(state.model, state.data, fid, _WORLD_ALIGNED)
+        if J6.ndim == 1:  # a one-joint robot
+            J6 = J6.reshape(6, 1)
         m = self._rows.shape[0]
         error = np.empty(m)
         cap = math.inf if self.max_feedback is None else float(self.max_feedback)

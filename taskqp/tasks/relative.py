@@ -65,8 +65,8 @@ class RelativeFrameTask(Task):
     def compute_jacobian(self, state: State) -> np.ndarray:
         model, data = state.model, state.data
         ia, ib = state.robot.frame_id(self.frame_a), state.robot.frame_id(self.frame_b)
-        J_a = pin.getFrameJacobian(model, data, ia, _LOCAL)
-        J_b = pin.getFrameJacobian(model, data, ib, _LOCAL)
+        J_a = pin.getFrameJacobian(model, data, ia, _LOCAL).reshape(6, -1)  # (6,) for a one-joint robot
+        J_b = pin.getFrameJacobian(model, data, ib, _LOCAL).reshape(6, -1)
         b_M_a = data.oMf[ib].actInv(data.oMf[ia])
         return (J_b - b_M_a.action @ J_a)[self._rows]
 
