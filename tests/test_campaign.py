@@ -137,7 +137,7 @@ def test_report_names_the_goals_and_the_failing_episodes(campaign: dict) -> None
 
 
 @pytest.mark.parametrize(("args", "message"), [
-    (["--robots", "planar5,nosuchbot"], "valid robots: dual_lwr, lwr, planar3, planar4, planar5"),
+    (["--robots", "planar5,nosuchbot"], "valid robots: dual_lwr, lwr, panda, planar3, planar4, planar5, ur5, xarm7"),
     (["--methods", "hqp,dls"], "valid methods: hqp, wqp, ex, ap, primary, smooth"),
     (["--episodes", "-5"], "--episodes"),
     (["--episodes", "0"], "--episodes"),
@@ -254,3 +254,15 @@ def test_lead_time_starts_moving_obstacles_upstream_and_changes_nothing_else() -
             assert np.allclose(ob["position"], upstream) or np.array_equal(ob["position"], oa["position"])
             moved += bool(np.allclose(ob["position"], upstream))
     assert moved >= 2
+
+
+def test_a_real_arm_runs_a_campaign_episode() -> None:
+    """A real arm of example-robot-data (the Panda, meshes as convex hulls) runs a short QP episode with the coal
+    referee on its collision meshes: no exception, no NaN, no limit or acceleration excess, no breach."""
+    from taskqp.campaign.episode import run_episode
+
+    config = CampaignConfig(robots=("panda",), methods=("hqp",), obstacles=(1, 2), duration=(0.05, 0.05))
+    row, _ = run_episode(config, 3, 0)
+    assert row["robot"] == "panda" and row["exception"] is None and row["steps"] == row["steps_planned"]
+    assert row["nonfinite_steps"] == row["q_excess_steps"] == row["v_excess_steps"] == row["accel_steps"] == 0
+    assert row["steps_below_ds"] == 0 and row["referee_missing"] == 0

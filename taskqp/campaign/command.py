@@ -31,6 +31,7 @@ from .config import (
     MAX_SPEED,
     CampaignConfig,
 )
+from .episode import robot_for
 
 MAX_EPISODES = 100_000_000
 MAX_WORKERS = 4096
@@ -69,8 +70,8 @@ def _robots(text: str) -> tuple[str, ...]:
         raise argparse.ArgumentTypeError("--robots: give at least one robot name")
     for name in names:
         try:
-            tq.load_robot(name)
-        except tq.UnknownNameError as exc:
+            robot_for(name)
+        except tq.TaskqpError as exc:  # an unknown name, or a real arm without example-robot-data
             raise argparse.ArgumentTypeError(str(exc)) from None
     return names
 
@@ -104,7 +105,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="print the summary and the per-episode rows as JSON (progress goes to stderr)")
     p.add_argument("--robots", type=_robots, default=DEFAULT_ROBOTS,
                    help=f"comma-separated robot names (default {','.join(DEFAULT_ROBOTS)}; any name "
-                        "taskqp.load_robot accepts)")
+                        "taskqp.load_robot accepts, or the real arms panda, ur5, xarm7 of example-robot-data)")
     p.add_argument("--methods", type=_methods, default=CAMPAIGN_METHODS,
                    help=f"comma-separated methods (default all: {','.join(CAMPAIGN_METHODS)})")
     speed = _float_in(0.0, MAX_SPEED, "--speed", "m/s", open_low=False)

@@ -59,10 +59,21 @@ _ROBOTS: dict[str, tq.Robot] = {}
 
 
 def robot_for(name: str) -> tq.Robot:
-    """``tq.load_robot(name)``, loaded once per process."""
+    """A bundled robot (``tq.load_robot``) or a real arm of example-robot-data ("panda", "ur5", "xarm7", meshes as
+    convex hulls), loaded once per process; an unknown name lists both."""
     robot = _ROBOTS.get(name)
     if robot is None:
-        robot = _ROBOTS[name] = tq.load_robot(name)
+        from ..robot.bundled import BUNDLED
+        from ..scenarios.real import ARMS, load_example_robot
+
+        if name in ARMS:
+            robot = load_example_robot(name)
+        else:
+            try:
+                robot = tq.load_robot(name)
+            except tq.UnknownNameError:
+                raise tq.UnknownNameError("robot", name, [*BUNDLED, *ARMS]) from None
+        _ROBOTS[name] = robot
     return robot
 
 
