@@ -29,12 +29,13 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from . import _jit
 from ._checks import positive
 from .constraints.base import Constraint
 from .exceptions import InvalidInputError, UnknownNameError
 from .robot import Robot
 from .scene import Scene
-from .solve import DEFAULT_DAMPING, Solution, solve
+from .solve import DEFAULT_DAMPING, Solution, _elapsed, solve
 from .solvers import _fused_kernels as fk
 from .solvers import _kernels as kern
 from .solvers.backends import OPTIMAL, WorkspaceCache, get_backend
@@ -99,17 +100,17 @@ class Controller:
 
     def step(self, q: np.ndarray) -> np.ndarray:
         """Joint velocity q̇ (rad/s) at configuration q (rad): the answer of ``tq.solve(..., "wqp")``."""
-        start = time.perf_counter()
+        start, compiled = time.perf_counter(), _jit.compile_seconds()
         robot = self.robot
         if not (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (robot.nq,)):
             q = robot.check_q(q)
         if self.fell_back is not None:
-            return self._solve_slow(q, start, f"fell back: {self.fell_back}" if self._note_pending else None)
+            return self._solve_slow(q, start, compiled, f"fell back: {self.fell_back}" if self._note_pending else None)
         self._last_q = q
         rows = self._rows
         why = rows.refresh(q, self._model, self._data)
         if why is not None:
-            return self._solve_slow(q, start, f"deferred: {why}")
+            return self._solve_slow(q, start, compiled, f"deferred: {why}")
         pin.computeJointJacobians(self._model, self._data, q)
         oMi = self._oMi if self._oMi is not None else _copy_placement_rows(self._data.oMi)
         code = rows.run(q, oMi, self._Jw, self.dt, self._lam2, self._hierarchy is None)
@@ -120,13 +121,16 @@ class Controller:
                                       self._no_rows, _EMPTY, _EMPTY, self._no_istarts)
             if run.status == OPTIMAL:
                 x = run.x
-                self._last = (x, "ok", {"fused": "hqp", "paths": run.info["paths"]}, time.perf_counter() - start)
+                info: dict[str, Any] = {"fused": "hqp", "paths": run.info["paths"]}
+                self._last = (x, "ok", info, _elapsed(start, compiled, info))
                 return x
-            return self._solve_slow(q, start, f"deferred: the hierarchy ended {run.status!r} (tq.solve diagnoses it)")
+            return self._solve_slow(q, start, compiled,
+                                    f"deferred: the hierarchy ended {run.status!r} (tq.solve diagnoses it)")
         if code == kern.SOLVED or code == fk.SOLVED_ACTIVE_SET:
             x = rows.x.copy()
             path = "closed_form" if code == kern.SOLVED else "active_set"
-            self._last = (x, "ok", {"fused": path}, time.perf_counter() - start)
+            info = {"fused": path}
+            self._last = (x, "ok", info, _elapsed(start, compiled, info))
             return x
         if code == fk.BAD_Q:
             robot.check_q(q)  # raises, naming the problem
@@ -137,7 +141,7 @@ class Controller:
         why = {kern.NOT_PD: "the normal matrix is singular (damping 0 with rank-deficient rows)",
                fk.EMPTY_BOX: "the joint bounds do not intersect (tq.solve relaxes them)",
                fk.UNDECIDED: "the box active-set method did not conclude (tq.solve's QP solver takes it)"}[code]
-        return self._solve_slow(q, start, f"deferred: {why}")
+        return self._solve_slow(q, start, compiled, f"deferred: {why}")
 
     def advance(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(q integrated over dt with q̇, q̇) for q̇ = ``step(q)``."""
@@ -171,7 +175,7 @@ class Controller:
         return Solution(x, status, residuals, active, self.method, False, elapsed, info)
 
     # -- fallback ------------------------------------------------------------------------------------------
-    def _solve_slow(self, q: np.ndarray, start: float, note: str | None) -> np.ndarray:
+    def _solve_slow(self, q: np.ndarray, start: float, compiled: float, note: str | None) -> np.ndarray:
         if self._state is None:
             self._state = State(self.robot, q, self.scene)
         else:
@@ -180,7 +184,7 @@ class Controller:
         if note is not None:
             sol.info["fused"] = note
             self._note_pending = False
-        sol.solve_time = time.perf_counter() - start
+        sol.solve_time = _elapsed(start, compiled, sol.info)  # without the kernels compiled in this step
         self._last = sol
         return sol.qdot
 

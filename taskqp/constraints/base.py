@@ -89,13 +89,7 @@ def bounds_only(lb: np.ndarray, ub: np.ndarray) -> ConstraintRows:
     return ConstraintRows(rows, _NO_VALUES, _NO_VALUES, [], lb, ub)
 
 
-_UNBOUNDED: dict[int, np.ndarray] = {}
-
-
 def unbounded(size: int) -> np.ndarray:
-    """``size`` upper bounds of +inf (rows bounded below only), shared and read-only."""
-    upper = _UNBOUNDED.get(size)
-    if upper is None:
-        upper = _UNBOUNDED[size] = np.full(size, np.inf)
-        upper.flags.writeable = False
-    return upper
+    """``size`` upper bounds of +inf (rows bounded below only). A new writable array each time: the kernels that
+    read the bounds are compiled for writable arrays, and a read-only one would compile a second copy of each."""
+    return np.full(size, np.inf)

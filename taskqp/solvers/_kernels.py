@@ -277,8 +277,12 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
                     N[i, i] += lam2
                 z = np.empty(r)
                 Btr = tmatvec(B, rhs)
-                if not _cholesky_solve(N, Btr, z):  # λ² > 0 makes N positive definite
-                    z = np.linalg.lstsq(N, Btr)[0]
+                if not _cholesky_solve(N, Btr, z):  # λ² > 0 makes N positive definite; if rounding says
+                    kk = min(mk, r)                  # otherwise, the damped solution through the SVD of B
+                    Uf, sf, Vf = np.empty((mk, kk)), np.empty(kk), np.empty((r, r))
+                    if not small_svd(B, Uf, sf, Vf):
+                        return NOT_FINITE
+                    z = tmatvec(Vf[:kk].copy(), sf * tmatvec(Uf, rhs) / (sf * sf + lam2))
                 _hqp_shift(x, Z, z, zid)
                 meta[M_XZERO] = 0
             elif rank:
