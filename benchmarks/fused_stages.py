@@ -16,9 +16,9 @@ import time
 import numpy as np
 import pinocchio as pin
 
-import taskqp as tq
 from taskqp.solvers import _fused_kernels as fk
 from taskqp.solvers import _kernels as kern
+from taskqp.solvers.fused import FusedRows
 
 from . import cases as loops
 from . import scenario as scen
@@ -36,8 +36,9 @@ def stage_breakdown(steps: int = 2000, rounds: int = 20) -> dict[str, float]:
         poses.append(loop.k % sc.samples)
         configurations.append(loop.q.copy())
         loop.step()
-    x = ctl._x
-    work = {name: view for name, view in zip(fk.WORK_BLOCKS, _work_views(ctl), strict=True)}
+    rows = ctl._rows
+    x = rows.x
+    work = {name: view for name, view in zip(fk.WORK_BLOCKS, _work_views(rows), strict=True)}
     G, empty = np.zeros((0, ctl.robot.nv)), np.zeros(0)
     side = np.zeros(ctl.robot.nv, dtype=np.int64)
     times = {k: [] for k in ("step", "kinematics", "parameters", "kernel", "solve", "set_target", "integrate")}
@@ -49,7 +50,7 @@ def stage_breakdown(steps: int = 2000, rounds: int = 20) -> dict[str, float]:
                 q = configurations[i]
                 loop.ee.set_target(sc.poses[poses[i]], sc.twists[poses[i]])
                 if stage != "step":
-                    ctl._refresh(q)
+                    rows.refresh(q, ctl._model, ctl._data)
                     pin.computeJointJacobians(ctl._model, ctl._data, q)
                 t = time.perf_counter_ns()
                 if stage == "step":
@@ -61,11 +62,11 @@ def stage_breakdown(steps: int = 2000, rounds: int = 20) -> dict[str, float]:
                 elif stage == "kinematics":
                     pin.computeJointJacobians(ctl._model, ctl._data, q)
                 elif stage == "parameters":
-                    ctl._refresh(q)
+                    rows.refresh(q, ctl._model, ctl._data)
                 elif stage == "kernel":
-                    fk.fused_wqp(q, ctl._oMi, ctl._Jw, ctl._ints, ctl._floats, ctl._work, ctl.dt, ctl._lam2, True)
+                    rows.run(q, ctl._oMi, ctl._Jw, ctl.dt, ctl._lam2, True)
                 else:
-                    fk.fused_wqp(q, ctl._oMi, ctl._Jw, ctl._ints, ctl._floats, ctl._work, ctl.dt, ctl._lam2, True)
+                    rows.run(q, ctl._oMi, ctl._Jw, ctl.dt, ctl._lam2, True)
                     t = time.perf_counter_ns()
                     code = kern.wqp_solve(work["Jr"], work["vel"], work["w"], ctl._lam2, work["lb"], work["ub"],
                                           True, G, empty, empty, work["H"], work["f"], x)
@@ -79,15 +80,15 @@ def stage_breakdown(steps: int = 2000, rounds: int = 20) -> dict[str, float]:
             "Python overhead of step": med["step"] - med["kinematics"] - med["parameters"] - med["kernel"]}
 
 
-def _work_views(ctl: tq.Controller) -> list[np.ndarray]:
-    """The named work blocks of the controller's packed work array (Jr, vel, w, ... in WORK_BLOCKS order)."""
-    shapes = fk.block_shapes(len(ctl.tasks), int(ctl._task_starts[-1]), len(ctl._frame_names),
-                             len(ctl.constraints), ctl.robot.nv)
+def _work_views(rows: FusedRows) -> list[np.ndarray]:
+    """The named work blocks of the fused rows' packed work array (Jr, vel, w, ... in WORK_BLOCKS order)."""
+    shapes = fk.block_shapes(len(rows.tasks), int(rows.task_starts[-1]), len(rows._frame_names),
+                             len(rows.constraints), rows.robot.nv)
     start = 4 + len(fk.INT_BLOCKS) + len(fk.FLOAT_BLOCKS)
     out = []
     for i, name in enumerate(fk.WORK_BLOCKS):
-        o = int(ctl._ints[start + i])
-        out.append(ctl._work[o:o + int(np.prod(shapes[name]))].reshape(shapes[name]))
+        o = int(rows._ints[start + i])
+        out.append(rows._work[o:o + int(np.prod(shapes[name]))].reshape(shapes[name]))
     return out
 
 
