@@ -23,6 +23,7 @@ import numpy as np
 from ..constraints._bounds_kernel import position_box, symmetric_box
 from ..tasks._row_kernels import frame_rows, selection_rows
 from ._kernels import BOX_EMPTY, NEED_QP, NOT_FINITE, NOT_PD, SOLVED, box_state, wqp_solve
+from ._small_linalg import cholesky_in_place, cholesky_solve_in_place
 
 #: Result codes of :func:`fused_wqp` (SOLVED, NOT_FINITE and NOT_PD as in ``_kernels``).
 SOLVED_ACTIVE_SET = 2  # x solves the box QP (active-set method)
@@ -63,39 +64,6 @@ def frame_kinematics(oMi: np.ndarray, Jw: np.ndarray, joint: int, local: np.ndar
 
 
 @numba.njit(cache=True)
-def _cholesky(A: np.ndarray, n: int) -> bool:
-    """In place: the lower Cholesky factor of the leading n x n block of A; False when not positive definite."""
-    for j in range(n):
-        s = A[j, j]
-        for k in range(j):
-            s -= A[j, k] * A[j, k]
-        if not s > 0.0:
-            return False
-        d = math.sqrt(s)
-        A[j, j] = d
-        for i in range(j + 1, n):
-            t = A[i, j]
-            for k in range(j):
-                t -= A[i, k] * A[j, k]
-            A[i, j] = t / d
-    return True
-
-
-@numba.njit(cache=True)
-def _cholesky_solve_in_place(L: np.ndarray, n: int, b: np.ndarray) -> None:
-    for i in range(n):
-        t = b[i]
-        for k in range(i):
-            t -= L[i, k] * b[k]
-        b[i] = t / L[i, i]
-    for i in range(n - 1, -1, -1):
-        t = b[i]
-        for k in range(i + 1, n):
-            t -= L[k, i] * b[k]
-        b[i] = t / L[i, i]
-
-
-@numba.njit(cache=True)
 def box_qp(H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray, x: np.ndarray, side: np.ndarray,
            max_iter: int) -> bool:
     """min ½xᵀHx + fᵀx subject to lb ≤ x ≤ ub (H positive definite) by a primal active-set method from
@@ -132,9 +100,9 @@ def box_qp(H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray, x: np.n
             xs[a] = t
             for b in range(nf):
                 L[a, b] = H[i, free[b]]
-        if not _cholesky(L, nf):
+        if not cholesky_in_place(L, nf):
             return False
-        _cholesky_solve_in_place(L, nf, xs)
+        cholesky_solve_in_place(L, nf, xs)
         alpha, block, block_side = 1.0, -1, 0
         for a in range(nf):  # ratio test: the first bound met on the way to the equality-QP point
             i = free[a]

@@ -14,7 +14,15 @@ import math
 import numpy as np
 
 from .._jit import kernel
-from ._small_linalg import matmul, matvec, small_svd, tmatvec, weighted_gram
+from ._small_linalg import (
+    cholesky_in_place,
+    cholesky_solve_in_place,
+    matmul,
+    matvec,
+    small_svd,
+    tmatvec,
+    weighted_gram,
+)
 
 _WIDEN = 1e-12  # a bound not containing the current point (by solver tolerance) is widened to it
 _SKIP_SVD = 1e-8  # last level: no SVD when λ² ≥ _SKIP_SVD ‖√W A‖²_F (truncation changes at most ~1e-7 relative)
@@ -70,29 +78,14 @@ def _cholesky_solve(H: np.ndarray, b: np.ndarray, x: np.ndarray) -> bool:
     """x = H⁻¹ b for symmetric positive definite H (n x n, leading block of the buffers); False otherwise."""
     n = b.shape[0]
     L = np.empty((n, n))
-    for j in range(n):
-        s = H[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if not s > 0.0:
-            return False
-        d = math.sqrt(s)
-        L[j, j] = d
-        for i in range(j + 1, n):
-            t = H[i, j]
-            for k in range(j):
-                t -= L[i, k] * L[j, k]
-            L[i, j] = t / d
     for i in range(n):
-        t = b[i]
-        for k in range(i):
-            t -= L[i, k] * x[k]
-        x[i] = t / L[i, i]
-    for i in range(n - 1, -1, -1):
-        t = x[i]
-        for k in range(i + 1, n):
-            t -= L[k, i] * x[k]
-        x[i] = t / L[i, i]
+        for j in range(i + 1):
+            L[i, j] = H[i, j]
+    if not cholesky_in_place(L, n):
+        return False
+    for i in range(n):
+        x[i] = b[i]
+    cholesky_solve_in_place(L, n, x)
     return True
 
 

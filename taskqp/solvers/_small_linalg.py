@@ -76,6 +76,41 @@ def weighted_gram(A: np.ndarray, d: np.ndarray) -> np.ndarray:
     return N
 
 
+# -- Cholesky -------------------------------------------------------------------------------------------------
+@kernel
+def cholesky_in_place(A: np.ndarray, n: int) -> bool:
+    """In place: the lower Cholesky factor of the leading n x n block of A; False when not positive definite."""
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= A[j, k] * A[j, k]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        A[j, j] = d
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= A[i, k] * A[j, k]
+            A[i, j] = t / d
+    return True
+
+
+@kernel
+def cholesky_solve_in_place(L: np.ndarray, n: int, b: np.ndarray) -> None:
+    """b ← (L Lᵀ)⁻¹ b with L the lower factor of :func:`cholesky_in_place` (leading n x n block)."""
+    for i in range(n):
+        t = b[i]
+        for k in range(i):
+            t -= L[i, k] * b[k]
+        b[i] = t / L[i, i]
+    for i in range(n - 1, -1, -1):
+        t = b[i]
+        for k in range(i + 1, n):
+            t -= L[k, i] * b[k]
+        b[i] = t / L[i, i]
+
+
 # -- SVD -------------------------------------------------------------------------------------------------------
 @kernel
 def _orthogonalize_columns(A: np.ndarray, V: np.ndarray) -> bool:
