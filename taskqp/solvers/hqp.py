@@ -194,11 +194,7 @@ class HierarchySolver:
 
 def _hard_constraints(G: np.ndarray, lower: np.ndarray, upper: np.ndarray, lb: np.ndarray, ub: np.ndarray,
                       has_box: bool) -> LinearConstraints:
-    out = object.__new__(LinearConstraints)
-    out.G, out.lower, out.upper = G, lower, upper
-    out.lb, out.ub = (lb, ub) if has_box else (None, None)
-    out.names = out.bound_names = None
-    return out
+    return LinearConstraints.checked(G, lower, upper, *((lb, ub) if has_box else (None, None)))
 
 
 class HQPResult:

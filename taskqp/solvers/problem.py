@@ -355,15 +355,11 @@ class Problem:
             if status in ("failed", "infeasible"):
                 return []
             Gs, lo, hi, nm, blb, bub = snapshot
-            lc = object.__new__(LinearConstraints)
-            lc.G, lc.lower, lc.upper, lc.lb, lc.ub = Gs, lo, hi, blb, bub
-            lc.names = nm
-            lc.bound_names = None
+            names_of_bounds = None
             if blb is not None and bub is not None:  # named by the kind of limit that set them, when asked
                 joints, box_lb, box_ub = self.robot.joint_names, blb, bub
-                lc.bound_names = LazyList(
-                    lambda: bound_names(steps, box_lb, box_ub, x, joints), len(joints))
-            out = lc.active(x)
+                names_of_bounds = LazyList(lambda: bound_names(steps, box_lb, box_ub, x, joints), len(joints))
+            out = LinearConstraints.checked(Gs, lo, hi, blb, bub, nm, names_of_bounds).active(x)
             for _, Gk, lo_k, hi_k, nm_k in levels_soft:
                 out += LinearConstraints(Gk, lo_k, hi_k, names=list(nm_k)).active(x)
             return out
@@ -412,11 +408,8 @@ class Problem:
 
         def active() -> list[str]:
             steps = bound_steps(robot, constraints, q, dt, kinds)  # each constraint's bounds at q: who binds
-            lc = object.__new__(LinearConstraints)
-            lc.G, lc.lower, lc.upper, lc.lb, lc.ub = self._no_rows, _NO_ROWS, _NO_ROWS, lb, ub
-            lc.names = []
-            lc.bound_names = bound_names(steps, lb, ub, x, robot.joint_names)
-            return lc.active(x)
+            return LinearConstraints.checked(self._no_rows, _NO_ROWS, _NO_ROWS, lb, ub, [],
+                                             bound_names(steps, lb, ub, x, robot.joint_names)).active(x)
 
         return x, "ok", residuals, active, False, info
 

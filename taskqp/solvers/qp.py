@@ -131,6 +131,17 @@ class LinearConstraints:
     names: Sequence[str] | None = None
     bound_names: Sequence[str] | None = None
 
+    @classmethod
+    def checked(cls, G: np.ndarray, lower: np.ndarray, upper: np.ndarray, lb: np.ndarray | None,
+                ub: np.ndarray | None, names: Sequence[str] | None = None,
+                bound_names: Sequence[str] | None = None) -> LinearConstraints:
+        """Rows and bounds a solver has already checked (finite, matching shapes), taken as they are: no
+        conversion or validation (``__post_init__`` is skipped)."""
+        out = object.__new__(cls)
+        out.G, out.lower, out.upper, out.lb, out.ub = G, lower, upper, lb, ub
+        out.names, out.bound_names = names, bound_names
+        return out
+
     def __post_init__(self) -> None:
         G = np.asarray(self.G, dtype=float)
         if G.ndim != 2:
@@ -337,9 +348,7 @@ class WeightedSolver:
         res.objective *= 2.0
         res.info["path"] = "qp"
         if res.status != OPTIMAL:
-            hard = object.__new__(LinearConstraints)
-            hard.G, hard.lower, hard.upper, hard.lb, hard.ub = G, lower, upper, blb, bub
-            hard.names = hard.bound_names = None
+            hard = LinearConstraints.checked(G, lower, upper, blb, bub)
             if res.status == INFEASIBLE:
                 names, x_lv = diagnose_infeasibility(hard, backend=self.cache.backend)
                 res.info["rows"] = names
