@@ -109,7 +109,8 @@ class Checked(Generic[_T]):
     raises the TaskqpError the constructor raises (constructors assign through it too, so the messages are the
     same). A refused value leaves the attribute as it was. The descriptor has no ``__get__`` at run time: reads
     are plain instance-dictionary reads, so the control loop pays nothing for the check (type checkers see the
-    stored type through the ``__get__`` declared for them only)."""
+    stored type through the ``__get__`` declared for them only). Every accepted write bumps the instance's
+    parameter version (:func:`changed`), which the caches of the fused step compare."""
 
     __slots__ = ("check", "name")
 
@@ -130,7 +131,31 @@ class Checked(Generic[_T]):
         def __get__(self, instance: object, owner: type) -> Checked[_T] | _T: ...
 
     def __set__(self, instance: Any, value: Any) -> None:
-        instance.__dict__[self.name] = self.check(instance, value)
+        stored = self.check(instance, value)
+        attributes = instance.__dict__
+        attributes[self.name] = stored
+        attributes["_version"] = attributes.get("_version", 0) + 1
+
+
+def changed(instance: Any) -> int:
+    """Bump and return ``instance``'s parameter version: a setter that writes an attribute past ``Checked`` calls
+    this, so a cache holding the parameters (``solvers.fused.FusedRows``) sees the change at its next step."""
+    attributes = instance.__dict__
+    version = attributes["_version"] = attributes.get("_version", 0) + 1
+    return version
+
+
+def parameter_version(instance: Any) -> int:
+    """The parameter version of ``instance`` (0 until a ``Checked`` attribute or a setter changed it)."""
+    return instance.__dict__.get("_version", 0)
+
+
+def frozen(array: np.ndarray) -> np.ndarray:
+    """``array`` as a read-only float array of its own (a copy): stored parameters cannot change in place, past
+    the setters that bump the version."""
+    out = np.array(array, dtype=float)
+    out.setflags(write=False)
+    return out
 
 
 #: Largest |RᵀR − I| entry and |det R − 1| accepted for a rotation matrix (float64 products of rotations stay

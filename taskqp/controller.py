@@ -7,6 +7,11 @@ hierarchy solver).
 frame placements and world-aligned Jacobians, writes every task's rows and the joint bounds, and solves the QP:
 the unconstrained minimiser (Cholesky), else an exact active-set method on the box bounds.
 
+The tasks' and constraints' parameters are pushed, not pulled: each write bumps the object's parameter version
+and a frame task's ``set_target`` writes its target into the kernel's parameters directly, so a step reads only
+version counters (``solvers.fused.FusedRows.refresh``). ``step(q, integrate=True)`` also returns q ⊕ q̇ dt,
+computed in the same kernel for revolute and prismatic joints.
+
 With ``method="hqp"`` the kernel writes the rows and bounds only, and the hierarchy solver of ``tq.solve``
 (``HierarchySolver``: compiled closed-form levels, daqp where a level's bounds bind) takes them: one kinematics
 call, one fused kernel, then the hierarchy's own calls.
@@ -24,7 +29,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Literal, overload
 
 import numpy as np
 import pinocchio as pin
@@ -47,8 +52,9 @@ from .state import State, _copy_placement_rows, _placement_rows
 from .tasks.base import Task
 
 _EMPTY = np.zeros(0)
-_FRAME_METHODS = ("compute_error", "compute_jacobian", "feedforward", "write_rows", "row_count", "targets")
-_SELECTION_METHODS = ("compute_error", "compute_jacobian", "feedforward", "write_rows", "row_count")
+#: pinocchio joints whose configuration space is a vector space (q ⊕ v = q + v).
+_VECTOR_SPACE_JOINTS = frozenset(("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned",
+                                  "JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"))
 
 
 class Controller:
@@ -86,7 +92,10 @@ class Controller:
         self._lam2 = self.damping * self.damping
         self.tasks: list[Task] = [task for level in self.levels for task in level]
         self._state: State | None = None
-        self._last: tuple[np.ndarray, str, dict[str, Any], float] | Solution | None = None
+        # the last step: its Solution (tq.solve answered), or (q̇, kernel code or info, start and end times (s),
+        # compile seconds before and after) from which solution() builds one
+        self._last: tuple[np.ndarray, Any, float, float, float, float] | Solution | None = None
+        self._nq = robot.nq
         self.fell_back = unfusable_reason(robot, self.tasks, self.constraints)
         self._note_pending = self.fell_back is not None
         if self.fell_back is None:
@@ -98,22 +107,48 @@ class Controller:
         """True when the stack and constraints run in the fused kernel (else every step calls ``tq.solve``)."""
         return self.fell_back is None
 
-    def step(self, q: np.ndarray) -> np.ndarray:
-        """Joint velocity q̇ (rad/s) at configuration q (rad): the answer of ``tq.solve(..., "wqp")``."""
+    @overload
+    def step(self, q: np.ndarray, integrate: Literal[False] = False) -> np.ndarray: ...
+
+    @overload
+    def step(self, q: np.ndarray, integrate: Literal[True]) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def step(self, q: np.ndarray, integrate: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        """Joint velocity q̇ (rad/s) at configuration q (rad): the answer of ``tq.solve(..., "wqp")``.
+
+        ``integrate=True`` returns (q̇, q ⊕ q̇ dt): the next configuration, computed in the fused kernel as
+        q + q̇ dt where every joint is revolute or prismatic (else, and on the steps ``tq.solve`` answers,
+        ``robot.integrate``)."""
         start, compiled = time.perf_counter(), _jit.compile_seconds()
-        robot = self.robot
-        if not (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (robot.nq,)):
-            q = robot.check_q(q)
+        if not (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (self._nq,)):
+            q = self.robot.check_q(q)
         if self.fell_back is not None:
-            return self._solve_slow(q, start, compiled, f"fell back: {self.fell_back}" if self._note_pending else None)
+            qdot = self._solve_slow(q, start, compiled, f"fell back: {self.fell_back}" if self._note_pending
+                                    else None)
+            return (qdot, self.robot.integrate(q, qdot, self.dt)) if integrate else qdot
         self._last_q = q
         rows = self._rows
         why = rows.refresh(q, self._model, self._data)
         if why is not None:
-            return self._solve_slow(q, start, compiled, f"deferred: {why}")
+            qdot = self._solve_slow(q, start, compiled, f"deferred: {why}")
+            return (qdot, self.robot.integrate(q, qdot, self.dt)) if integrate else qdot
         pin.computeJointJacobians(self._model, self._data, q)
         oMi = self._oMi if self._oMi is not None else _copy_placement_rows(self._data.oMi)
-        code = rows.run(q, oMi, self._Jw, self.dt, self._lam2, self._hierarchy is None)
+        code = fk.fused_wqp(q, oMi, self._Jw, self._ints, self._floats, self._work, self.dt, self._lam2,
+                            self._solve_in_kernel)
+        if code == kern.SOLVED or code == fk.SOLVED_ACTIVE_SET:
+            x = self._x.copy()
+            self._last = (x, code, start, time.perf_counter(), compiled, _jit.compile_seconds())
+            if integrate:
+                return x, (self._q_next.copy() if self._vector_space else self.robot.integrate(q, x, self.dt))
+            return x
+        qdot = self._finish(q, code, start, compiled)
+        return (qdot, self.robot.integrate(q, qdot, self.dt)) if integrate else qdot
+
+    def _finish(self, q: np.ndarray, code: int, start: float, compiled: float) -> np.ndarray:
+        """The steps the kernel does not answer alone: "hqp" (the hierarchy on the fused rows), an error, or a
+        step deferred to ``tq.solve``."""
+        rows = self._rows
         if code == fk.ROWS_READY and self._hierarchy is not None:  # "hqp": the hierarchy's compiled levels on the
             lb, ub = rows.lb, rows.ub                                 # fused rows (daqp where needed)
             run = self._hierarchy.run(rows.Jr, rows.vel, rows.w, self._level_starts, self._lam2, _RANK_TOL, lb,
@@ -121,19 +156,13 @@ class Controller:
                                       self._no_rows, _EMPTY, _EMPTY, self._no_istarts)
             if run.status == OPTIMAL:
                 x = run.x
-                info: dict[str, Any] = {"fused": "hqp", "paths": run.info["paths"]}
-                self._last = (x, "ok", info, _elapsed(start, compiled, info))
+                self._last = (x, {"fused": "hqp", "paths": run.info["paths"]}, start, time.perf_counter(),
+                              compiled, _jit.compile_seconds())
                 return x
             return self._solve_slow(q, start, compiled,
                                     f"deferred: the hierarchy ended {run.status!r} (tq.solve diagnoses it)")
-        if code == kern.SOLVED or code == fk.SOLVED_ACTIVE_SET:
-            x = rows.x.copy()
-            path = "closed_form" if code == kern.SOLVED else "active_set"
-            info = {"fused": path}
-            self._last = (x, "ok", info, _elapsed(start, compiled, info))
-            return x
         if code == fk.BAD_Q:
-            robot.check_q(q)  # raises, naming the problem
+            self.robot.check_q(q)  # raises, naming the problem
             raise InvalidInputError(f"Controller.step: q must be finite, received {q}")  # pragma: no cover
         if code == kern.NOT_FINITE:
             raise InvalidInputError(f"Controller.step: NaN or inf in the rows of the tasks {rows.non_finite_tasks()} "
@@ -143,11 +172,6 @@ class Controller:
                fk.UNDECIDED: "the box active-set method did not conclude (tq.solve's QP solver takes it)"}[code]
         return self._solve_slow(q, start, compiled, f"deferred: {why}")
 
-    def advance(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(q integrated over dt with q̇, q̇) for q̇ = ``step(q)``."""
-        qdot = self.step(q)
-        return self.robot.integrate(q, qdot, self.dt), qdot
-
     def solution(self) -> Solution:
         """The last step as a ``Solution`` (status, residuals per task, binding bounds, ``info["fused"]``)."""
         if self._last is None:
@@ -155,7 +179,14 @@ class Controller:
         last = self._last
         if isinstance(last, Solution):
             return last
-        x, status, info, elapsed = last
+        x, outcome, start, end, compiled_before, compiled_after = last
+        info: dict[str, Any] = (dict(outcome) if isinstance(outcome, dict) else
+                                {"fused": "closed_form" if outcome == kern.SOLVED else "active_set"})
+        spent = compiled_after - compiled_before
+        if spent > 0.0:  # kernels compiled in this step: not solve time (as tq.solve reports it)
+            info["compile_seconds"] = spent
+        elapsed = max(end - start - spent, 0.0)
+        status = "ok"
         rows = self._rows
         norms = np.empty(len(self.tasks))
         kern.residual_norms(rows.Jr, rows.vel, rows.task_starts, x, norms)
@@ -196,6 +227,11 @@ class Controller:
         self._oMi = _placement_rows(self._data.oMi, model.njoints)
         self._Jw = self._data.J  # a view of pinocchio's buffer, updated in place by computeJointJacobians
         rows = self._rows = FusedRows(robot, self.tasks, self.constraints)
+        self._ints, self._floats, self._work = rows.arguments
+        self._x, self._q_next = rows.x, rows.q_next
+        self._solve_in_kernel = self.method == "wqp"
+        # q ⊕ q̇ dt = q + q̇ dt for every joint (revolute, prismatic: nq = nv = 1), computed in the kernel
+        self._vector_space = all(model.joints[j].shortname() in _VECTOR_SPACE_JOINTS for j in range(1, model.njoints))
         self._kinds = [bound_kind(c) for c in self.constraints]
         self._hierarchy: HierarchySolver | None = None
         if self.method == "hqp":  # level k: rows level_starts[k]:level_starts[k+1] (tasks are in level order)

@@ -48,6 +48,8 @@ class Constraint:
     #: True when the solvers may drop these bounds as the last resort of an infeasible problem (joint position
     #: limits: rather move past a limit than stand still inside an obstacle). Velocity limits stay hard.
     bounds_relaxable = False
+    #: Parameter version, bumped by every accepted write of a ``Checked`` attribute (see ``Task._version``).
+    _version = 0
 
     def rows(self, state: State, context: StepContext) -> ConstraintRows:
         raise NotImplementedError

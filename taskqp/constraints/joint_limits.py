@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._checks import Checked, positive
+from .._checks import Checked, frozen, positive
 from ..exceptions import InvalidInputError
 from ._bounds_kernel import position_box
 from .base import Constraint, ConstraintRows, StepContext, bounds_only
@@ -51,8 +51,8 @@ class JointLimits(Constraint):
 
     #: Fraction (0, 1] of the distance to a limit that one step may cover without an acceleration limit.
     gain = Checked(lambda _, value: _limit_gain(value))
-    #: Joint acceleration limits (rad/s², > 0, inf: no braking; None: the robot's ``a_max``).
-    a_max = Checked(lambda _, value: None if value is None else _braking_acceleration(value))
+    #: Joint acceleration limits (rad/s², > 0, inf: no braking, stored read-only; None: the robot's ``a_max``).
+    a_max = Checked(lambda _, value: None if value is None else frozen(_braking_acceleration(value)))
 
     def _accelerations(self, robot: object, nv: int) -> np.ndarray:
         """The braking accelerations (nv,) of this step: this constraint's ``a_max``, else the robot's. Kept while

@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._checks import Checked, as_vector, positive
+from .._checks import Checked, as_vector, frozen, positive
 from ..exceptions import InvalidInputError
 from ._bounds_kernel import symmetric_box
 from .base import Constraint, ConstraintRows, StepContext, bounds_only
@@ -25,8 +25,8 @@ class VelocityLimits(Constraint):
         self.v_max = v_max
         self.scale = scale
 
-    #: Joint speed limits (rad/s, > 0; None: the robot's ``v_max``, read at every step).
-    v_max = Checked(lambda _, value: None if value is None else _speed_limits(value))
+    #: Joint speed limits (rad/s, > 0, stored read-only; None: the robot's ``v_max``, read at every step).
+    v_max = Checked(lambda _, value: None if value is None else frozen(_speed_limits(value)))
     #: Scale s (> 0) of the limits.
     scale = Checked(lambda _, value: positive(value, "VelocityLimits.scale"))
 

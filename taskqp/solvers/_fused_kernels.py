@@ -144,10 +144,11 @@ def box_qp(H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray, x: np.n
 #: C constraints) and then the offset of every block, in the order of INT_BLOCKS, FLOAT_BLOCKS, WORK_BLOCKS.
 INT_BLOCKS = ("task_kind", "task_index", "task_r0", "task_r1", "row_axis", "frame_joint", "frame_support",
               "frame_needs_rotation", "con_kind", "side")
-#: frame_position … row_ff are adjacent: the caller refreshes them with one copy per step.
-FLOAT_BLOCKS = ("task_weight", "task_cap", "row_gain", "frame_position", "frame_rotation", "frame_ff", "row_target",
-                "row_ff", "frame_local", "con_scalar", "con_vector", "q_min", "q_max")
-WORK_BLOCKS = ("Jr", "vel", "w", "err", "lb", "ub", "H", "f", "x", "placements")
+#: ``frame_target[k]`` is frame task k's target as ``FrameTask.set_target`` writes it: [p_d; R_d (rows); v_d; ω_d].
+FLOAT_BLOCKS = ("task_weight", "task_cap", "row_gain", "frame_target", "row_target", "row_ff", "frame_local",
+                "con_scalar", "con_vector", "q_min", "q_max")
+#: ``q_next`` = q + q̇ dt (the integrated configuration, for joints whose configuration space is a vector space).
+WORK_BLOCKS = ("Jr", "vel", "w", "err", "lb", "ub", "H", "f", "x", "placements", "q_next")
 HEADER = 4 + len(INT_BLOCKS) + len(FLOAT_BLOCKS) + len(WORK_BLOCKS)
 
 
@@ -156,10 +157,9 @@ def block_shapes(T: int, M: int, F: int, C: int, nv: int) -> dict[str, tuple[int
     return {"task_kind": (T,), "task_index": (T,), "task_r0": (T,), "task_r1": (T,), "row_axis": (M,),
             "frame_joint": (F,), "frame_support": (F, nv), "frame_needs_rotation": (F,), "con_kind": (C,),
             "side": (nv,), "task_weight": (T,), "task_cap": (T,), "row_gain": (M,), "row_ff": (M,),
-            "row_target": (M,), "frame_local": (F, 12), "frame_position": (F, 3), "frame_rotation": (F, 3, 3),
-            "frame_ff": (F, 6), "con_scalar": (C,), "con_vector": (C, nv), "q_min": (nv,), "q_max": (nv,),
+            "row_target": (M,), "frame_local": (F, 12), "frame_target": (F, 6, 3), "con_scalar": (C,), "con_vector": (C, nv), "q_min": (nv,), "q_max": (nv,),
             "Jr": (M, nv), "vel": (M,), "w": (M,), "err": (M,), "lb": (nv,), "ub": (nv,), "H": (nv, nv),
-            "f": (nv,), "x": (nv,), "placements": (F, 12)}
+            "f": (nv,), "x": (nv,), "placements": (F, 12), "q_next": (nv,)}
 
 
 _I = 4  # first offset slot of the int blocks
@@ -174,8 +174,9 @@ def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, 
     ``min Σ w (J q̇ − ẋ)² + λ² ‖q̇‖²`` subject to lb ≤ q̇ ≤ ub into the block x (rad/s). The three packed arrays
     follow ``block_shapes`` and the offsets of ``ints[:HEADER]`` (one argument each: few unboxings per call).
     Returns SOLVED (the unconstrained minimiser), SOLVED_ACTIVE_SET, or BAD_Q / NOT_FINITE / NOT_PD / EMPTY_BOX /
-    UNDECIDED for the caller. ``solve=False`` stops after the rows and bounds (ROWS_READY, NOT_FINITE, BAD_Q or
-    EMPTY_BOX): the "hqp" path hands them to the hierarchy solver."""
+    UNDECIDED for the caller; with a solution the block q_next holds q + q̇ dt (rad or m). ``solve=False`` stops
+    after the rows and bounds (ROWS_READY, NOT_FINITE, BAD_Q or EMPTY_BOX): the "hqp" path hands them to the
+    hierarchy solver."""
     nv = Jw.shape[1]
     T, M, F, C = ints[0], ints[1], ints[2], ints[3]
     for i in range(q.shape[0]):
@@ -194,16 +195,14 @@ def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, 
     task_weight = floats[ints[_P]:ints[_P] + T]
     task_cap = floats[ints[_P + 1]:ints[_P + 1] + T]
     row_gain = floats[ints[_P + 2]:ints[_P + 2] + M]
-    frame_position = floats[ints[_P + 3]:ints[_P + 3] + F * 3].reshape((F, 3))
-    frame_rotation = floats[ints[_P + 4]:ints[_P + 4] + F * 9].reshape((F, 3, 3))
-    frame_ff = floats[ints[_P + 5]:ints[_P + 5] + F * 6].reshape((F, 6))
-    row_target = floats[ints[_P + 6]:ints[_P + 6] + M]
-    row_ff = floats[ints[_P + 7]:ints[_P + 7] + M]
-    frame_local = floats[ints[_P + 8]:ints[_P + 8] + F * 12].reshape((F, 12))
-    con_scalar = floats[ints[_P + 9]:ints[_P + 9] + C]
-    con_vector = floats[ints[_P + 10]:ints[_P + 10] + C * nv].reshape((C, nv))
-    q_min = floats[ints[_P + 11]:ints[_P + 11] + nv]
-    q_max = floats[ints[_P + 12]:ints[_P + 12] + nv]
+    frame_target = floats[ints[_P + 3]:ints[_P + 3] + F * 18].reshape((F, 18))
+    row_target = floats[ints[_P + 4]:ints[_P + 4] + M]
+    row_ff = floats[ints[_P + 5]:ints[_P + 5] + M]
+    frame_local = floats[ints[_P + 6]:ints[_P + 6] + F * 12].reshape((F, 12))
+    con_scalar = floats[ints[_P + 7]:ints[_P + 7] + C]
+    con_vector = floats[ints[_P + 8]:ints[_P + 8] + C * nv].reshape((C, nv))
+    q_min = floats[ints[_P + 9]:ints[_P + 9] + nv]
+    q_max = floats[ints[_P + 10]:ints[_P + 10] + nv]
     Jr = work[ints[_W]:ints[_W] + M * nv].reshape((M, nv))
     vel = work[ints[_W + 1]:ints[_W + 1] + M]
     w = work[ints[_W + 2]:ints[_W + 2] + M]
@@ -214,15 +213,24 @@ def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, 
     f = work[ints[_W + 7]:ints[_W + 7] + nv]
     x = work[ints[_W + 8]:ints[_W + 8] + nv]
     placements = work[ints[_W + 9]:ints[_W + 9] + F * 12].reshape((F, 12))
+    q_next = work[ints[_W + 10]:ints[_W + 10] + nv]
     J6 = np.empty((6, nv))
+    position, rotation, feedforward = np.empty(3), np.empty((3, 3)), np.empty(6)
     for t in range(T):
         r0, r1 = task_r0[t], task_r1[t]
         k = task_index[t]
         if task_kind[t] == KIND_FRAME:
             frame_kinematics(oMi, Jw, frame_joint[k], frame_local[k], frame_support[k], placements[k], J6)
-            frame_rows(J6, row_axis[r0:r1], placements[k], frame_position[k], frame_rotation[k],
-                       frame_needs_rotation[k] != 0, frame_ff[k], row_gain[r0:r1], task_cap[t], task_weight[t],
-                       Jr[r0:r1], vel[r0:r1], w[r0:r1], err[r0:r1])
+            target = frame_target[k]
+            for i in range(3):
+                position[i] = target[i]
+                for j in range(3):
+                    rotation[i, j] = target[3 + 3 * i + j]
+            for i in range(6):
+                feedforward[i] = target[12 + i]
+            frame_rows(J6, row_axis[r0:r1], placements[k], position, rotation, frame_needs_rotation[k] != 0,
+                       feedforward, row_gain[r0:r1], task_cap[t], task_weight[t], Jr[r0:r1], vel[r0:r1], w[r0:r1],
+                       err[r0:r1])
         else:
             for r in range(r0, r1):
                 err[r] = row_target[r] - q[row_axis[r]]
@@ -254,6 +262,7 @@ def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, 
         for i in range(nv):  # finite rows and a positive definite H give a finite x; overflow is left to tq.solve
             if not math.isfinite(x[i]):
                 return UNDECIDED
+            q_next[i] = q[i] + x[i] * dt  # q ⊕ q̇ dt where the joint's configuration space is a vector space
     return code
 
 

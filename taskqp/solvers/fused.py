@@ -1,9 +1,13 @@
 """The packed arrays of the fused step (``_fused_kernels.fused_wqp``) for one robot, stack and constraint set,
 shared by ``tq.Controller`` and ``tq.solve``'s problem object.
 
-``FusedRows`` lays out the kernel's three packed arrays (ints, parameters, work) once, and before every step
-copies the tasks' and constraints' current parameters into them (``refresh``: read every step, so no parameter
-change can go stale). The kernel then writes every task's rows and the joint bounds from pinocchio's joint
+``FusedRows`` lays out the kernel's three packed arrays (ints, parameters, work) once. The parameters are pushed,
+not pulled: every task and constraint carries a parameter version that each accepted write bumps (``Checked``
+attributes, ``gain``, ``set_target``; the stored arrays are read-only, so no in-place write can go past it), and
+:meth:`FusedRows.refresh` copies an object's parameters only when its version moved since the last copy. A
+frame task's ``set_target`` (the one write of a control loop's every step) writes the target straight into the
+kernel's parameters and keeps them current (``tasks.frame.TargetSink``). The robot's limits follow
+``robot.version``. The kernel then writes every task's rows and the joint bounds from pinocchio's joint
 kinematics (``oMi`` rows and ``data.J``) and, for "wqp", solves the QP: the same arithmetic as the tasks'
 ``write_rows`` and the constraints' ``write_rows`` (the kernel calls the same row and bound kernels).
 
@@ -24,7 +28,7 @@ from ..constraints.base import Constraint, StepContext
 from ..constraints.joint_limits import JointLimits
 from ..constraints.velocity_limits import VelocityLimits
 from ..tasks.base import Task
-from ..tasks.frame import FrameTask
+from ..tasks.frame import FrameTask, TargetSink
 from ..tasks.joint import JointTask
 from ..tasks.posture import PostureTask
 from . import _fused_kernels as fk
@@ -92,7 +96,8 @@ class FusedRows:
     """The fused kernel's packed arrays for ``tasks`` (level order) and ``constraints`` of ``robot``.
 
     After :meth:`run`, the views ``Jr``, ``vel``, ``w``, ``err`` (rows of task i: ``task_starts[i]:
-    task_starts[i+1]``), ``lb``, ``ub`` and ``x`` hold the step's rows, bounds and (``solve``) q̇.
+    task_starts[i+1]``), ``lb``, ``ub``, ``x`` and ``q_next`` hold the step's rows, bounds, q̇ (``solve``) and
+    q + q̇ dt.
     """
 
     def __init__(self, robot: Any, tasks: Sequence[Task], constraints: Sequence[Constraint]) -> None:
@@ -125,8 +130,8 @@ class FusedRows:
                 views[name] = array[o:o + int(np.prod(shapes[name]))].reshape(shapes[name])
             packed.append(array)
         packed[0][:fk.HEADER] = header
-        self._block_offsets = {name: int(header[4 + len(fk.INT_BLOCKS) + i]) for i, name in enumerate(fk.FLOAT_BLOCKS)}
         self._ints, self._floats, self._work = packed
+        self.blocks = views  # every named block (block_shapes), for inspection and the stage benchmark
         v = views
         self.task_starts = starts
         self._kind, self._index, self._axis = v["task_kind"], v["task_index"], v["row_axis"]
@@ -136,7 +141,9 @@ class FusedRows:
                                                                       v["frame_support"])
         self._frame_names: list[str | None] = [None] * F
         self._joint_names: list[tuple[str, ...] | None] = [None] * T
-        self._gain_source: list[np.ndarray | None] = [None] * T
+        # per task, what holds the version its parameters were copied at (a frame task's TargetSink, which its
+        # set_target keeps current); per constraint, that version
+        self._seen: list[Any] = []
         k = 0
         for i, t in enumerate(self.tasks):
             r0, r1 = starts[i], starts[i + 1]
@@ -144,24 +151,28 @@ class FusedRows:
                 self._kind[i], self._index[i] = fk.KIND_FRAME, k
                 self._axis[r0:r1] = t._rows
                 v["frame_needs_rotation"][k] = bool((t._rows >= 3).any())
+                sink = TargetSink(v["frame_target"][k], t)
+                t.attach_sink(sink)
+                self._seen.append(sink)
                 k += 1
             else:
                 self._kind[i] = fk.KIND_SELECTION
                 if isinstance(t, PostureTask):
                     self._axis[r0:r1] = np.arange(nv)
-        self._weight, self._cap = v["task_weight"], v["task_cap"]
-        self._gain = v["row_gain"]
-        self._ff = v["row_ff"]
+                self._seen.append(_Seen())
+        self._joint_tasks = [(i, t) for i, t in enumerate(self.tasks) if isinstance(t, JointTask)]
+        self._pairs = list(zip(self.tasks, self._seen, range(T), strict=True))
+        self._con_seen = [-1] * C
+        self._robot_seen = -1
+        self._weight, self._cap, self._gain = v["task_weight"], v["task_cap"], v["row_gain"]
+        self._target, self._ff = v["row_target"], v["row_ff"]
         v["con_kind"][:] = [fk.CON_JOINT_LIMITS if isinstance(c, JointLimits) else fk.CON_VELOCITY_LIMITS
                             for c in self.constraints]
         self._con_scalar, self._con_vector = v["con_scalar"], v["con_vector"]
-        v["q_min"][:] = robot.q_min
-        v["q_max"][:] = robot.q_max
-        self._limits_version = robot.version
         self._q_min, self._q_max = v["q_min"], v["q_max"]
         self.Jr, self.vel, self.w, self.err = v["Jr"], v["vel"], v["w"], v["err"]
-        self.lb, self.ub, self.x = v["lb"], v["ub"], v["x"]
-        self._plan()
+        self.lb, self.ub, self.x, self.q_next = v["lb"], v["ub"], v["x"], v["q_next"]
+        self.arguments = (self._ints, self._floats, self._work)
 
     def span(self, task: Task) -> slice:
         """The rows of ``task``."""
@@ -183,7 +194,101 @@ class FusedRows:
         for i, task in enumerate(self.tasks):
             task.last_error = err[starts[i]:starts[i + 1]].copy()
 
-    # -- per-step parameters -------------------------------------------------------------------------------------
+    # -- parameters ----------------------------------------------------------------------------------------------
+    def refresh(self, q: np.ndarray, model: Any, data: Any) -> str | None:
+        """Bring the kernel's parameters up to date: copy those of each task and constraint whose parameter
+        version moved since they were copied (and the robot's limits when ``robot.version`` moved); nothing
+        else is read. A reason string when a parameter is not in its canonical form (the step then goes to the
+        general path). An unset frame target becomes the frame's pose at q (``model``, ``data``), as FrameTask
+        does."""
+        for task, seen, i in self._pairs:
+            if task._version != seen.version:
+                why = self._copy_task(i, task, seen, q, model, data)
+                if why is not None:
+                    return why
+        for i, task in self._joint_tasks:  # a list of joint names can change in place: compared every step
+            if tuple(task.joints) != self._joint_names[i]:
+                why = self._copy_task(i, task, self._seen[i], q, model, data)
+                if why is not None:
+                    return why
+        robot = self.robot
+        robot_moved = robot.version != self._robot_seen
+        if robot_moved:
+            self._q_min[:] = robot.q_min
+            self._q_max[:] = robot.q_max
+            self._robot_seen = robot.version
+        seen_constraints = self._con_seen
+        for c, con in enumerate(self.constraints):
+            if robot_moved or con._version != seen_constraints[c]:
+                why = self._copy_constraint(c, con)
+                if why is not None:
+                    return why
+        return None
+
+    def _copy_task(self, i: int, task: Task, seen: Any, q: np.ndarray, model: Any, data: Any) -> str | None:
+        """Copy task i's parameters into the kernel's arrays and record the version they were read at."""
+        r0, r1 = int(self.task_starts[i]), int(self.task_starts[i + 1])
+        m = r1 - r0
+        if isinstance(task, FrameTask):
+            k = int(self._index[i])
+            if task.frame != self._frame_names[k]:
+                self._resolve_frame(k, task)
+            if task.target_position is None or task.target_rotation is None:
+                self._hold_pose(task, q, model, data)  # bumps the version: read it after
+            version = task._version
+            p, R, v = task.target_position, task.target_rotation, task.target_velocity
+            if not (type(p) is np.ndarray and p.shape == (3,) and type(R) is np.ndarray and R.shape == (3, 3)
+                    and type(v) is np.ndarray and v.shape == (6,)):
+                return f"task {task.name!r}: a target not in array form"
+            block = seen.block.reshape(18)
+            block[:3], block[3:12], block[12:] = p, R.ravel(), v
+        elif isinstance(task, PostureTask):
+            version = task._version
+            target, ff = task.target, task.target_velocity
+            if not (type(target) is np.ndarray and target.shape == (m,)):
+                return f"task {task.name!r}: a target of shape {np.shape(target)} for nv = {m}"
+            if ff is not None and not (type(ff) is np.ndarray and ff.shape == (m,)):
+                return f"task {task.name!r}: a feed-forward velocity not of {m} values"
+            self._target[r0:r1] = target
+            self._ff[r0:r1] = 0.0 if ff is None else ff
+        else:
+            joint_task = cast(JointTask, task)
+            version = task._version
+            names = tuple(joint_task.joints)
+            if names != self._joint_names[i]:
+                if len(names) != m:
+                    return f"task {task.name!r}: {len(names)} joints for a layout of {m}"
+                self._axis[r0:r1] = [self.robot.joint_index(j) for j in names]
+                self._joint_names[i] = names
+            target = joint_task.targets
+            if not (type(target) is np.ndarray and target.shape == (m,)):
+                return f"task {task.name!r}: targets not of {m} values"
+            self._target[r0:r1] = target
+            self._ff[r0:r1] = 0.0
+        self._weight[i] = task.weight
+        self._cap[i] = math.inf if task.max_feedback is None else task.max_feedback
+        self._gain[r0:r1] = task.gain_rows(m)
+        seen.version = version
+        return None
+
+    def _copy_constraint(self, c: int, con: Constraint) -> str | None:
+        """Copy constraint c's scale or gain and its limit vector into the kernel's arrays."""
+        nv, robot = self.robot.nv, self.robot
+        version = con._version
+        source: np.ndarray
+        if isinstance(con, JointLimits):
+            self._con_scalar[c] = con.gain
+            source = con._accelerations(robot, nv)
+        else:
+            speeds = cast(VelocityLimits, con)
+            self._con_scalar[c] = speeds.scale
+            source = robot.v_max if speeds.v_max is None else speeds.v_max
+            if not (type(source) is np.ndarray and source.shape == (nv,)):
+                return f"VelocityLimits: v_max of shape {np.shape(source)} for nv = {nv}"
+        self._con_vector[c] = source
+        self._con_seen[c] = version
+        return None
+
     def _resolve_frame(self, k: int, task: FrameTask) -> None:
         model, nv = self.robot.model, self.robot.nv
         frame = model.frames[self.robot.frame_id(task.frame)]  # UnknownNameError lists the frames
@@ -198,117 +303,6 @@ class FusedRows:
         self._frame_support[k] = support
         self._frame_names[k] = task.frame
 
-    def _plan(self) -> None:
-        """Per task, the views of the packed arrays its parameters go to (Python ints and views: cheap per step)."""
-        starts, nv = self.task_starts, self.robot.nv
-        self._frame_plan: list[tuple[int, FrameTask]] = []
-        self._selection_plan: list[tuple[int, Any, int, np.ndarray]] = []
-        self._common_plan: list[tuple[int, Task, int, np.ndarray]] = []
-        self._scalars: list[tuple[Any, Any]] = [(None, None)] * len(self.tasks)
-        for i, task in enumerate(self.tasks):
-            r0, r1 = int(starts[i]), int(starts[i + 1])
-            self._common_plan.append((i, task, r1 - r0, self._gain[r0:r1]))
-            zeros = np.zeros(r1 - r0)
-            zeros.flags.writeable = False
-            if isinstance(task, FrameTask):
-                self._frame_plan.append((int(self._index[i]), task))
-                self._selection_plan.append((0, task, r1 - r0, zeros))
-            elif isinstance(task, PostureTask):
-                self._selection_plan.append((1, task, r1 - r0, zeros))
-            else:
-                self._selection_plan.append((2 + i, (task, r0, r1), r1 - r0, zeros))
-        # frame_position … row_ff are adjacent blocks (FLOAT_BLOCKS order): one view over them
-        o0, o1 = self._block_offsets["frame_position"], self._block_offsets["row_ff"] + self._ff.shape[0]
-        self._step_block = self._floats[o0:o1]
-        self._con_source: list[np.ndarray | None] = [None] * len(self.constraints)
-        self._con_plan = [(c, con, isinstance(con, JointLimits), self._con_vector[c])
-                          for c, con in enumerate(self.constraints)]
-        self._nv = nv
-
-    def refresh(self, q: np.ndarray, model: Any, data: Any) -> str | None:
-        """Copy the tasks' and constraints' current parameters into the kernel's arrays (read every step, so no
-        change can go stale); a reason string when one is not in its canonical form (the step then goes to the
-        general path). The targets and feed-forward velocities go in one copy (``np.concatenate`` into adjacent
-        blocks). An unset frame target becomes the frame's pose at q (``model``, ``data``), as FrameTask does."""
-        robot = self.robot
-        if robot.version != self._limits_version:
-            self._q_min[:] = robot.q_min
-            self._q_max[:] = robot.q_max
-            self._limits_version = robot.version
-        weight, cap, sources, scalars = self._weight, self._cap, self._gain_source, self._scalars
-        for i, task, m, gain_view in self._common_plan:
-            w, c = task.weight, task.max_feedback
-            if w != scalars[i][0] or c != scalars[i][1]:  # floats: comparing values is exact
-                weight[i] = w
-                cap[i] = math.inf if c is None else c
-                scalars[i] = (w, c)
-            gain = task.gain_rows(m)  # read-only and cached by the task: the same object means the same values
-            if gain is not sources[i]:
-                gain_view[:] = gain
-                sources[i] = gain
-        positions, rotations, velocities = [], [], []
-        for k, task in self._frame_plan:
-            if task.frame != self._frame_names[k]:
-                self._resolve_frame(k, task)
-            p, R, v = task.target_position, task.target_rotation, task.target_velocity
-            if p is None or R is None:
-                self._hold_pose(task, q, model, data)
-                p, R = task.target_position, task.target_rotation
-            if not (type(p) is np.ndarray and p.shape == (3,) and type(R) is np.ndarray and R.shape == (3, 3)
-                    and type(v) is np.ndarray and v.shape == (6,)):
-                return f"task {task.name!r}: a target not in array form"
-            positions.append(p)
-            rotations.append(R.ravel())
-            velocities.append(v)
-        targets, feedforwards = [], []
-        for kind, task, m, zeros in self._selection_plan:
-            if kind == 0:  # a frame task's rows: no joint target
-                targets.append(zeros)
-                feedforwards.append(zeros)
-            elif kind == 1:
-                target, ff = task.target, task.target_velocity
-                if not (type(target) is np.ndarray and target.shape == (m,)):
-                    return f"task {task.name!r}: a target of shape {np.shape(target)} for nv = {m}"
-                targets.append(target)
-                if ff is None:
-                    feedforwards.append(zeros)
-                elif type(ff) is np.ndarray and ff.shape == (m,):
-                    feedforwards.append(ff)
-                else:
-                    return f"task {task.name!r}: a feed-forward velocity not of {m} values"
-            else:
-                i, axis_view = kind - 2, self._axis[task[1]:task[2]]
-                task = task[0]
-                names = tuple(task.joints)
-                if names != self._joint_names[i]:
-                    if len(names) != m:
-                        return f"task {task.name!r}: {len(names)} joints for a layout of {m}"
-                    axis_view[:] = [robot.joint_index(j) for j in names]
-                    self._joint_names[i] = names
-                target = task.targets
-                if not (type(target) is np.ndarray and target.shape == (m,)):
-                    return f"task {task.name!r}: targets not of {m} values"
-                targets.append(target)
-                feedforwards.append(zeros)
-        np.concatenate(positions + rotations + velocities + targets + feedforwards, out=self._step_block)
-        scalar, kept = self._con_scalar, self._con_source
-        for c, con, is_joint_limits, vector in self._con_plan:
-            source: np.ndarray
-            if is_joint_limits:
-                limits = cast(JointLimits, con)
-                scalar[c] = limits.gain
-                source = limits._accelerations(robot, self._nv)
-            else:
-                speeds = cast(VelocityLimits, con)
-                scalar[c] = speeds.scale
-                source = robot.v_max if speeds.v_max is None else speeds.v_max
-                if not (type(source) is np.ndarray and source.shape == (self._nv,)):
-                    return f"VelocityLimits: v_max of shape {np.shape(source)} for nv = {self._nv}"
-            if source is not kept[c] or source.flags.writeable:  # a read-only array seen before holds its values
-                vector[:] = source
-                kept[c] = source
-        return None
-
     def _hold_pose(self, task: FrameTask, q: np.ndarray, model: Any, data: Any) -> None:
         """An unset target becomes the frame's current pose (as FrameTask does)."""
         pin.framesForwardKinematics(model, data, q)
@@ -317,3 +311,12 @@ class FusedRows:
             task.target_position = np.array(pose.translation)
         if task.target_rotation is None:
             task.target_rotation = np.array(pose.rotation)
+
+
+class _Seen:
+    """The parameter version a task's parameters were last copied at (-1: never)."""
+
+    __slots__ = ("version",)
+
+    def __init__(self) -> None:
+        self.version = -1

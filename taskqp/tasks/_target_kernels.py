@@ -14,11 +14,11 @@ STORED, POSE_NOT_FINITE, NOT_ROTATION, VELOCITY_NOT_FINITE = 0, 1, 2, 3
 
 
 @kernel
-def store_pose(H: np.ndarray, velocity: np.ndarray, tolerance: float, position_out: np.ndarray,
-               rotation_out: np.ndarray, velocity_out: np.ndarray) -> int:
-    """Copy the translation, rotation and velocity (6,) into the outputs when the pose is finite, its rotation a
-    rotation (largest entry of RᵀR − I and |det R − 1| at most ``tolerance``) and the velocity finite; else
-    return which check failed (the outputs are then partly written and must be discarded)."""
+def store_pose(H: np.ndarray, velocity: np.ndarray, tolerance: float, record: np.ndarray, copy: np.ndarray) -> int:
+    """Write the translation (m), the rows of the rotation and the velocity (6,) as the 6 x 3 ``record`` [p; R;
+    v[:3]; v[3:]], and the same into ``copy``, when the pose is finite, its rotation a rotation (largest entry of
+    RᵀR − I and |det R − 1| at most ``tolerance``) and the velocity finite; else return which check failed and
+    write nothing."""
     s = 0.0
     for i in range(3):
         for j in range(4):
@@ -39,12 +39,13 @@ def store_pose(H: np.ndarray, velocity: np.ndarray, tolerance: float, position_o
         s += velocity[i]
     if not math.isfinite(s):
         return VELOCITY_NOT_FINITE
-    for i in range(3):
-        position_out[i] = H[i, 3]
-        for j in range(3):
-            rotation_out[i, j] = H[i, j]
-    for i in range(6):
-        velocity_out[i] = velocity[i]
+    for out in (record, copy):
+        for i in range(3):
+            out[0, i] = H[i, 3]
+            for j in range(3):
+                out[1 + i, j] = H[i, j]
+            out[4, i] = velocity[i]
+            out[5, i] = velocity[3 + i]
     return STORED
 
 

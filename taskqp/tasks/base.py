@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._checks import Checked, gain_vector, positive
+from .._checks import Checked, changed, frozen, gain_vector, positive
 from ..exceptions import InvalidInputError
 from ._row_kernels import velocity_rows
 
@@ -39,6 +39,9 @@ class Task:
     methods write its rows straight into their buffers."""
 
     unit = ""  # unit of the error, for status lines
+    #: Parameter version: bumped by every accepted write of a parameter (``Checked`` attributes, ``gain``,
+    #: ``set_target``); the fused step's packed copy of the parameters is current while its version equals it.
+    _version = 0
 
     #: Rank inside one priority level (> 0, finite); checked on every write.
     weight = Checked(lambda task, value: positive(value, f"{task.name}.weight"))
@@ -125,13 +128,14 @@ class Task:
 
     @gain.setter
     def gain(self, value: float | np.ndarray) -> None:
-        """K (1/s): a finite scalar >= 0 or one finite value >= 0 per task row."""
+        """K (1/s): a finite scalar >= 0 or one finite value >= 0 per task row (stored read-only)."""
         checked: float | np.ndarray
         if np.ndim(value) == 0:
             checked = positive(value, f"{self.name}.gain", allow_zero=True)
         else:
-            checked = gain_vector(value, np.size(value), f"{self.name}.gain")
+            checked = frozen(gain_vector(value, np.size(value), f"{self.name}.gain"))
         self._gain = checked
+        changed(self)
 
     def _feedforward_rows(self, state: State, m: int) -> np.ndarray:
         """ẋ_d as m float values (a scalar 0 gives shared read-only zeros)."""

@@ -8,10 +8,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
-from .._checks import ROTATION_TOLERANCE, Checked, as_matrix, as_vector, rotation
+from .._checks import ROTATION_TOLERANCE, Checked, as_matrix, as_vector, changed, frozen, rotation
 from ._frame_kernel import frame_error
 from ._row_kernels import frame_rows
 from ._target_kernels import STORED, finite_copy, store_pose
+from ..exceptions import InvalidInputError
 from .base import AXES, Task, parse_axes
 
 if TYPE_CHECKING:
@@ -20,6 +21,24 @@ if TYPE_CHECKING:
 _WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _ZERO_TWIST = np.zeros(6)
 _ZERO_TWIST.flags.writeable = False
+_NO_SINK = np.empty((6, 3))  # where store_pose's second copy goes when no fused step takes it
+
+
+class TargetSink:
+    """Where ``FrameTask.set_target`` also writes the target it stores: ``block`` (6 x 3 floats: p_d (m), the
+    rows of R_d, v_d (m/s) and ω_d (rad/s)) of a fused step's parameters (``solvers.fused.FusedRows``), which holds
+    ``owner``'s parameters while ``version`` equals ``owner``'s parameter version."""
+
+    __slots__ = ("block", "owner", "version")
+
+    def __init__(self, block: np.ndarray, owner: FrameTask) -> None:
+        self.block, self.owner, self.version = block, owner, -1
+
+
+def _frame_name(task: FrameTask, value: object) -> str:
+    if not isinstance(value, str):
+        raise InvalidInputError(f"{task.name}.frame: expected a frame name (str), received {value!r}")
+    return value
 
 
 class FrameTask(Task):
@@ -48,12 +67,17 @@ class FrameTask(Task):
         self.target_rotation = None
         self.target_velocity = np.zeros(6)  # [v (m/s); ω (rad/s)], world axes
 
-    #: Target position p_d (m, world frame; None: the pose first seen).
-    target_position = Checked(lambda task, value: None if value is None else as_vector(
-        value, 3, f"{task.name} target position").copy())
-    #: Target rotation R_d (3 x 3 rotation matrix, world frame; None: the pose first seen).
-    target_rotation = Checked(lambda task, value: None if value is None else rotation(
-        value, f"{task.name} target rotation").copy())
+    #: The tracked frame's name (resolved against the robot at every step: an unknown name raises there).
+    frame = Checked(_frame_name)
+    #: Target position p_d (m, world frame, stored read-only; None: the pose first seen).
+    target_position = Checked(lambda task, value: None if value is None else frozen(as_vector(
+        value, 3, f"{task.name} target position")))
+    #: Target rotation R_d (3 x 3 rotation matrix, world frame, stored read-only; None: the pose first seen).
+    target_rotation = Checked(lambda task, value: None if value is None else frozen(rotation(
+        value, f"{task.name} target rotation")))
+    #: Feed-forward velocity of the target [v (m/s); ω (rad/s)], world axes (6,), stored read-only; also accepts
+    #: one value per selected axis or per axis of the task's kind.
+    target_velocity = Checked(lambda task, value: frozen(task._velocity_vector(value)))
 
     @property
     def dimension(self) -> int:
@@ -66,29 +90,42 @@ class FrameTask(Task):
         The rotation must be one (orthonormal, det = +1, to ``ROTATION_TOLERANCE``): InvalidInputError otherwise,
         and the target stays as it was.
         """
+        attributes = self.__dict__
         if isinstance(target, pin.SE3) and (velocity is None or (type(velocity) is np.ndarray
                                                               and velocity.shape == (6,)
                                                               and velocity.dtype == np.float64)):
-            # the control-loop path: pose and velocity checked and copied in one compiled call
-            position, R, velocity_vector = np.empty(3), np.empty((3, 3)), np.empty(6)
+            # the control-loop path: pose and velocity checked and copied in one compiled call, into one record
+            # (read-only views of it are stored) and into the fused step's parameters when they are current
+            sink = attributes.get("_sink")
+            version = attributes["_version"]
+            push = sink is not None and sink.owner is self and sink.version == version
+            record = np.empty((6, 3))
             code = store_pose(target.homogeneous, _ZERO_TWIST if velocity is None else velocity,
-                              ROTATION_TOLERANCE, position, R, velocity_vector)
+                              ROTATION_TOLERANCE, record, sink.block if push else _NO_SINK)
             if code == STORED:
-                self.__dict__["target_position"], self.__dict__["target_rotation"] = position, R
-                self.__dict__["target_velocity"] = velocity_vector
+                record.setflags(write=False)
+                attributes["target_position"], attributes["target_rotation"] = record[0], record[1:4]
+                attributes["target_velocity"] = record.ravel()[12:]
+                attributes["_version"] = version + 1
+                if push:
+                    sink.version = version + 1
                 return
         velocity_vector = self._velocity_vector(velocity)  # raises on bad velocities
         if (type(target) is np.ndarray and target.shape == (3,) and target.dtype == np.float64):
             position = np.empty(3)
             if not finite_copy(target, position):
                 position = as_vector(target, 3, f"{self.name} target position")  # raises
-            self.__dict__["target_position"] = position
+            position.setflags(write=False)
+            attributes["target_position"] = position
+            changed(self)
         elif isinstance(target, pin.SE3):  # checked here once, stored directly
             R = rotation(target.rotation, f"{self.name} target rotation")
             position = np.array(target.translation)
             if not math.isfinite(position.sum()):
                 position = as_vector(position, 3, f"{self.name} target position")  # raises
-            self.__dict__["target_position"], self.__dict__["target_rotation"] = position, R.copy()
+            position.setflags(write=False)
+            attributes["target_position"], attributes["target_rotation"] = position, frozen(R)
+            changed(self)
         else:
             try:
                 arr = np.asarray(target, dtype=float)
@@ -134,6 +171,11 @@ class FrameTask(Task):
             out = as_vector(v, 6, f"{self.name} velocity (one value per selected axis, per axis of "
                                   f"{self._allowed}, or [v; ω])")
         return out
+
+    def attach_sink(self, sink: TargetSink) -> None:
+        """Make ``set_target`` also write its target into ``sink`` (the fused step that holds this task; the last
+        one attached gets the writes, the others read the target when the parameter version moves)."""
+        self.__dict__["_sink"] = sink
 
     def _frame_id(self, state: State) -> int:
         """Index of ``frame`` in the state's robot, looked up every time (UnknownNameError when absent)."""
@@ -189,9 +231,7 @@ class FrameTask(Task):
         m = self._rows.shape[0]
         error = np.empty(m)
         cap = math.inf if self.max_feedback is None else float(self.max_feedback)
-        ff = self.target_velocity
-        if not (type(ff) is np.ndarray and ff.shape == (6,) and ff.dtype == np.float64):  # assigned by hand
-            ff = self.target_velocity = self._velocity_vector(ff)
+        ff = self.target_velocity  # checked and stored as 6 floats when written
         frame_rows(J6, self._rows, state.frame_placements()[fid], target, rotation, self._rotation_rows, ff,
                    self.gain_rows(m), cap, float(self.weight), J_out, v_out, w_out, error)
         self.last_error = error

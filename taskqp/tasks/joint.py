@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._checks import Checked, as_vector
+from .._checks import Checked, as_vector, frozen
 from ..exceptions import InvalidInputError
 from ._row_kernels import selection_rows
 from .base import Task
@@ -24,7 +24,7 @@ class JointTask(Task):
                  weight: float = 1.0, name: str | None = None) -> None:
         super().__init__(name or f"joints:{','.join(joints)}", gain, weight)
         self.joints = joints
-        self.targets = as_vector(targets, len(self.joints), f"{self.name} targets")
+        self.targets = frozen(as_vector(targets, len(self.joints), f"{self.name} targets"))
         self._cache: tuple[object, tuple[str, ...], np.ndarray, np.ndarray] | None = None
 
     def _check_joints(self, value: list[str]) -> list[str]:
@@ -35,8 +35,8 @@ class JointTask(Task):
 
     #: Names of the driven joints (non-empty, distinct); resolved against the robot at every step.
     joints = Checked(_check_joints)
-    #: Joint targets q_d (rad), one per joint of ``joints`` (a length mismatch raises at the next solve).
-    targets = Checked(lambda task, value: as_vector(value, None, f"{task.name} targets"))
+    #: Joint targets q_d (rad, stored read-only), one per joint of ``joints`` (a length mismatch raises at the next solve).
+    targets = Checked(lambda task, value: frozen(as_vector(value, None, f"{task.name} targets")))
 
     def _indices(self, state: State) -> tuple[np.ndarray, np.ndarray]:
         """Velocity indices of ``joints`` and the selection Jacobian, recomputed when the robot or the joint

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
-from .._checks import Checked, as_vector
+from .._checks import Checked, as_vector, frozen
 from ._row_kernels import selection_rows
 from .base import Task
 
@@ -23,21 +23,22 @@ class PostureTask(Task):
     def __init__(self, target: np.ndarray, gain: float | np.ndarray = 1.0, weight: float = 1.0,
                  name: str = "posture") -> None:
         super().__init__(name, gain, weight)
-        self.target = as_vector(target, None, f"{name} target")
+        self.target = target
         self.target_velocity = None
         self._identity: np.ndarray | None = None
         self._columns: np.ndarray | None = None
         self._checked: tuple[object, np.ndarray] | None = None
 
-    #: Joint target q_d (rad, nq finite values; checked against the robot's limits at the next step).
-    target = Checked(lambda task, value: as_vector(value, None, f"{task.name} target"))
-    #: Joint-velocity feed-forward q̇_d (rad/s, nv finite values; None: zero).
-    target_velocity = Checked(lambda task, value: None if value is None else as_vector(
-        value, None, f"{task.name} velocity"))
+    #: Joint target q_d (rad, nq finite values, stored read-only; checked against the robot's limits at the next
+    #: step).
+    target = Checked(lambda task, value: frozen(as_vector(value, None, f"{task.name} target")))
+    #: Joint-velocity feed-forward q̇_d (rad/s, nv finite values, stored read-only; None: zero).
+    target_velocity = Checked(lambda task, value: None if value is None else frozen(as_vector(
+        value, None, f"{task.name} velocity")))
 
     def set_target(self, target: np.ndarray, velocity: np.ndarray | None = None) -> None:
         """New joint target (rad) and optional joint-velocity feed-forward (rad/s)."""
-        self.target = as_vector(target, self.target.shape[0], f"{self.name} target")
+        self.target = frozen(as_vector(target, self.target.shape[0], f"{self.name} target"))
         self._checked = None
         self.target_velocity = velocity
 
