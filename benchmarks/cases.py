@@ -101,8 +101,8 @@ class TaskqpLoop:
 
 
 class FusedLoop(TaskqpLoop):
-    """The same loop through ``tq.Controller``: ``set_target``, ``controller.step(q)`` (kinematics, rows and solve
-    fused), ``robot.integrate``. A stack the controller cannot fuse runs ``tq.solve`` inside it (``fused`` False)."""
+    """The same loop through ``tq.Controller``: ``set_target``, ``controller.step(q, integrate=True)`` (kinematics,
+    rows, solve and integration fused). A stack the controller cannot fuse runs ``tq.solve`` inside it (``fused`` False)."""
 
     def __init__(self, sc: scen.Scenario, method: str, n_spheres: int = 0, constraints: list | None = None,
                  stack: str = "pose+posture") -> None:
@@ -120,8 +120,7 @@ class FusedLoop(TaskqpLoop):
             self.position.set_target(self.sc.positions[k], twist[:3] if twist is not None else None)
         else:
             self.ee.set_target(self.sc.poses[k], twist)
-        self.qdot = self.controller.step(self.q)
-        self.q = self.robot.integrate(self.q, self.qdot, scen.DT)
+        self.qdot, self.q = self.controller.step(self.q, integrate=True)
 
     def last_qdot(self) -> np.ndarray:
         return self.qdot

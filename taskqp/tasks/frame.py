@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
@@ -33,6 +33,32 @@ class TargetSink:
 
     def __init__(self, block: np.ndarray, owner: FrameTask) -> None:
         self.block, self.owner, self.version = block, owner, -1
+
+
+_IN_RECORD = object()  # stored for a target part that lives in the task's record (see _TargetPart)
+
+
+class _TargetPart(Checked[Any]):
+    """A FrameTask target attribute (position, rotation or velocity), validated on write like ``Checked``. The
+    control loop's ``set_target`` writes all three into one private 6 x 3 record, in place while nothing has read
+    it since (no allocation, no copy); a read hands out read-only views of the record, after which the next
+    ``set_target`` writes a new one (views handed out never change)."""
+
+    __slots__ = ()
+
+    def __get__(self, instance: Any, owner: type) -> Any:  # type: ignore[override]
+        if instance is None:
+            return self
+        value = instance.__dict__[self.name]
+        if value is _IN_RECORD:
+            instance._share_record()
+            value = instance.__dict__[self.name]
+        return value
+
+    def __set__(self, instance: Any, value: Any) -> None:
+        if instance.__dict__.get("_record_free") is instance:
+            instance._share_record()  # the other two parts keep their values
+        super().__set__(instance, value)
 
 
 def _frame_name(task: FrameTask, value: object) -> str:
@@ -69,15 +95,15 @@ class FrameTask(Task):
 
     #: The tracked frame's name (resolved against the robot at every step: an unknown name raises there).
     frame = Checked(_frame_name)
-    #: Target position p_d (m, world frame, stored read-only; None: the pose first seen).
-    target_position = Checked(lambda task, value: None if value is None else frozen(as_vector(
+    #: Target position p_d (m, world frame, read-only; None: the pose first seen).
+    target_position = _TargetPart(lambda task, value: None if value is None else frozen(as_vector(
         value, 3, f"{task.name} target position")))
-    #: Target rotation R_d (3 x 3 rotation matrix, world frame, stored read-only; None: the pose first seen).
-    target_rotation = Checked(lambda task, value: None if value is None else frozen(rotation(
+    #: Target rotation R_d (3 x 3 rotation matrix, world frame, read-only; None: the pose first seen).
+    target_rotation = _TargetPart(lambda task, value: None if value is None else frozen(rotation(
         value, f"{task.name} target rotation")))
-    #: Feed-forward velocity of the target [v (m/s); ω (rad/s)], world axes (6,), stored read-only; also accepts
+    #: Feed-forward velocity of the target [v (m/s); ω (rad/s)], world axes (6,), read-only; also accepts
     #: one value per selected axis or per axis of the task's kind.
-    target_velocity = Checked(lambda task, value: frozen(task._velocity_vector(value)))
+    target_velocity = _TargetPart(lambda task, value: frozen(task._velocity_vector(value)))
 
     @property
     def dimension(self) -> int:
@@ -94,22 +120,27 @@ class FrameTask(Task):
         if isinstance(target, pin.SE3) and (velocity is None or (type(velocity) is np.ndarray
                                                               and velocity.shape == (6,)
                                                               and velocity.dtype == np.float64)):
-            # the control-loop path: pose and velocity checked and copied in one compiled call, into one record
-            # (read-only views of it are stored) and into the fused step's parameters when they are current
+            # the control-loop path: pose and velocity checked and copied in one compiled call into the task's
+            # record (in place while no view of it was handed out) and into the fused step's parameters when
+            # they are current
             sink = attributes.get("_sink")
             version = attributes["_version"]
             push = sink is not None and sink.owner is self and sink.version == version
-            record = np.empty((6, 3))
+            free = attributes.get("_record_free") is self
+            record = attributes["_record"] if free else np.empty((6, 3))
             code = store_pose(target.homogeneous, _ZERO_TWIST if velocity is None else velocity,
                               ROTATION_TOLERANCE, record, sink.block if push else _NO_SINK)
             if code == STORED:
-                record.setflags(write=False)
-                attributes["target_position"], attributes["target_rotation"] = record[0], record[1:4]
-                attributes["target_velocity"] = record.ravel()[12:]
+                if not free:
+                    attributes["_record"], attributes["_record_free"] = record, self
+                    attributes["target_position"] = attributes["target_rotation"] = _IN_RECORD
+                    attributes["target_velocity"] = _IN_RECORD
                 attributes["_version"] = version + 1
                 if push:
                     sink.version = version + 1
                 return
+        if attributes.get("_record_free") is self:
+            self._share_record()
         velocity_vector = self._velocity_vector(velocity)  # raises on bad velocities
         if (type(target) is np.ndarray and target.shape == (3,) and target.dtype == np.float64):
             position = np.empty(3)
@@ -171,6 +202,15 @@ class FrameTask(Task):
             out = as_vector(v, 6, f"{self.name} velocity (one value per selected axis, per axis of "
                                   f"{self._allowed}, or [v; ω])")
         return out
+
+    def _share_record(self) -> None:
+        """Hand out the record's parts as read-only views (the next set_target writes a new record)."""
+        attributes = self.__dict__
+        record = attributes["_record"]
+        record.setflags(write=False)
+        attributes["target_position"], attributes["target_rotation"] = record[0], record[1:4]
+        attributes["target_velocity"] = record.ravel()[12:]
+        attributes["_record_free"] = None
 
     def attach_sink(self, sink: TargetSink) -> None:
         """Make ``set_target`` also write its target into ``sink`` (the fused step that holds this task; the last
