@@ -52,6 +52,7 @@ from .state import State, _copy_placement_rows, _placement_rows
 from .tasks.base import Task
 
 _EMPTY = np.zeros(0)
+_FLOAT = np.dtype(np.float64)
 #: pinocchio joints whose configuration space is a vector space (q ⊕ v = q + v).
 _VECTOR_SPACE_JOINTS = frozenset(("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned",
                                   "JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"))
@@ -95,7 +96,7 @@ class Controller:
         # the last step: its Solution (tq.solve answered), or (q̇, kernel code or info, start and end times (s),
         # compile seconds before and after) from which solution() builds one
         self._last: tuple[np.ndarray, Any, float, float, float, float] | Solution | None = None
-        self._nq = robot.nq
+        self._shape = (robot.nq,)
         self.fell_back = unfusable_reason(robot, self.tasks, self.constraints)
         self._note_pending = self.fell_back is not None
         if self.fell_back is None:
@@ -120,7 +121,7 @@ class Controller:
         q + q̇ dt where every joint is revolute or prismatic (else, and on the steps ``tq.solve`` answers,
         ``robot.integrate``)."""
         start, compiled = time.perf_counter(), _jit.compile_seconds()
-        if not (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (self._nq,)):
+        if not (type(q) is np.ndarray and q.dtype is _FLOAT and q.shape == self._shape):
             q = self.robot.check_q(q)
         if self.fell_back is not None:
             qdot = self._solve_slow(q, start, compiled, f"fell back: {self.fell_back}" if self._note_pending

@@ -148,7 +148,7 @@ INT_BLOCKS = ("task_kind", "task_index", "task_r0", "task_r1", "row_axis", "fram
 FLOAT_BLOCKS = ("task_weight", "task_cap", "row_gain", "frame_target", "row_target", "row_ff", "frame_local",
                 "con_scalar", "con_vector", "q_min", "q_max")
 #: ``q_next`` = q + q̇ dt (the integrated configuration, for joints whose configuration space is a vector space).
-WORK_BLOCKS = ("Jr", "vel", "w", "err", "lb", "ub", "H", "f", "x", "placements", "q_next")
+WORK_BLOCKS = ("Jr", "vel", "w", "err", "lb", "ub", "H", "f", "x", "placements", "q_next", "J6", "target")
 HEADER = 4 + len(INT_BLOCKS) + len(FLOAT_BLOCKS) + len(WORK_BLOCKS)
 
 
@@ -159,7 +159,8 @@ def block_shapes(T: int, M: int, F: int, C: int, nv: int) -> dict[str, tuple[int
             "side": (nv,), "task_weight": (T,), "task_cap": (T,), "row_gain": (M,), "row_ff": (M,),
             "row_target": (M,), "frame_local": (F, 12), "frame_target": (F, 6, 3), "con_scalar": (C,), "con_vector": (C, nv), "q_min": (nv,), "q_max": (nv,),
             "Jr": (M, nv), "vel": (M,), "w": (M,), "err": (M,), "lb": (nv,), "ub": (nv,), "H": (nv, nv),
-            "f": (nv,), "x": (nv,), "placements": (F, 12), "q_next": (nv,)}
+            "f": (nv,), "x": (nv,), "placements": (F, 12), "q_next": (nv,), "J6": (6, nv),
+            "target": (18,)}
 
 
 _I = 4  # first offset slot of the int blocks
@@ -214,8 +215,9 @@ def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, 
     x = work[ints[_W + 8]:ints[_W + 8] + nv]
     placements = work[ints[_W + 9]:ints[_W + 9] + F * 12].reshape((F, 12))
     q_next = work[ints[_W + 10]:ints[_W + 10] + nv]
-    J6 = np.empty((6, nv))
-    position, rotation, feedforward = np.empty(3), np.empty((3, 3)), np.empty(6)
+    J6 = work[ints[_W + 11]:ints[_W + 11] + 6 * nv].reshape((6, nv))  # scratch blocks: no allocation per call
+    scratch = work[ints[_W + 12]:ints[_W + 12] + 18]
+    position, rotation, feedforward = scratch[0:3], scratch[3:12].reshape((3, 3)), scratch[12:18]
     for t in range(T):
         r0, r1 = task_r0[t], task_r1[t]
         k = task_index[t]
@@ -253,8 +255,7 @@ def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, 
             for j in range(nv):
                 total += Jr[r, j]
         return ROWS_READY if math.isfinite(total) else NOT_FINITE
-    G = np.zeros((0, nv))
-    no_rows = np.zeros(0)
+    G, no_rows = Jr[0:0], vel[0:0]  # no inequality rows (empty views: no allocation)
     code = wqp_solve(Jr, vel, w, lam2, lb, ub, box != 0, G, no_rows, no_rows, H, f, x)
     if code == NEED_QP:
         code = SOLVED_ACTIVE_SET if box_qp(H, f, lb, ub, x, side, 4 * nv + 8) else UNDECIDED

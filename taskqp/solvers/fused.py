@@ -162,7 +162,9 @@ class FusedRows:
                 self._seen.append(_Seen())
         self._joint_tasks = [(i, t) for i, t in enumerate(self.tasks) if isinstance(t, JointTask)]
         self._pairs = list(zip(self.tasks, self._seen, range(T), strict=True))
-        self._con_seen = [-1] * C
+        self._con_seen = [_Seen() for _ in range(C)]
+        self._watched = [(t, seen) for t, seen in zip(self.tasks, self._seen, strict=True)] + list(
+            zip(self.constraints, self._con_seen, strict=True))
         self._robot_seen = -1
         self._weight, self._cap, self._gain = v["task_weight"], v["task_cap"], v["row_gain"]
         self._target, self._ff = v["row_target"], v["row_ff"]
@@ -201,14 +203,23 @@ class FusedRows:
         else is read. A reason string when a parameter is not in its canonical form (the step then goes to the
         general path). An unset frame target becomes the frame's pose at q (``model``, ``data``), as FrameTask
         does."""
-        for task, seen, i in self._pairs:
-            if task._version != seen.version:
-                why = self._copy_task(i, task, seen, q, model, data)
-                if why is not None:
-                    return why
+        for watched, seen in self._watched:  # the step's whole cost when nothing changed: version compares
+            if watched._version != seen.version:
+                return self._update(q, model, data)
+        if self.robot.version != self._robot_seen:
+            return self._update(q, model, data)
         for i, task in self._joint_tasks:  # a list of joint names can change in place: compared every step
             if tuple(task.joints) != self._joint_names[i]:
-                why = self._copy_task(i, task, self._seen[i], q, model, data)
+                return self._update(q, model, data)
+        return None
+
+    def _update(self, q: np.ndarray, model: Any, data: Any) -> str | None:
+        """Copy what changed: the tasks and constraints whose version moved (all constraints when the robot's
+        limits did), the robot's position limits."""
+        for task, seen, i in self._pairs:
+            if task._version != seen.version or (isinstance(task, JointTask)
+                                                 and tuple(task.joints) != self._joint_names[i]):
+                why = self._copy_task(i, task, seen, q, model, data)
                 if why is not None:
                     return why
         robot = self.robot
@@ -217,9 +228,8 @@ class FusedRows:
             self._q_min[:] = robot.q_min
             self._q_max[:] = robot.q_max
             self._robot_seen = robot.version
-        seen_constraints = self._con_seen
         for c, con in enumerate(self.constraints):
-            if robot_moved or con._version != seen_constraints[c]:
+            if robot_moved or con._version != self._con_seen[c].version:
                 why = self._copy_constraint(c, con)
                 if why is not None:
                     return why
@@ -286,7 +296,7 @@ class FusedRows:
             if not (type(source) is np.ndarray and source.shape == (nv,)):
                 return f"VelocityLimits: v_max of shape {np.shape(source)} for nv = {nv}"
         self._con_vector[c] = source
-        self._con_seen[c] = version
+        self._con_seen[c].version = version
         return None
 
     def _resolve_frame(self, k: int, task: FrameTask) -> None:
@@ -314,7 +324,7 @@ class FusedRows:
 
 
 class _Seen:
-    """The parameter version a task's parameters were last copied at (-1: never)."""
+    """The parameter version a task's or constraint's parameters were last copied at (-1: never)."""
 
     __slots__ = ("version",)
 
