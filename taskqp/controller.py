@@ -156,7 +156,7 @@ class Controller:
                                       ub, kern.box_state(lb, ub) == kern.BOX_OK, self._no_rows, _EMPTY, _EMPTY,
                                       self._no_rows, _EMPTY, _EMPTY, self._no_istarts)
             if run.status == OPTIMAL:
-                x = run.x
+                x = run.x.copy()  # the caller's: the next step does not change it
                 self._last = (x, {"fused": "hqp", "paths": run.info["paths"]}, start, time.perf_counter(),
                               compiled, _jit.compile_seconds())
                 return x

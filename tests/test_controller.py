@@ -5,6 +5,7 @@ directly."""
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 import taskqp as tq
@@ -183,3 +184,151 @@ def test_fused_hqp_three_levels_equals_solve(lwr):
         assert np.abs(qdot - sol.qdot).max() <= (1e-12 if closed else 5e-12)
         bound += bool(sol.active)
     assert bound > 0
+
+
+# -- parameters pushed, not pulled: every change after a first step gives a fresh Controller's answer -----------
+def _change_cases():
+    """(name, change(robot, tasks, constraints)) for every parameter the fused step holds a copy of."""
+    def frame_pose(tasks):
+        return tq.State(tasks["robot"], tasks["robot"].q_home).frame_pose("ee")
+
+    def push_joint(t):
+        t["joint"].joints.append(t["robot"].joint_names[5])  # in place: the list is read again
+        t["joint"].targets = np.array([0.3, -0.2, 0.5])
+
+    return {
+        "ee.gain": lambda t: setattr(t["ee"], "gain", 3.0),
+        "ee.gain per row": lambda t: setattr(t["ee"], "gain", np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])),
+        "ee.weight": lambda t: setattr(t["ee"], "weight", 4.0),
+        "ee.max_feedback": lambda t: setattr(t["ee"], "max_feedback", 0.05),
+        "ee.frame": lambda t: setattr(t["ee"], "frame", "lwr_link_5"),
+        "ee.set_target(SE3)": lambda t: t["ee"].set_target(pin.SE3(pin.exp3(np.array([0.2, -0.1, 0.3])),
+                                                                    np.array([0.4, -0.3, 0.7]))),
+        "ee.set_target(SE3, twist)": lambda t: t["ee"].set_target(frame_pose(t), np.arange(6.0) * 0.1),
+        "ee.set_target(position)": lambda t: t["ee"].set_target(np.array([0.3, 0.3, 0.6])),
+        "ee.set_target(4x4)": lambda t: t["ee"].set_target(frame_pose(t).homogeneous.tolist()),
+        "ee.target_position": lambda t: setattr(t["ee"], "target_position", [0.2, -0.4, 0.5]),
+        "ee.target_rotation": lambda t: setattr(t["ee"], "target_rotation", pin.exp3(np.array([0.0, 0.5, 0.0]))),
+        "ee.target_velocity": lambda t: setattr(t["ee"], "target_velocity", np.full(6, 0.2)),
+        "posture.target": lambda t: setattr(t["posture"], "target", t["robot"].q_home + 0.3),
+        "posture.set_target": lambda t: t["posture"].set_target(t["robot"].q_home - 0.2, np.full(7, 0.1)),
+        "posture.target_velocity": lambda t: setattr(t["posture"], "target_velocity", np.full(7, -0.3)),
+        "posture.gain": lambda t: setattr(t["posture"], "gain", np.linspace(0.5, 3.0, 7)),
+        "posture.weight": lambda t: setattr(t["posture"], "weight", 0.5),
+        "joint.targets": lambda t: setattr(t["joint"], "targets", [1.0, -1.0]),
+        "joint.joints": lambda t: setattr(t["joint"], "joints", [t["robot"].joint_names[0], t["robot"].joint_names[6]]),
+        "joint.joints in place": push_joint,
+        "JointLimits.gain": lambda t: setattr(t["limits"], "gain", 0.05),
+        "JointLimits.a_max": lambda t: setattr(t["limits"], "a_max", 0.5),
+        "VelocityLimits.scale": lambda t: setattr(t["speeds"], "scale", 0.05),
+        "VelocityLimits.v_max": lambda t: setattr(t["speeds"], "v_max", np.full(7, 0.1)),
+        "robot.v_max": lambda t: setattr(t["robot"], "v_max", t["robot"].v_max * 0.05),
+        "robot.a_max": lambda t: setattr(t["robot"], "a_max", 0.5),
+        "robot position limits": lambda t: t["robot"].set_position_limits(t["q"] - 1e-3, t["q"] + 2e-3),
+        "robot.q_max": lambda t: setattr(t["robot"], "q_max", t["q"] + 1e-3),
+    }
+
+
+@pytest.mark.parametrize("change", list(_change_cases()))
+def test_a_parameter_changed_after_a_step_gives_a_fresh_controllers_answer(change):
+    """The fused step copies a task's or constraint's parameters only when its version moves: after each
+    change, q̇ equals (bit for bit: the same arithmetic) that of a Controller built after the change, and differs
+    from the answer before it (the change was seen)."""
+    robot = tq.load_robot("lwr")  # its own: some cases change the robot's limits
+    q = robot.q_home + np.linspace(-0.3, 0.3, robot.nv)
+    robot.set_position_limits(q - 5e-3, q + 5e-3)  # every position bound binds (|q̇| ≤ 0.25 rad/s)
+    ee = tq.FrameTask("ee", gain=10.0)
+    ee.set_target(tq.State(robot, q).frame_pose("ee"), np.full(6, 0.05))
+    ee.set_target(pin.SE3(ee.target_rotation, ee.target_position + np.array([0.05, -0.02, 0.03])), np.full(6, 0.05))
+    posture = tq.PostureTask(robot.q_home, gain=1.0, weight=1e-2)
+    joint = tq.JointTask([robot.joint_names[1], robot.joint_names[3]], [0.3, -0.2], gain=2.0, weight=0.1)
+    # the gain acts without braking; the robot's a_max acts when the constraint has none
+    limits = tq.JointLimits(0.5, a_max=None if change == "robot.a_max" else np.inf)
+    speeds = tq.VelocityLimits()
+    t = {"robot": robot, "ee": ee, "posture": posture, "joint": joint, "limits": limits, "speeds": speeds, "q": q}
+    stack, constraints = [[ee, posture, joint]], [limits, speeds]
+    controller = tq.Controller(robot, stack, constraints, dt=DT)
+    assert controller.fused
+    before = controller.step(q)
+    _change_cases()[change](t)
+    after = controller.step(q)
+    fresh = tq.Controller(robot, stack, constraints, dt=DT).step(q)
+    assert np.array_equal(after, fresh)
+    assert np.abs(after - before).max() > 1e-9
+    expected = tq.solve(tq.State(robot, q), stack, "wqp", constraints, dt=DT).qdot
+    assert np.abs(after - expected).max() <= 1e-12
+
+
+def test_stored_parameters_are_read_only(lwr):
+    """Writing into a stored parameter array would go past the version counter: numpy refuses it."""
+    ee = tq.FrameTask("ee")
+    ee.set_target(pin.SE3.Identity(), np.zeros(6))
+    posture = tq.PostureTask(lwr.q_home)
+    posture.target_velocity = np.zeros(lwr.nv)
+    joint = tq.JointTask([lwr.joint_names[0]], [0.1], gain=[2.0])
+    arrays = [ee.target_position, ee.target_rotation, ee.target_velocity, posture.target, posture.target_velocity,
+              joint.targets, joint.gain, tq.VelocityLimits(np.ones(lwr.nv)).v_max, tq.JointLimits(a_max=[1.0]).a_max]
+    for array in arrays:
+        with pytest.raises(ValueError, match="read-only"):
+            array.reshape(-1)[0] = 1.0
+
+
+def test_targets_handed_out_keep_their_values(lwr):
+    """set_target writes its record in place only while no view of it was read: an array read before a new
+    target keeps the old values."""
+    ee = tq.FrameTask("ee")
+    ee.set_target(pin.SE3(np.eye(3), np.array([0.1, 0.2, 0.3])))
+    held = ee.target_position
+    ee.set_target(pin.SE3(np.eye(3), np.array([0.4, 0.5, 0.6])), np.ones(6))
+    assert held.tolist() == [0.1, 0.2, 0.3]
+    assert ee.target_position.tolist() == [0.4, 0.5, 0.6] and ee.target_velocity.tolist() == [1.0] * 6
+
+
+def test_two_controllers_on_the_same_tasks_both_follow_set_target(lwr):
+    """set_target writes into the last attached fused step; the other reads the target when the version moves."""
+    ee = tq.FrameTask("ee")
+    posture = tq.PostureTask(lwr.q_home, weight=1e-2)
+    first = tq.Controller(lwr, [[ee, posture]], [tq.VelocityLimits()], dt=DT)
+    second = tq.Controller(lwr, [[ee, posture]], [tq.VelocityLimits()], dt=DT)
+    q = lwr.q_home.copy()
+    for k in range(3):
+        ee.set_target(pin.SE3(np.eye(3), np.array([0.3 + 0.05 * k, 0.1, 0.6])))
+        a, b = first.step(q), second.step(q)
+        assert np.array_equal(a, b)
+        assert np.abs(a - tq.solve(tq.State(lwr, q), [[ee, posture]], "wqp", [tq.VelocityLimits()], dt=DT).qdot
+                      ).max() <= 1e-12
+
+
+@pytest.mark.parametrize("method", ["wqp", "hqp"])
+def test_step_integrates_as_robot_integrate(lwr, method):
+    """step(q, integrate=True) returns q̇ and q ⊕ q̇ dt, as robot.integrate computes it (to rounding)."""
+    ee = tq.FrameTask("ee", gain=10.0)
+    ee.set_target(np.array([0.4, 0.2, 0.6]))
+    stack = [[ee, tq.PostureTask(lwr.q_home, weight=1e-2)]] if method == "wqp" else [ee, tq.PostureTask(lwr.q_home)]
+    controller = tq.Controller(lwr, stack, [tq.JointLimits(), tq.VelocityLimits(scale=0.3)], dt=DT, method=method)
+    q = lwr.q_home.copy()
+    for _ in range(5):
+        qdot, q_next = controller.step(q, integrate=True)
+        assert np.abs(q_next - lwr.integrate(q, qdot, DT)).max() <= 1e-15
+        assert np.abs(qdot - controller.step(q)).max() <= 1e-12  # hqp: daqp's warm start moves the last digits
+        q = q_next
+
+
+def test_step_integrates_a_robot_with_a_continuous_joint():
+    """A joint whose configuration is not a vector space (a continuous joint: nq = 2, nv = 1) is integrated by
+    pinocchio (the stack then falls back to tq.solve, which integrates through robot.integrate)."""
+    model = pin.Model()
+    parent = 0
+    for i, joint in enumerate((pin.JointModelRUBZ(),
+                               pin.JointModelRY(), pin.JointModelRY())):
+        parent = model.addJoint(parent, joint, pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.3 if i else 0.0])), f"j{i}")
+        model.appendBodyToJoint(parent, pin.Inertia.Random(), pin.SE3.Identity())
+    model.addFrame(pin.Frame("tool", parent, pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.3])), pin.FrameType.OP_FRAME))
+    robot = tq.Robot(model, pin.GeometryModel(), end_effectors=["tool"])
+    task = tq.PositionTask("tool", gain=5.0)
+    task.set_target(np.array([0.2, 0.1, 0.4]))
+    controller = tq.Controller(robot, [[task, tq.PostureTask(robot.q_home, weight=1e-2)]], dt=DT)
+    q = robot.q_home.copy()
+    qdot, q_next = controller.step(q, integrate=True)
+    assert np.abs(q_next - robot.integrate(q, qdot, DT)).max() <= 1e-15
+    assert abs(np.hypot(q_next[0], q_next[1]) - 1.0) < 1e-12  # (cos θ, sin θ) stays on the circle
