@@ -102,7 +102,8 @@ class TaskqpLoop:
 
 class FusedLoop(TaskqpLoop):
     """The same loop through ``tq.Controller``: ``set_target``, ``controller.step(q, integrate=True)`` (kinematics,
-    rows, solve and integration fused). A stack the controller cannot fuse runs ``tq.solve`` inside it (``fused`` False)."""
+    rows, solve and integration fused). A stack the controller cannot fuse runs ``tq.solve`` inside it (``fused``
+    False)."""
 
     def __init__(self, sc: scen.Scenario, method: str, n_spheres: int = 0, constraints: list | None = None,
                  stack: str = "pose+posture") -> None:

@@ -1,11 +1,13 @@
 """``python -m benchmarks.fused_stages``: where the time of the fused (a) step goes (medians, µs, interleaved).
 
-Stages of ``tq.Controller.step`` on case (a) along the benchmark's circle: pinocchio's joint kinematics
-(``computeJointJacobians``), the copy of the task and constraint parameters into the kernel's arrays (Python),
-the fused kernel (frame kinematics, rows, bounds, normal equations and solve) split into its solve part (the
-normal equations' Cholesky and, when bounds bind, the box active-set, timed alone on the same buffers) and the
-rest (assembly), and the Python overhead of ``step`` (the whole step minus the stages above). Also the two other
-parts of the benchmark's loop step: the target update (``FrameTask.set_target``) and ``robot.integrate``.
+Stages of ``tq.Controller.step(q, integrate=True)`` on case (a) along the benchmark's circle: pinocchio's joint
+kinematics (``computeJointJacobians``), the parameter check (``FusedRows.refresh``: version compares, the
+parameters being pushed when set), the fused kernel (frame kinematics, rows, bounds, normal equations, solve and
+integration) split into its solve part (the normal equations' Cholesky and, when bounds bind, the box active-set,
+timed alone on the same buffers) and the rest (assembly), and the Python overhead of ``step`` (the whole step
+minus the stages above). Also the loop's target update (``FrameTask.set_target``, which writes the target into
+the kernel's parameters). Per-thread CPU time (``time.thread_time_ns``) of batches of calls: the machine's speed
+varies between runs, and wall time counts other processes.
 """
 
 from __future__ import annotations
@@ -18,14 +20,14 @@ import pinocchio as pin
 
 from taskqp.solvers import _fused_kernels as fk
 from taskqp.solvers import _kernels as kern
-from taskqp.solvers.fused import FusedRows
 
 from . import cases as loops
 from . import scenario as scen
 
 
-def stage_breakdown(steps: int = 2000, rounds: int = 20) -> dict[str, float]:
-    """Median µs per stage over ``steps`` configurations of the (a) loop, the stages interleaved in rounds."""
+def stage_breakdown(steps: int = 2000, rounds: int = 20, batch: int = 20) -> dict[str, float]:
+    """Median µs per stage (per-thread CPU time of ``batch`` calls, divided) over ``steps`` configurations of the
+    (a) loop, the stages interleaved in ``rounds``."""
     sc = scen.build_scenario()
     loop = loops.FusedLoop(sc, "wqp", 0, loops._limits())
     ctl = loop.controller
@@ -37,59 +39,49 @@ def stage_breakdown(steps: int = 2000, rounds: int = 20) -> dict[str, float]:
         configurations.append(loop.q.copy())
         loop.step()
     rows = ctl._rows
-    x = rows.x
-    work = {name: view for name, view in zip(fk.WORK_BLOCKS, _work_views(rows), strict=True)}
+    work = rows.blocks
+    x = work["x"]
     G, empty = np.zeros((0, ctl.robot.nv)), np.zeros(0)
     side = np.zeros(ctl.robot.nv, dtype=np.int64)
-    times = {k: [] for k in ("step", "kinematics", "parameters", "kernel", "solve", "set_target", "integrate")}
-    per_round = max(steps // rounds, 1)
-    for r0 in range(0, steps, per_round):
-        chunk = range(r0, min(r0 + per_round, steps))
+    model, data = ctl._model, ctl._data
+    ints, floats, packed = rows.arguments
+    times: dict[str, list[float]] = {k: [] for k in ("step", "kinematics", "parameters", "kernel", "solve",
+                                                     "set_target")}
+    per_round = max(steps // rounds, batch)
+    for r0 in range(0, steps - batch + 1, per_round):
         for stage in times:
-            for i in chunk:
+            for b0 in range(r0, min(r0 + per_round, steps) - batch + 1, batch):
+                chunk = range(b0, b0 + batch)
+                i = chunk[0]
                 q = configurations[i]
                 loop.ee.set_target(sc.poses[poses[i]], sc.twists[poses[i]])
-                if stage != "step":
-                    rows.refresh(q, ctl._model, ctl._data)
-                    pin.computeJointJacobians(ctl._model, ctl._data, q)
-                t = time.perf_counter_ns()
-                if stage == "step":
-                    ctl.step(q)
-                elif stage == "set_target":
-                    loop.ee.set_target(sc.poses[poses[i]], sc.twists[poses[i]])
-                elif stage == "integrate":
-                    ctl.robot.integrate(q, x, scen.DT)
-                elif stage == "kinematics":
-                    pin.computeJointJacobians(ctl._model, ctl._data, q)
-                elif stage == "parameters":
-                    rows.refresh(q, ctl._model, ctl._data)
-                elif stage == "kernel":
-                    rows.run(q, ctl._oMi, ctl._Jw, ctl.dt, ctl._lam2, True)
-                else:
-                    rows.run(q, ctl._oMi, ctl._Jw, ctl.dt, ctl._lam2, True)
-                    t = time.perf_counter_ns()
-                    code = kern.wqp_solve(work["Jr"], work["vel"], work["w"], ctl._lam2, work["lb"], work["ub"],
-                                          True, G, empty, empty, work["H"], work["f"], x)
-                    if code == kern.NEED_QP:
-                        fk.box_qp(work["H"], work["f"], work["lb"], work["ub"], x, side, 4 * x.shape[0] + 8)
-                times[stage].append(time.perf_counter_ns() - t)
+                rows.refresh(q, model, data)
+                pin.computeJointJacobians(model, data, q)
+                if stage == "solve":
+                    fk.fused_wqp(q, ctl._oMi, ctl._Jw, ints, floats, packed, ctl.dt, ctl._lam2, True)
+                t = time.thread_time_ns()
+                for _ in chunk:
+                    if stage == "step":
+                        ctl.step(q, integrate=True)
+                    elif stage == "set_target":
+                        loop.ee.set_target(sc.poses[poses[i]], sc.twists[poses[i]])
+                    elif stage == "kinematics":
+                        pin.computeJointJacobians(model, data, q)
+                    elif stage == "parameters":
+                        rows.refresh(q, model, data)
+                    elif stage == "kernel":
+                        fk.fused_wqp(q, ctl._oMi, ctl._Jw, ints, floats, packed, ctl.dt, ctl._lam2, True)
+                    else:
+                        if kern.wqp_solve(work["Jr"], work["vel"], work["w"], ctl._lam2, work["lb"], work["ub"],
+                                          True, G, empty, empty, work["H"], work["f"], x) == kern.NEED_QP:
+                            fk.box_qp(work["H"], work["f"], work["lb"], work["ub"], x, side, 4 * x.shape[0] + 8)
+                times[stage].append((time.thread_time_ns() - t) / batch)
     med = {k: float(np.median(v)) / 1e3 for k, v in times.items()}
-    return {"loop: set_target (Python)": med["set_target"], "loop: robot.integrate": med["integrate"],
-            "Controller.step": med["step"], "kinematics": med["kinematics"], "parameters (Python)": med["parameters"],
+    return {"loop: set_target (Python + one compiled check and copy)": med["set_target"],
+            "Controller.step(q, integrate=True)": med["step"], "kinematics": med["kinematics"],
+            "parameters (version compares)": med["parameters"],
             "assembly (kernel minus solve)": med["kernel"] - med["solve"], "solve": med["solve"],
             "Python overhead of step": med["step"] - med["kinematics"] - med["parameters"] - med["kernel"]}
-
-
-def _work_views(rows: FusedRows) -> list[np.ndarray]:
-    """The named work blocks of the fused rows' packed work array (Jr, vel, w, ... in WORK_BLOCKS order)."""
-    shapes = fk.block_shapes(len(rows.tasks), int(rows.task_starts[-1]), len(rows._frame_names),
-                             len(rows.constraints), rows.robot.nv)
-    start = 4 + len(fk.INT_BLOCKS) + len(fk.FLOAT_BLOCKS)
-    out = []
-    for i, name in enumerate(fk.WORK_BLOCKS):
-        o = int(rows._ints[start + i])
-        out.append(rows._work[o:o + int(np.prod(shapes[name]))].reshape(shapes[name]))
-    return out
 
 
 def main() -> int:

@@ -145,11 +145,6 @@ def changed(instance: Any) -> int:
     return version
 
 
-def parameter_version(instance: Any) -> int:
-    """The parameter version of ``instance`` (0 until a ``Checked`` attribute or a setter changed it)."""
-    return instance.__dict__.get("_version", 0)
-
-
 def frozen(array: np.ndarray) -> np.ndarray:
     """``array`` as a read-only float array of its own (a copy): stored parameters cannot change in place, past
     the setters that bump the version."""

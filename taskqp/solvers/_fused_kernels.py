@@ -157,7 +157,8 @@ def block_shapes(T: int, M: int, F: int, C: int, nv: int) -> dict[str, tuple[int
     return {"task_kind": (T,), "task_index": (T,), "task_r0": (T,), "task_r1": (T,), "row_axis": (M,),
             "frame_joint": (F,), "frame_support": (F, nv), "frame_needs_rotation": (F,), "con_kind": (C,),
             "side": (nv,), "task_weight": (T,), "task_cap": (T,), "row_gain": (M,), "row_ff": (M,),
-            "row_target": (M,), "frame_local": (F, 12), "frame_target": (F, 6, 3), "con_scalar": (C,), "con_vector": (C, nv), "q_min": (nv,), "q_max": (nv,),
+            "row_target": (M,), "frame_local": (F, 12), "frame_target": (F, 6, 3), "con_scalar": (C,),
+            "con_vector": (C, nv), "q_min": (nv,), "q_max": (nv,),
             "Jr": (M, nv), "vel": (M,), "w": (M,), "err": (M,), "lb": (nv,), "ub": (nv,), "H": (nv, nv),
             "f": (nv,), "x": (nv,), "placements": (F, 12), "q_next": (nv,), "J6": (6, nv),
             "target": (18,)}

@@ -9,10 +9,10 @@ import numpy as np
 import pinocchio as pin
 
 from .._checks import ROTATION_TOLERANCE, Checked, as_matrix, as_vector, changed, frozen, rotation
+from ..exceptions import InvalidInputError
 from ._frame_kernel import frame_error
 from ._row_kernels import frame_rows
 from ._target_kernels import STORED, finite_copy, store_pose
-from ..exceptions import InvalidInputError
 from .base import AXES, Task, parse_axes
 
 if TYPE_CHECKING:
@@ -46,7 +46,7 @@ class _TargetPart(Checked[Any]):
 
     __slots__ = ()
 
-    def __get__(self, instance: Any, owner: type) -> Any:  # type: ignore[override]
+    def __get__(self, instance: Any, owner: type) -> Any:
         if instance is None:
             return self
         value = instance.__dict__[self.name]
@@ -123,20 +123,20 @@ class FrameTask(Task):
             # the control-loop path: pose and velocity checked and copied in one compiled call into the task's
             # record (in place while no view of it was handed out) and into the fused step's parameters when
             # they are current
-            sink = attributes.get("_sink")
+            sink: TargetSink | None = attributes.get("_sink")
             version = attributes["_version"]
             push = sink is not None and sink.owner is self and sink.version == version
             free = attributes.get("_record_free") is self
             record = attributes["_record"] if free else np.empty((6, 3))
             code = store_pose(target.homogeneous, _ZERO_TWIST if velocity is None else velocity,
-                              ROTATION_TOLERANCE, record, sink.block if push else _NO_SINK)
+                              ROTATION_TOLERANCE, record, sink.block if push and sink is not None else _NO_SINK)
             if code == STORED:
                 if not free:
                     attributes["_record"], attributes["_record_free"] = record, self
                     attributes["target_position"] = attributes["target_rotation"] = _IN_RECORD
                     attributes["target_velocity"] = _IN_RECORD
                 attributes["_version"] = version + 1
-                if push:
+                if push and sink is not None:
                     sink.version = version + 1
                 return
         if attributes.get("_record_free") is self:

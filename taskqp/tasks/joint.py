@@ -35,7 +35,8 @@ class JointTask(Task):
 
     #: Names of the driven joints (non-empty, distinct); resolved against the robot at every step.
     joints = Checked(_check_joints)
-    #: Joint targets q_d (rad, stored read-only), one per joint of ``joints`` (a length mismatch raises at the next solve).
+    #: Joint targets q_d (rad, stored read-only), one per joint of ``joints`` (a length mismatch raises at the next
+    #: solve).
     targets = Checked(lambda task, value: frozen(as_vector(value, None, f"{task.name} targets")))
 
     def _indices(self, state: State) -> tuple[np.ndarray, np.ndarray]:
