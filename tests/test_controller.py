@@ -332,3 +332,19 @@ def test_step_integrates_a_robot_with_a_continuous_joint():
     qdot, q_next = controller.step(q, integrate=True)
     assert np.abs(q_next - robot.integrate(q, qdot, DT)).max() <= 1e-15
     assert abs(np.hypot(q_next[0], q_next[1]) - 1.0) < 1e-12  # (cos θ, sin θ) stays on the circle
+
+
+def test_position_targets_with_per_axis_velocities_reach_the_kernel(lwr):
+    """PositionTask.set_target(p, v) with v per selected axis (the loop's fast path, written in place into the
+    task's record and the kernel's parameters): each step is tq.solve's, and the stored velocity is [v; 0]."""
+    position = tq.PositionTask("ee", gain=10.0, axes="zx")
+    posture = tq.PostureTask(lwr.q_home, weight=1e-2)
+    controller = tq.Controller(lwr, [[position, posture]], [tq.VelocityLimits()], dt=DT)
+    q = lwr.q_home.copy()
+    for k in range(4):
+        position.set_target(np.array([0.4, 0.1 * k, 0.6]), np.array([0.2 * k, -0.1]))
+        qdot, q_next = controller.step(q, integrate=True)
+        expected = tq.solve(tq.State(lwr, q), [[position, posture]], "wqp", [tq.VelocityLimits()], dt=DT)
+        assert np.abs(qdot - expected.qdot).max() <= 1e-12
+        q = q_next
+    np.testing.assert_array_equal(position.target_velocity, [-0.1, 0.0, 0.2 * 3, 0.0, 0.0, 0.0])

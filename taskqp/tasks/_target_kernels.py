@@ -50,6 +50,28 @@ def store_pose(H: np.ndarray, velocity: np.ndarray, tolerance: float, record: np
 
 
 @kernel
+def store_point(point: np.ndarray, velocity: np.ndarray, rows: np.ndarray, record: np.ndarray,
+                copy: np.ndarray) -> bool:
+    """Write the position (3,) m and the velocity (its value a of row ``rows[a]`` of [v; ω], the others 0) into
+    the position and velocity rows of the 6 x 3 ``record`` and of ``copy`` (the rotation rows stay), when both are
+    finite; else False and nothing written."""
+    s = point[0] + point[1] + point[2]
+    for a in range(velocity.shape[0]):
+        s += velocity[a]
+    if not math.isfinite(s):
+        return False
+    for out in (record, copy):
+        for i in range(3):
+            out[0, i] = point[i]
+            out[4, i] = 0.0
+            out[5, i] = 0.0
+        for a in range(rows.shape[0]):
+            r = rows[a]
+            out[4 + r // 3, r % 3] = velocity[a]
+    return True
+
+
+@kernel
 def finite_copy(source: np.ndarray, out: np.ndarray) -> bool:
     """Copy ``source`` into ``out`` (same length) when every value is finite; False (nothing usable) otherwise."""
     s = 0.0

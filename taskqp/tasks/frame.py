@@ -12,7 +12,7 @@ from .._checks import ROTATION_TOLERANCE, Checked, as_matrix, as_vector, changed
 from ..exceptions import InvalidInputError
 from ._frame_kernel import frame_error
 from ._row_kernels import frame_rows
-from ._target_kernels import STORED, finite_copy, store_pose
+from ._target_kernels import STORED, finite_copy, store_point, store_pose
 from .base import AXES, Task, parse_axes
 
 if TYPE_CHECKING:
@@ -22,6 +22,8 @@ _WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _ZERO_TWIST = np.zeros(6)
 _ZERO_TWIST.flags.writeable = False
 _NO_SINK = np.empty((6, 3))  # where store_pose's second copy goes when no fused step takes it
+_NO_VELOCITY = np.zeros(6)  # never written (writable: the kernels are compiled for writable arrays)
+_ALL_AXES = np.arange(6, dtype=np.int64)
 
 
 class TargetSink:
@@ -131,6 +133,34 @@ class FrameTask(Task):
             code = store_pose(target.homogeneous, _ZERO_TWIST if velocity is None else velocity,
                               ROTATION_TOLERANCE, record, sink.block if push and sink is not None else _NO_SINK)
             if code == STORED:
+                if not free:
+                    attributes["_record"], attributes["_record_free"] = record, self
+                    attributes["target_position"] = attributes["target_rotation"] = _IN_RECORD
+                    attributes["target_velocity"] = _IN_RECORD
+                attributes["_version"] = version + 1
+                if push and sink is not None:
+                    sink.version = version + 1
+                return
+        if (type(target) is np.ndarray and target.shape == (3,) and target.dtype == np.float64
+                and attributes.get("target_rotation") is not None
+                and (velocity is None or (type(velocity) is np.ndarray and velocity.dtype == np.float64
+                                          and (velocity.shape == (6,) or velocity.shape == self._rows.shape)))):
+            # the control-loop path of a position target: into the record, in place while it is free
+            sink = attributes.get("_sink")
+            version = attributes["_version"]
+            push = sink is not None and sink.owner is self and sink.version == version
+            free = attributes.get("_record_free") is self
+            if free:
+                record = attributes["_record"]
+            else:  # a new record holding the current rotation
+                rotation_now = self.target_rotation
+                record = np.empty((6, 3))
+                record[1:4] = rotation_now
+            if velocity is None:
+                velocity, axes = _NO_VELOCITY, _ALL_AXES
+            else:
+                axes = _ALL_AXES if velocity.shape == (6,) else self._rows
+            if store_point(target, velocity, axes, record, sink.block if push and sink is not None else _NO_SINK):
                 if not free:
                     attributes["_record"], attributes["_record_free"] = record, self
                     attributes["target_position"] = attributes["target_rotation"] = _IN_RECORD
