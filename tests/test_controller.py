@@ -4,6 +4,9 @@ directly."""
 
 from __future__ import annotations
 
+import copy
+import pickle
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -348,3 +351,30 @@ def test_position_targets_with_per_axis_velocities_reach_the_kernel(lwr):
         assert np.abs(qdot - expected.qdot).max() <= 1e-12
         q = q_next
     np.testing.assert_array_equal(position.target_velocity, [-0.1, 0.0, 0.2 * 3, 0.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("copier", [copy.copy, copy.deepcopy])
+def test_a_copied_frame_task_keeps_its_own_target(lwr, copier):
+    """A copy of a task whose record is written in place keeps the target it had; each follows its own
+    set_target, and the copy does not write into the original's fused step."""
+    ee = tq.FrameTask("ee")
+    posture = tq.PostureTask(lwr.q_home, weight=1e-2)
+    controller = tq.Controller(lwr, [[ee, posture]], dt=DT)
+    ee.set_target(pin.SE3(np.eye(3), np.array([0.3, 0.1, 0.6])))
+    q = lwr.q_home.copy()
+    controller.step(q)  # reads the target: the record is handed out
+    ee.set_target(pin.SE3(np.eye(3), np.array([0.3, 0.1, 0.6])))  # a new record, written in place from here on
+    twin = copier(ee)
+    ee.set_target(pin.SE3(np.eye(3), np.array([0.5, 0.0, 0.4])))
+    assert twin.target_position.tolist() == [0.3, 0.1, 0.6]
+    twin.set_target(pin.SE3(np.eye(3), np.array([0.2, 0.2, 0.2])))
+    assert ee.target_position.tolist() == [0.5, 0.0, 0.4] and twin.target_position.tolist() == [0.2, 0.2, 0.2]
+    expected = tq.solve(tq.State(lwr, q), [[ee, posture]], "wqp", dt=DT).qdot
+    assert np.abs(controller.step(q) - expected).max() <= 1e-12
+
+
+def test_a_frame_task_with_its_target_in_the_record_pickles(lwr):
+    ee = tq.FrameTask("ee")
+    ee.set_target(pin.SE3(np.eye(3), np.array([0.3, 0.1, 0.6])), np.ones(6))
+    back = pickle.loads(pickle.dumps(ee))
+    assert back.target_position.tolist() == [0.3, 0.1, 0.6] and back.target_velocity.tolist() == [1.0] * 6

@@ -37,7 +37,15 @@ class TargetSink:
         self.block, self.owner, self.version = block, owner, -1
 
 
-_IN_RECORD = object()  # stored for a target part that lives in the task's record (see _TargetPart)
+class _InRecord:
+    """Stored for a target part that lives in the task's record (see _TargetPart); one instance, which copies and
+    pickles keep (they refer to it by name)."""
+
+    def __reduce__(self) -> str:
+        return "_IN_RECORD"
+
+
+_IN_RECORD = _InRecord()
 
 
 class _TargetPart(Checked[Any]):
@@ -232,6 +240,14 @@ class FrameTask(Task):
             out = as_vector(v, 6, f"{self.name} velocity (one value per selected axis, per axis of "
                                   f"{self._allowed}, or [v; ω])")
         return out
+
+    def __copy__(self) -> FrameTask:
+        """A shallow copy whose target never moves with this task's (the record is handed out first)."""
+        if self.__dict__.get("_record_free") is self:
+            self._share_record()
+        clone = object.__new__(type(self))
+        clone.__dict__.update(self.__dict__)
+        return clone
 
     def _share_record(self) -> None:
         """Hand out the record's parts as read-only views (the next set_target writes a new record)."""
