@@ -337,6 +337,10 @@ class State:
                 raise InvalidInputError(f"obstacle {o.name!r}: unsupported type {type(o).__name__}")
         self._point_obstacles = [o for o in obstacles if isinstance(o, Sphere | PointCloud)]
         self._solid_obstacles = [o for o in obstacles if isinstance(o, Capsule | Box)]
+        counts = [len(o.points) if isinstance(o, PointCloud) else 1 for o in self._point_obstacles]
+        self._points = np.zeros((sum(counts), 7))  # per point: position (m), radius (m), velocity (m/s)
+        self._groups = np.column_stack([np.cumsum([0, *counts])[:-1], counts]).astype(np.int64).reshape(-1, 2)
+        self._solids = np.zeros((len(self._solid_obstacles), solid_kernels.SOLID_COLUMNS))
         self_pairs = self.robot.self_collision_pairs() if self.self_collision else []
         self._self_capsules = np.array(self_pairs, dtype=np.int64).reshape(-1, 2)
         n_caps = len(self._capsule_names)
@@ -369,21 +373,18 @@ class State:
 
     def _read_obstacle_motion(self) -> None:
         """Positions, radii and velocities of the point-like obstacles and their groups (clouds); the world
-        geometry of the solid obstacles."""
+        geometry of the solid obstacles, written in place (a cloud that changes its number of points changes the
+        scene's structure: ``_rebuild_obstacles`` lays the arrays out again)."""
         self._motion_version = self.scene.motion_version
-        blocks, groups, start = [], [], 0
-        for o in self._point_obstacles:
+        points = self._points
+        for o, (start, size) in zip(self._point_obstacles, self._groups.tolist(), strict=True):
+            rows = points[start:start + size]
             if isinstance(o, PointCloud):
-                pts, vel = o.points, o.point_velocities
+                rows[:, :3], rows[:, 4:] = o.points, o.point_velocities
             else:
-                pts, vel = o.position[None], o.velocity[None]
-            blocks.append(np.hstack([pts, np.full((len(pts), 1), o.radius), vel]))
-            groups.append((start, len(pts)))
-            start += len(pts)
-        self._points = np.concatenate(blocks) if blocks else np.zeros((0, 7))
-        self._groups = np.array(groups, dtype=np.int64).reshape(-1, 2)
-        solids = np.zeros((len(self._solid_obstacles), solid_kernels.SOLID_COLUMNS))
-        for row, solid in zip(solids, self._solid_obstacles, strict=True):
+                rows[:, :3], rows[:, 4:] = o.position, o.velocity
+            rows[:, 3] = o.radius
+        for row, solid in zip(self._solids, self._solid_obstacles, strict=True):
             shape: tuple[float, float, float] | np.ndarray
             if isinstance(solid, Capsule):
                 row[0], shape = solid_kernels.CAPSULE, (0.5 * solid.length, solid.radius, 0.0)
@@ -391,7 +392,6 @@ class State:
                 row[0], shape = solid_kernels.BOX, 0.5 * solid.size
             row[1:4], row[4:13], row[13:16], row[16:19] = (solid.position, solid.rotation.ravel(order="F"), shape,
                                                            solid.velocity)
-        self._solids = solids
 
     def _fill_table(self, placements: np.ndarray) -> None:
         """The capsule kernels' rows of the pair table at this update (hull rows are refined on demand)."""

@@ -61,6 +61,7 @@ def test_campaign_runs_100_episodes_without_exception_nan_or_referee_disagreemen
     assert max(r["referee_diff_primitive"] for r in rows) <= REFEREE_TOLERANCE
     assert max(r["referee_diff_box"] for r in rows) <= REFEREE_TOLERANCE  # box pairs while apart
     assert sum(r["referee_missing"] for r in rows) == 0
+    assert sum(r["referee_below_bound"] for r in rows) == 0
     assert all(r["steps"] == r["steps_planned"] for r in rows)
     summary = campaign["output"]["summary"]
     assert summary["overall"]["episodes"] == 100
@@ -101,7 +102,7 @@ def test_referee_matches_the_closed_form_sphere_capsule_distance() -> None:
     """coal through the referee: distance of a sphere to each lwr capsule = |c − closest axis point| − r − R."""
     robot = tq.load_robot("lwr")
     sphere = tq.Sphere(0.07, [0.35, -0.2, 0.55], name="ball")
-    verdict = Referee(robot, [sphere]).judge(robot.q_home)
+    verdict = Referee(robot, [sphere], near=np.inf).judge(robot.q_home)
     state = tq.State(robot, robot.q_home)
     for k, (link, _) in enumerate(Referee(robot, [sphere]).keys):
         shape = next(s for s in robot.links if s.name == link)
@@ -111,6 +112,31 @@ def test_referee_matches_the_closed_form_sphere_capsule_distance() -> None:
         s = 0.0 if axis @ axis == 0 else np.clip((sphere.position - a) @ axis / (axis @ axis), 0.0, 1.0)
         expected = np.linalg.norm(sphere.position - (a + s * axis)) - shape.radius - sphere.radius
         assert abs(verdict.distance[k] - expected) < 1e-12
+
+
+def test_referee_culling_keeps_the_minimum_and_every_near_figure_exact() -> None:
+    """Bounding-sphere culling: with ``near`` = 0.15 m the referee's minimum, closest pair, point and normal equal
+    those of computing every pair, and so does every (link, obstacle) figure at or below 0.15 m, on random
+    states of dual_lwr among spheres, capsules, boxes and a point cloud (far ones included)."""
+    robot = tq.load_robot("dual_lwr")
+    rng = np.random.default_rng(3)
+    for trial in range(6):
+        obstacles = [tq.Sphere(0.05, rng.uniform(-1.0, 1.0, 3) + [0, 0, 0.6]),
+                     tq.Capsule(0.04, 0.3, rng.uniform(-1.0, 1.0, 3) + [0, 0, 0.6]),
+                     tq.Box([0.1, 0.2, 0.15], rng.uniform(-1.0, 1.0, 3) + [0, 0, 0.6]),
+                     tq.PointCloud(rng.uniform(-0.1, 0.1, (5, 3)) + rng.uniform(-1.0, 1.0, 3) + [0, 0, 0.6],
+                                   radius=0.02)]
+        q = rng.uniform(robot.q_min, robot.q_max)
+        full = Referee(robot, obstacles, near=np.inf).judge(q)
+        culled_referee = Referee(robot, obstacles, near=0.15)
+        culled = culled_referee.judge(q)
+        assert culled.min_distance == full.min_distance and culled.min_key == full.min_key
+        assert np.array_equal(culled.min_point, full.min_point) and np.array_equal(culled.min_normal, full.min_normal)
+        near = full.distance <= 0.15
+        assert np.array_equal(culled.distance[near], full.distance[near])
+        judged = ~np.isnan(culled.distance)
+        assert np.array_equal(culled.distance[judged], full.distance[judged])
+        assert culled_referee.pairs_computed < len(culled_referee._pair_key), trial
 
 
 def test_replay_reproduces_the_row_and_writes_animation_and_figure(campaign: dict, tmp_path: Path,

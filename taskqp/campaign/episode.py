@@ -52,6 +52,10 @@ STUCK_WINDOW = 0.5        # s
 STUCK_PROGRESS = 0.01     # m
 #: A point is *movable* when |n^T J_o| exceeds this (m/rad): some joint moves it along the normal.
 MOVABLE_THRESHOLD = 1e-3
+#: The referee computes every pair within d_s + this exactly (m); farther pairs are checked against a lower bound.
+REFEREE_MARGIN = 0.05
+#: A library figure of a primitive pair may sit below the referee's bounding-sphere lower bound only by round-off, m.
+REFEREE_BOUND_TOLERANCE = 1e-9
 #: Keys of a row that are measurements of time (they differ between runs; everything else must not).
 TIMING_KEYS = ("step_us_median", "episode_cpu_s", "episode_wall_s")
 
@@ -125,6 +129,10 @@ class _Episode:
     def __init__(self, spec: EpisodeSpec, config: CampaignConfig, robot: tq.Robot) -> None:
         self.spec, self.config, self.robot = spec, config, robot
         self.obstacles = [build_obstacle(o) for o in spec.obstacles]
+        self.moving = [(obstacle, np.asarray(o["position"], float), np.asarray(o["velocity"], float))
+                       for obstacle, o in zip(self.obstacles, spec.obstacles, strict=True) if np.any(o["velocity"])]
+        for obstacle, _, velocity in self.moving:
+            obstacle.velocity = velocity
         self.scene = tq.Scene(self.obstacles)
         self.state = tq.State(robot, spec.q0.copy(), self.scene)
         axes = "xy" if spec.planar else "xyz"
@@ -168,10 +176,9 @@ class _Episode:
                                                                               strict=True)}
 
     def move_obstacles(self, t: float) -> None:
-        for obstacle, spec in zip(self.obstacles, self.spec.obstacles, strict=True):
-            if np.any(spec["velocity"]):
-                obstacle.position = spec["position"] + spec["velocity"] * t
-                obstacle.velocity = spec["velocity"]
+        """Each moving obstacle where its constant velocity has taken it at time ``t`` (s)."""
+        for obstacle, position, velocity in self.moving:
+            obstacle.position = position + velocity * t
 
 
 def run_episode(config: CampaignConfig, seed: int, index: int, trace: bool = False
@@ -193,7 +200,7 @@ def run_episode(config: CampaignConfig, seed: int, index: int, trace: bool = Fal
 def _run(ep: _Episode, log: Trace | None) -> dict[str, Any]:
     """The closed loop and its measurements."""
     spec, config, robot, state = ep.spec, ep.config, ep.robot, ep.state
-    referee = Referee(robot, ep.obstacles)
+    referee = Referee(robot, ep.obstacles, near=config.d_s + REFEREE_MARGIN)
     dt, d_s = spec.dt, config.d_s
     v_max = robot.v_max
     q = spec.q0.copy()
@@ -273,6 +280,7 @@ class _Measures:
         self.referee_box = 0.0
         self.referee_box_inside = 0.0
         self.referee_missing = 0
+        self.referee_below_bound = 0
         self.below_ds = self.below_ds_ok = self.below_zero = self.below_zero_ok = 0
         self.q_excess = self.v_excess = 0.0
         self.q_excess_steps = self.v_excess_steps = 0
@@ -302,13 +310,17 @@ class _Measures:
                                  "retreat_speed": retreat}
 
     def referee(self, verdict: Any, library: np.ndarray, referee: Referee, t: float) -> None:
+        judged = ~np.isnan(verdict.distance)  # the keys the referee computed exactly (within its ``near``)
         diff = np.abs(verdict.distance - library)
-        missing = np.isnan(library)
+        missing = judged & np.isnan(library)
         self.referee_missing += int(missing.sum())
-        prim = referee.primitive & ~missing
+        compared = judged & ~missing
+        prim = referee.primitive & compared
         if prim.any():
             self.referee_primitive = max(self.referee_primitive, float(diff[prim].max()))
-        box = ~referee.primitive & ~missing
+        below = referee.primitive & ~judged & (library < verdict.lower - REFEREE_BOUND_TOLERANCE)
+        self.referee_below_bound += int(below.sum())
+        box = ~referee.primitive & compared
         apart = box & (verdict.distance >= 0.0) & (library >= 0.0)
         if apart.any():
             self.referee_box = max(self.referee_box, float(diff[apart].max()))
@@ -327,35 +339,36 @@ class _Measures:
         if distance < d_s:
             self.below_ds += 1
             self.below_ds_ok += ok
-            if np.all(np.abs(qdot) < REST):
+            if float(np.abs(qdot).max(initial=0.0)) < REST:
                 self.frozen_steps += 1
         if distance < 0.0:
             self.below_zero += 1
             self.below_zero_ok += ok
-        if not np.all(np.isfinite(qdot)):
+        if not np.isfinite(qdot).all():
             self.nonfinite_steps += 1
             return
-        q_excess = float(np.max(np.maximum(q - robot.q_max, robot.q_min - q), initial=0.0))
+        q_excess = max(float((q - robot.q_max).max(initial=0.0)), float((robot.q_min - q).max(initial=0.0)))
         if q_excess > POSITION_TOLERANCE:
             self.q_excess_steps += 1
         self.q_excess = max(self.q_excess, q_excess)
         speed = np.abs(qdot)
         self.max_joint_speed = max(self.max_joint_speed, float(speed.max(initial=0.0)))
-        over = speed - v_max * (1.0 + VELOCITY_TOLERANCE)
-        finite = np.isfinite(v_max)
-        v_excess = float(np.max(np.where(finite, speed - v_max, 0.0), initial=0.0))
-        if np.any(finite & (over > 0)):
+        v_limit = np.where(np.isfinite(v_max), v_max, np.inf)  # an unlimited joint never exceeds
+        over = speed - v_limit
+        v_excess = float(over.max(initial=0.0))
+        if bool((over > v_limit * VELOCITY_TOLERANCE).any()):
             self.v_excess_steps += 1
         self.v_excess = max(self.v_excess, v_excess)
-        if ok and np.any(finite & (speed > EXTREME_FACTOR * v_max)):
+        if ok and bool((speed > EXTREME_FACTOR * v_limit).any()):
             self.extreme_ok_steps += 1
         accel = np.abs(qdot - qdot_prev) / dt
+        ratio = float((accel / a_limit).max(initial=0.0))
         self.peak_accel = max(self.peak_accel, float(accel.max(initial=0.0)))
-        self.peak_accel_ratio = max(self.peak_accel_ratio, float(np.max(accel / a_limit, initial=0.0)))
+        self.peak_accel_ratio = max(self.peak_accel_ratio, ratio)
         above = accel > a_limit * (1.0 + VELOCITY_TOLERANCE)
-        if above.any():
+        if bool(above.any()):
             self.accel_steps += 1
-            if np.any(above & (qdot * qdot_prev < 0)):
+            if bool((above & (qdot * qdot_prev < 0)).any()):
                 self.chatter_steps += 1
 
     def row(self, referee: Referee) -> dict[str, Any]:
@@ -369,6 +382,7 @@ class _Measures:
                 "referee_diff_primitive": self.referee_primitive, "referee_diff_box": self.referee_box,
                 "referee_diff_box_inside": self.referee_box_inside,
                 "referee_missing": self.referee_missing,
+                "referee_below_bound": self.referee_below_bound,
                 "has_box": bool((~referee.primitive).any()),
                 "q_excess_max": self.q_excess, "q_excess_steps": self.q_excess_steps,
                 "v_excess_max": self.v_excess, "v_excess_steps": self.v_excess_steps,

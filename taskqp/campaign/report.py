@@ -70,9 +70,11 @@ _FLAG = {key: test for key, _, test in FLAGS}
 
 
 def referee_disagrees(row: dict[str, Any]) -> bool:
-    """The library's distance differs from coal's beyond REFEREE_TOLERANCE on a primitive pair, or a pair is
-    missing from the library's critical set."""
-    return (row.get("referee_diff_primitive") or 0.0) > REFEREE_TOLERANCE or _n(row, "referee_missing") > 0
+    """The library's distance differs from coal's beyond REFEREE_TOLERANCE on a primitive pair, is below the
+    referee's lower bound of a primitive pair it did not compute, or a pair is missing from the library's critical
+    set."""
+    return ((row.get("referee_diff_primitive") or 0.0) > REFEREE_TOLERANCE or _n(row, "referee_missing") > 0
+            or _n(row, "referee_below_bound") > 0)
 
 
 def failures(row: dict[str, Any]) -> list[str]:
@@ -118,6 +120,7 @@ def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
                "max_diff_box": max((r.get("referee_diff_box") or 0.0 for r in rows), default=0.0),
                "max_diff_box_inside": max((r.get("referee_diff_box_inside") or 0.0 for r in rows), default=0.0),
                "missing_pairs": sum(_n(r, "referee_missing") for r in rows),
+               "below_bound": sum(_n(r, "referee_below_bound") for r in rows),
                "disagreeing_episodes": sum(1 for r in rows if referee_disagrees(r)),
                "tolerance": REFEREE_TOLERANCE}
     failing = [{"index": r["index"], "robot": r.get("robot"), "method": r.get("method"), "reasons": failures(r)}
@@ -221,7 +224,8 @@ def format_report(summary: dict[str, Any], header: str = "", replay: str = "") -
               "Statuses over all steps: " + ", ".join(f"{k} {v}" for k, v in sorted(summary["statuses"].items())),
               f"Referee (coal) against the library: largest difference {ref['max_diff_primitive']:.2e} m on primitive "
               f"pairs (tolerance {ref['tolerance']:g} m, {ref['disagreeing_episodes']} disagreeing episodes, "
-              f"{ref['missing_pairs']} missing pairs); box pairs {ref['max_diff_box']:.2e} m when apart, "
+              f"{ref['missing_pairs']} missing pairs, {ref.get('below_bound', 0)} figures below the referee's "
+              f"bound of a farther pair); box pairs {ref['max_diff_box']:.2e} m when apart, "
               f"{ref['max_diff_box_inside']:.2e} m when a shape is inside a box."]
     goal_lines = ["| goal (issue 16) | count | of | met |", "|---|---|---|---|"]
     goal_lines += [f"| {g['goal']} | {g['count']} | {g['of']} {g['unit']} | {'met' if g['met'] else 'not met'} |"
