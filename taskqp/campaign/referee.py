@@ -75,7 +75,7 @@ class Referee:
         self._pair_radii = self._robot_radii[:, None] + self._obstacle_radii[None, :]
         self._obstacle_centres = np.zeros((len(radii), 3))  # bounding-sphere centres (m), where the obstacles are
         self._stale = np.ones(len(radii), dtype=bool)        # coal object not yet placed there
-        self._placed: list[object] = [None] * len(self.obstacles)  # the pose arrays last placed, per obstacle
+        self._placed: list[tuple[np.ndarray, ...] | None] = [None] * len(self.obstacles)  # the pose arrays last placed, per obstacle
         keys: dict[tuple[str, str], int] = {}
         primitive: list[bool] = []
         pair_key: list[int] = []
@@ -102,11 +102,13 @@ class Referee:
         replace them); a stale object is placed only when one of its pairs is computed (``_place``)."""
         start = 0
         for index, obstacle in enumerate(self.obstacles):
-            cloud = isinstance(obstacle, tq.PointCloud)
-            pose = (obstacle.points,) if cloud else (obstacle.position, obstacle.rotation)
-            count = len(pose[0]) if cloud else 1
+            pose: tuple[np.ndarray, ...]
+            if isinstance(obstacle, tq.PointCloud):
+                pose, count = (obstacle.points,), len(obstacle.points)
+            else:
+                pose, count = (obstacle.position, obstacle.rotation), 1
             last = self._placed[index]
-            if last is None or any(a is not b for a, b in zip(pose, last, strict=True)):  # type: ignore[call-overload]
+            if last is None or any(a is not b for a, b in zip(pose, last, strict=True)):
                 self._placed[index] = pose
                 self._obstacle_centres[start:start + count] = pose[0]  # every obstacle shape is centred on its frame
                 self._stale[start:start + count] = True
@@ -127,9 +129,10 @@ class Referee:
 
         Every pair's distance is bounded below by the distance from the robot shape's axis (a capsule's segment,
         any other shape's origin) to the obstacle shape's centre, less the radii that contain the two shapes
-        about them (the bound also holds for a penetration depth). coal computes the pairs in increasing order of that bound until the bound passes
-        both ``near`` and the smallest distance found: the minimum is exact, so is every (link, obstacle) figure
-        at or below ``near``, and every other key has a lower bound (``Verdict.lower``).
+        about them (the bound also holds for a penetration depth). coal computes the pairs in increasing order of
+        that bound until the bound passes both ``near`` and the smallest distance found: the minimum is exact, so
+        is every (link, obstacle) figure at or below ``near``, and every other key has a lower bound
+        (``Verdict.lower``).
         """
         self._sync_obstacles()
         pin.updateGeometryPlacements(self.robot.model, self.data, self.geometry, self.geometry_data, q)
