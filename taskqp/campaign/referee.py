@@ -75,7 +75,7 @@ class Referee:
         self._pair_radii = self._robot_radii[:, None] + self._obstacle_radii[None, :]
         self._obstacle_centres = np.zeros((len(radii), 3))  # bounding-sphere centres (m), where the obstacles are
         self._stale = np.ones(len(radii), dtype=bool)        # coal object not yet placed there
-        self._placed: list[tuple[np.ndarray, ...] | None] = [None] * len(self.obstacles)  # the pose arrays last placed, per obstacle
+        self._placed: list[tuple[np.ndarray, ...] | None] = [None] * len(self.obstacles)  # pose arrays last read
         keys: dict[tuple[str, str], int] = {}
         primitive: list[bool] = []
         pair_key: list[int] = []
