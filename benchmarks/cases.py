@@ -50,8 +50,10 @@ class TaskqpLoop:
     """taskqp control loop: ``state.update(q)``, ``set_target``, ``tq.solve``, ``robot.integrate``."""
 
     def __init__(self, sc: scen.Scenario, method: str, n_spheres: int = 0, constraints: list | None = None,
-                 backend: str | None = None, stack: str = "pose+posture", feedforward: bool = True) -> None:
+                 backend: str | None = None, stack: str = "pose+posture", feedforward: bool = True,
+                 robust: bool = True) -> None:
         self.sc = sc
+        self.robust = robust  # False: the closed forms' exact inverses (the cost of the robust ones, issue 16)
         self.robot = sc.robot
         self.q = sc.q_home.copy()
         self.state = tq.State(self.robot, self.q, sc.scene(n_spheres))
@@ -92,7 +94,7 @@ class TaskqpLoop:
         else:
             self.ee.set_target(self.sc.poses[k], twist)
         sol = tq.solve(self.state, self.stack, self.method, constraints=self.constraints, damping=scen.DAMPING,
-                       backend=self.backend, dt=scen.DT)
+                       backend=self.backend, dt=scen.DT, robust=self.robust)
         self.sol = sol
         self.q = self.robot.integrate(self.q, sol.qdot, scen.DT)
 

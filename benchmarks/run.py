@@ -81,6 +81,14 @@ def _available(module: str) -> bool:
 
 
 # -- the cases -----------------------------------------------------------------------------------------------
+#: Labels of the closed forms run with their exact inverses (``robust=False``), and the ratios robust / exact of
+#: the same run: the cost of the singularity-robust inverses (issue 16: at most 10 %). "wqp" has no closed-form
+#: inverse to make robust (its Hessian is regularized by the damping in both cases).
+EXACT = {"dls": "dls (exact inverses)", "ex": "ex (exact inverses)"}
+ROBUST_COST = (("a", "dls", 0, "robust_over_exact_dls_a"), ("a", "ex", 0, "robust_over_exact_ex_a"),
+               ("f", "ex", 10, "robust_over_exact_ex_f10"))
+
+
 def build_cases(sc: scen.Scenario, qs: np.ndarray, peers: bool = True) -> tuple[list[loops.Case], list[str]]:
     """Every timed case (and notes on the ones that could not be built)."""
     import taskqp as tq
@@ -91,8 +99,8 @@ def build_cases(sc: scen.Scenario, qs: np.ndarray, peers: bool = True) -> tuple[
 
     def taskqp_case(case: str, method: str, n: int, label: str, backend: str | None = None,
                     constraints: list | None = None, stack: str = "pose+posture", floor: str | None = None,
-                    note: str = "", ratio: str | None = None) -> loops.Case:
-        loop = loops.TaskqpLoop(sc, method, n, constraints=constraints, backend=backend, stack=stack)
+                    note: str = "", ratio: str | None = None, robust: bool = True) -> loops.Case:
+        loop = loops.TaskqpLoop(sc, method, n, constraints=constraints, backend=backend, stack=stack, robust=robust)
         shown = (backend or "daqp") if method in ("wqp", "hqp") else "-"
         c = loops.Case(case, "taskqp", label, shown, n, loop.step, floor, note, loop.last_qdot)
         if ratio:
@@ -138,6 +146,11 @@ def build_cases(sc: scen.Scenario, qs: np.ndarray, peers: bool = True) -> tuple[
                              ratio="ex_over_floor_a"))
     cases.append(taskqp_case("a", "ex", 1, "ex", stack="ex", floor="b1", note="[[ee, posture], avoidance], no limits",
                              ratio="ex_1sphere_over_floor_b1"))
+    # the same closed forms with their exact inverses (robust=False): what the singularity-robust ones cost
+    cases.append(taskqp_case("a", "dls", 0, EXACT["dls"], floor="a", note="closed form, exact inverse: no limits",
+                             robust=False))
+    cases.append(taskqp_case("a", "ex", 0, EXACT["ex"], stack="ex", floor="a",
+                             note="[[ee, posture], avoidance], exact inverses, no limits", robust=False))
     # (b) + collision avoidance against n spheres
     for n in scen.SPHERE_COUNTS:
         cases.append(taskqp_case("b", "wqp", n, "wqp", constraints=collision(), floor=f"b{n}"))
@@ -174,6 +187,8 @@ def build_cases(sc: scen.Scenario, qs: np.ndarray, peers: bool = True) -> tuple[
                             "planar5", "influence 0.4 m", extra={"ratio": "state_critical_points_planar5_over_floor"}))
     cases.append(taskqp_case("f", "ex", 10, "ex", stack="ex-pose", floor="b10", note="[ee, avoidance]",
                              ratio="ex_pose_avoid10_over_floor_b10"))
+    cases.append(taskqp_case("f", "ex", 10, EXACT["ex"], stack="ex-pose", floor="b10",
+                             note="[ee, avoidance], exact inverses", robust=False))
 
     # (p) the Franka Panda with its meshes, against the lwr and mink
     panda, panda_notes = panda_cases(sc, qs, peers, recorded_configurations)
@@ -347,6 +362,9 @@ def ratios(rows: list[dict[str, Any]]) -> dict[str, float | None]:
         if r["_ratio"]:
             out[r["_ratio"]] = _ratio(r["median_us"], floor.get(r["_floor"]))
     out.update(panda_ratios(rows))
+    for case, method, obstacles, key in ROBUST_COST:
+        out[key] = _ratio(_median(rows, case=case, library="taskqp", method=method, obstacles=obstacles),
+                          _median(rows, case=case, library="taskqp", method=EXACT[method], obstacles=obstacles))
     return out
 
 
@@ -406,7 +424,9 @@ def markdown(rows: list[dict[str, Any]], ratio: dict[str, float | None], info: d
         ("taskqp wqp within 5× of the native floor on (a)", ratio.get("taskqp_over_floor_a"), 5.0, False),
         ("\"hqp\" with 3 levels within 5× of its floor", ratio.get("hqp3_over_floor"), 5.0, False),
         ("\"wqp\" + CollisionConstraint, 10 spheres, within 5× of its floor", ratio.get("taskqp_over_floor_b10"),
-         5.0, False), *panda_goals(ratio)]
+         5.0, False), *panda_goals(ratio),
+        *((f"robust inverses cost ≤ 10 % on \"{m}\" ({c}{f', {n} spheres' if n else ''}): robust / exact",
+           ratio.get(key), 1.1, False) for c, m, n, key in ROBUST_COST)]
     for text, value, goal, at_least in goals:
         met = None if value is None else (value >= goal if at_least else value <= goal)
         status = "n/a" if met is None else ("met" if met else "NOT met")
