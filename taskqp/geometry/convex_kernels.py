@@ -249,7 +249,10 @@ def _reduce(S: np.ndarray, n: int, work: np.ndarray, iwork: np.ndarray) -> int:
                     best, m = dist, k
                     for i in range(k):
                         iwork[_KEEP + i], work[_LAM + i] = iwork[_TRIAL + i], work[_TRIAL_LAM + i]
-    if m < 4:
+    same = m == n
+    for i in range(m):
+        same = same and iwork[_KEEP + i] == i
+    if m < 4 and not same:  # keep the chosen vertices, in order, as the first m (nothing to move when all stay)
         for i in range(m):
             k = iwork[_KEEP + i]
             iwork[_IDS + 8 + i], iwork[_IDS + 12 + i] = iwork[_IDS + k], iwork[_IDS + 4 + k]
@@ -280,7 +283,7 @@ def _push(S: np.ndarray, i: int, work: np.ndarray) -> None:
         S[0, i, c], S[1, i, c], S[2, i, c] = a - b, a, b
 
 
-@kernel
+@kernel(inline="always")
 def gjk(kind_a: int, geo_a: np.ndarray, start_a: int, count_a: int, kind_b: int, geo_b: np.ndarray, start_b: int,
         count_b: int, points: np.ndarray, nb_start: np.ndarray, nb: np.ndarray, warm: np.ndarray,
         nx: float, ny: float, nz: float, stop_above: float, simplex: np.ndarray, work: np.ndarray,

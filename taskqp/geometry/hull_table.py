@@ -29,7 +29,7 @@ from .convex_kernels import BOX, HULL, IWORK_SIZE, OUT_SIZE, POINT, SEGMENT, SIM
 from .pair_kernels import _perpendicular, _to_world
 
 
-@kernel
+@kernel(inline="always")
 def _write(row: np.ndarray, d: float, out: np.ndarray, r_a: float, r_b: float) -> None:
     """Row of the cores' closest points out[0:3] (robot) and out[3:6] (other), core distance d > 0, radii."""
     for i in range(3):
@@ -40,7 +40,7 @@ def _write(row: np.ndarray, d: float, out: np.ndarray, r_a: float, r_b: float) -
         row[4 + i] = out[i] - r_a * row[1 + i]
 
 
-@kernel
+@kernel(inline="always")
 def _store(row: np.ndarray, d: float, out: np.ndarray, r_a: float, r_b: float, done: np.ndarray, r: int) -> None:
     """A GJK answer into a row: exact (done), beyond the range (the lower bound, not done: a larger range
     refines it) or overlapping cores (the capsule row stays, done)."""
@@ -183,7 +183,7 @@ def refine_self(placements: np.ndarray, capsules: np.ndarray, capsule_joint: np.
         _store(row, d, out, r_a, r_b, done, k)
 
 
-@kernel
+@kernel(inline="always")
 def _core(placement: np.ndarray, capsule: np.ndarray, hull: int, hull_range: np.ndarray,
           geo: np.ndarray) -> tuple[int, float, int, int]:
     """A robot shape's GJK core: its hull (kind, 0 radius, vertex range) or its capsule axis and radius."""
