@@ -13,7 +13,9 @@ penetration). The closest simplex point uses the Voronoi-region tests of Ericson
 Detection" (ch. 5.1), with the origin as the query point. Each pair keeps its final simplex (as support ids)
 between calls, and GJK restarts from it at the new poses: at control rate the closest features rarely change,
 so most queries end after one support evaluation. The helpers are inlined into ``gjk`` (numba
-``inline="always"``): as separate calls, their array arguments' reference counting made ``gjk`` 4–5× slower.
+``inline="always"``): as separate calls, their array arguments' reference counting made ``gjk`` 4–5× slower;
+``gjk`` itself is inlined into the kernels that call it per pair (``hull_table``): called, its nine array
+arguments took 350 ns of a warm hull–sphere query, inlined 190 ns (this 2-core machine).
 """
 
 from __future__ import annotations
