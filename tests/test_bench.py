@@ -122,3 +122,20 @@ def test_placo_missing_says_how_to_get_it() -> None:
         assert reason is not None and "make bench" in reason
     else:
         assert placo_peer.missing() is None
+
+
+def test_real_robot_cases_run_alone_with_either_clock() -> None:
+    """``python -m benchmarks.real_robots`` times the lwr State case and the Panda cases and prints the four
+    Panda ratios (numbers, since every case ran); skipped without example-robot-data."""
+    from benchmarks import real_robots
+
+    if not real_robots.available():
+        pytest.skip("example-robot-data is not installed")
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = real_robots.main(["--steps", "4", "--rounds", "2", "--warmup", "1", "--clock", "thread", "--no-peers"])
+    text = out.getvalue()
+    assert code == 0 and text.startswith("thread clock")
+    assert "(panda, hulls)" in text and "+ self (lwr)" in text
+    ratio_lines = [line for line in text.splitlines() if "within" in line and "of lwr" in line]
+    assert len(ratio_lines) == 3 and all("—" not in line for line in ratio_lines)
