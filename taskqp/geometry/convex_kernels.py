@@ -13,7 +13,9 @@ penetration). The closest simplex point uses the Voronoi-region tests of Ericson
 Detection" (ch. 5.1), with the origin as the query point. Each pair keeps its final simplex (as support ids)
 between calls, and GJK restarts from it at the new poses: at control rate the closest features rarely change,
 so most queries end after one support evaluation. The helpers are inlined into ``gjk`` (numba
-``inline="always"``): as separate calls, their array arguments' reference counting made ``gjk`` 4–5× slower.
+``inline="always"``): as separate calls, their array arguments' reference counting made ``gjk`` 4–5× slower;
+``gjk`` itself is inlined into the kernels that call it per pair (``hull_table``): called, its nine array
+arguments took 350 ns of a warm hull–sphere query, inlined 190 ns (this 2-core machine).
 """
 
 from __future__ import annotations
@@ -249,7 +251,10 @@ def _reduce(S: np.ndarray, n: int, work: np.ndarray, iwork: np.ndarray) -> int:
                     best, m = dist, k
                     for i in range(k):
                         iwork[_KEEP + i], work[_LAM + i] = iwork[_TRIAL + i], work[_TRIAL_LAM + i]
-    if m < 4:
+    same = m == n
+    for i in range(m):
+        same = same and iwork[_KEEP + i] == i
+    if m < 4 and not same:  # keep the chosen vertices, in order, as the first m (nothing to move when all stay)
         for i in range(m):
             k = iwork[_KEEP + i]
             iwork[_IDS + 8 + i], iwork[_IDS + 12 + i] = iwork[_IDS + k], iwork[_IDS + 4 + k]
@@ -280,7 +285,7 @@ def _push(S: np.ndarray, i: int, work: np.ndarray) -> None:
         S[0, i, c], S[1, i, c], S[2, i, c] = a - b, a, b
 
 
-@kernel
+@kernel(inline="always")
 def gjk(kind_a: int, geo_a: np.ndarray, start_a: int, count_a: int, kind_b: int, geo_b: np.ndarray, start_b: int,
         count_b: int, points: np.ndarray, nb_start: np.ndarray, nb: np.ndarray, warm: np.ndarray,
         nx: float, ny: float, nz: float, stop_above: float, simplex: np.ndarray, work: np.ndarray,
