@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from taskqp.solvers._small_linalg import matmul, matvec, small_svd, tmatvec, weighted_gram
+from taskqp.solvers._small_linalg import matmul, small_svd, tmatvec, weighted_gram
 
 
 def _matrices() -> list[np.ndarray]:
@@ -32,7 +32,7 @@ def test_small_svd_matches_lapack(B: np.ndarray) -> None:
     m, n = B.shape
     k = min(m, n)
     U, s, Vh = np.empty((m, k)), np.empty(k), np.empty((n, n))
-    assert small_svd(B, U, s, Vh)
+    small_svd(B, U, s, Vh)
     s_ref = np.linalg.svd(B, compute_uv=False)
     scale = max(1.0, s_ref[0])
     assert np.all(np.diff(s) <= 1e-15 * scale), "descending"
@@ -49,9 +49,8 @@ def test_small_svd_matches_lapack(B: np.ndarray) -> None:
 
 def test_small_products_match_numpy() -> None:
     rng = np.random.default_rng(5)
-    A, B, x, y, d = rng.normal(size=(3, 7)), rng.normal(size=(7, 4)), rng.normal(size=7), rng.normal(size=3), \
-        rng.uniform(0.1, 2.0, 3)
-    assert np.allclose(matmul(A, B), A @ B, atol=1e-14)
-    assert np.allclose(matvec(A, x), A @ x, atol=1e-14)
-    assert np.allclose(tmatvec(A, y), A.T @ y, atol=1e-14)
-    assert np.allclose(weighted_gram(A, d), A.T @ np.diag(d) @ A, atol=1e-14)
+    A, B, y, d = rng.normal(size=(3, 7)), rng.normal(size=(7, 4)), rng.normal(size=3), rng.uniform(0.1, 2.0, 3)
+    # each on a leading block of its arguments: the first 2 columns of B, the first 2 rows of A
+    assert np.allclose(matmul(A, B, 2), A @ B[:, :2], atol=1e-14)
+    assert np.allclose(tmatvec(A, y, 2), A[:2].T @ y[:2], atol=1e-14)
+    assert np.allclose(weighted_gram(A, d, 2, 0.5), A[:2].T @ np.diag(d[:2]) @ A[:2] + 0.5 * np.eye(7), atol=1e-14)

@@ -14,15 +14,7 @@ import math
 import numpy as np
 
 from .._jit import kernel
-from ._small_linalg import (
-    cholesky_in_place,
-    cholesky_solve_in_place,
-    matmul,
-    matvec,
-    small_svd,
-    tmatvec,
-    weighted_gram,
-)
+from ._small_linalg import cholesky_in_place, cholesky_solve_in_place, matmul, small_svd, tmatvec, weighted_gram
 
 _WIDEN = 1e-12  # a bound not containing the current point (by solver tolerance) is widened to it
 _SKIP_SVD = 1e-8  # last level: no SVD when λ² ≥ _SKIP_SVD ‖√W A‖²_F (truncation changes at most ~1e-7 relative)
@@ -136,7 +128,9 @@ def wqp_solve(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, lam2: float, lb: n
             s += H[a, b]
     if not math.isfinite(s):
         return NOT_FINITE
-    minus_f = -f
+    minus_f = np.empty(nv)
+    for a in range(nv):
+        minus_f[a] = -f[a]
     if not _cholesky_solve(H, minus_f, x):
         return NOT_PD
     if _feasible(x, lb, ub, has_box, G, lower, upper):
@@ -213,8 +207,10 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
         x_zero = meta[M_XZERO] == 1
         r0, r1 = starts[k], starts[k + 1]
         mk = r1 - r0
+        # the level's rows weighted by √w (W A) and what is left of their targets, rhs = W b − W A x
         WA = np.empty((mk, n))
-        Wb = np.empty(mk)
+        rhs = np.empty(mk)
+        unit = np.empty(mk)
         fro2 = 0.0
         bb = 0.0
         for i in range(mk):
@@ -222,18 +218,20 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
             for j in range(n):
                 WA[i, j] = Jr[r0 + i, j] * sw
                 fro2 += WA[i, j] * WA[i, j]
-            Wb[i] = vel[r0 + i] * sw
-            bb += Wb[i] * Wb[i]
-        Zr = np.ascontiguousarray(Z[:, :r])
-        B = WA.copy() if zid else matmul(WA, Zr)
-        rhs = Wb.copy()
-        if not x_zero:
-            rhs -= matvec(WA, x)
+            rhs[i] = vel[r0 + i] * sw
+            bb += rhs[i] * rhs[i]
+            unit[i] = 1.0
+            if not x_zero:
+                t = 0.0
+                for j in range(n):
+                    t += WA[i, j] * x[j]
+                rhs[i] -= t
+        B = WA if zid else matmul(WA, Z, r)  # the rows in the free directions z (x = x + Z z)
         rank = 0
         truncated = True
-        sr = np.zeros(0)
-        cr = np.zeros(0)
-        Vr = np.zeros((0, r))
+        U = np.zeros((0, 0))
+        s = np.zeros(0)
+        V = np.zeros((0, 0))
         if mk:
             if not math.isfinite(fro2 + bb):
                 return NOT_FINITE
@@ -245,19 +243,11 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
                 U = np.empty((mk, kk))
                 s = np.empty(kk)
                 V = np.empty((r, r))
-                if not small_svd(B, U, s, V):  # the Jacobi rotations did not converge: LAPACK
-                    U_l, s_l, V_l = np.linalg.svd(B)
-                    U[:, :] = U_l[:, :kk]
-                    s[:] = s_l[:kk]
-                    V[:, :] = V_l
+                small_svd(B, U, s, V)
                 tol = rank_tol * math.sqrt(fro2)
-                for i in range(s.shape[0]):
+                for i in range(kk):
                     if s[i] > tol:
                         rank += 1
-                if rank:
-                    sr = s[:rank].copy()
-                    Vr = V[:rank].copy()
-                    cr = sr * tmatvec(U, rhs)[:rank]
                 for i in range(r):
                     for j in range(r):
                         Vt[i, j] = V[i, j]
@@ -265,29 +255,30 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
         if meta[M_CLOSED] == 1 and ns == 0:
             # ---- closed form (no hard constraints and no inequalities at this level or above) ----------------
             if not truncated:
-                N = weighted_gram(B, np.ones(mk))
-                for i in range(r):
-                    N[i, i] += lam2
+                N = weighted_gram(B, unit, mk, lam2)
                 z = np.empty(r)
-                Btr = tmatvec(B, rhs)
-                if not _cholesky_solve(N, Btr, z):  # λ² > 0 makes N positive definite; if rounding says
-                    kk = min(mk, r)                  # otherwise, the damped solution through the SVD of B
-                    Uf, sf, Vf = np.empty((mk, kk)), np.empty(kk), np.empty((r, r))
-                    if not small_svd(B, Uf, sf, Vf):
-                        return NOT_FINITE
-                    z = tmatvec(Vf[:kk].copy(), sf * tmatvec(Uf, rhs) / (sf * sf + lam2))
+                if not _cholesky_solve(N, tmatvec(B, rhs, mk), z):  # λ² > 0 makes N positive definite; if
+                    kk = min(mk, r)  # rounding says otherwise, the damped solution through the SVD of B
+                    U = np.empty((mk, kk))
+                    s = np.empty(kk)
+                    V = np.empty((r, r))
+                    small_svd(B, U, s, V)
+                    z = _damped_solve(U, s, V, rhs, lam2, kk)
                 _hqp_shift(x, Z, z, zid)
                 meta[M_XZERO] = 0
             elif rank:
-                z = tmatvec(Vr, cr / (sr * sr + lam2))
-                _hqp_shift(x, Z, z, zid)
+                _hqp_shift(x, Z, _damped_solve(U, s, V, rhs, lam2, rank), zid)
                 meta[M_XZERO] = 0
                 if not last:
                     _hqp_lock(Z, Vt, meta, rank)
                     r = meta[M_R]
-                    if r:
-                        Zn = np.ascontiguousarray(Z[:, :r])
-                        x -= matvec(Zn, tmatvec(Zn, x))
+                    if r:  # x ← x − Z Zᵀ x: x keeps no part in the directions still free
+                        zx = tmatvec(Z, x, n)
+                        for i in range(n):
+                            t = 0.0
+                            for j in range(r):
+                                t += Z[i, j] * zx[j]
+                            x[i] -= t
             paths[k] = P_CLOSED
             ranks[k] = rank
             continue
@@ -295,24 +286,33 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
         meta[M_CLOSED] = 0
         nq = r + ns
         qlam2 = max(lam2, MIN_QP_REGULARIZATION * max(1.0, fro2))
-        Hz = np.zeros((r, r))
         gz = np.zeros(r)
-        if not truncated:
-            Hz = weighted_gram(B, np.ones(mk))
+        if not truncated:  # ‖B z − rhs‖² + λ² ‖z‖²
+            Hz = weighted_gram(B, unit, mk, qlam2)
+            Btr = tmatvec(B, rhs, mk)
             for i in range(r):
-                Hz[i, i] += qlam2
-            Hz *= 2.0
-            gz = -2.0 * tmatvec(B, rhs)
-        elif rank:
-            Hz = weighted_gram(Vr, 2.0 * sr * sr)
+                gz[i] = -2.0 * Btr[i]
+                for j in range(r):
+                    Hz[i, j] *= 2.0
+        elif rank:  # the rows truncated to their rank: ‖diag(s) V z − c‖², c = diag(s) Uᵀ rhs
+            Utr = tmatvec(U, rhs, mk)
+            d = np.empty(rank)
+            cs = np.empty(rank)
+            for a in range(rank):
+                d[a] = 2.0 * s[a] * s[a]
+                cs[a] = s[a] * Utr[a]
+            Hz = weighted_gram(V, d, rank, 2.0 * qlam2)
+            Vc = tmatvec(V, cs, rank)
             for i in range(r):
-                Hz[i, i] += 2.0 * qlam2
-            gz = -2.0 * tmatvec(Vr, cr)
+                gz[i] = -2.0 * Vc[i]
         else:
+            Hz = np.zeros((r, r))
             for i in range(r):
                 Hz[i, i] = 2.0 * qlam2
-        if not x_zero:
-            gz += (2.0 * qlam2) * (x.copy() if zid else tmatvec(Zr, x))
+        if not x_zero:  # λ² ‖x + Z z‖²
+            zx = x if zid else tmatvec(Z, x, n)
+            for i in range(r):
+                gz[i] += (2.0 * qlam2) * zx[i]
         if meta[M_BOXPEND] == 1 and not zid:  # the bounds become rows once x is parametrised
             meta[M_BOXPEND] = 0
         box_rows = has_box and meta[M_BOXPEND] == 0
@@ -367,8 +367,11 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
                     lbz[i] = min(lbz[i], -_WIDEN)
                     ubz[i] = max(ubz[i], _WIDEN)
         z = np.empty(r)
+        minus_g = np.empty(r)
+        for i in range(r):
+            minus_g[i] = -gz[i]
         # slacks 0 at the unconstrained minimiser: no solver call
-        if _cholesky_solve(Hz, -gz, z) and _feasible(z, lbz, ubz, boxz, C, lo, hi):
+        if _cholesky_solve(Hz, minus_g, z) and _feasible(z, lbz, ubz, boxz, C, lo, hi):
             meta[M_HARDOK] = 1
             _hqp_accept(x, Z, Vt, meta, z, last)
             _hqp_relax(Gi, lower_i, upper_i, i0, i1, x, RG, Rlo, Rhi, meta)
@@ -433,16 +436,38 @@ def _hqp_shift(x: np.ndarray, Z: np.ndarray, z: np.ndarray, zid: bool) -> None:
 
 @kernel
 def _hqp_lock(Z: np.ndarray, Vt: np.ndarray, meta: np.ndarray, rank: int) -> None:
-    """Z ← Z V_n with V_n = Vt[rank:]ᵀ: lock the level's row space (Z the identity when meta says so)."""
+    """Z ← Z V_n with V_n = Vt[rank:r, :r]ᵀ: lock the level's row space (Z the identity when meta says so)."""
     r = meta[M_R]
-    Vn = Vt[rank:r, :r].T.copy()
-    Znew = Vn if meta[M_ZID] == 1 else matmul(np.ascontiguousarray(Z[:, :r]), Vn)
     n = Z.shape[0]
+    free = r - rank
+    Znew = np.empty((n, free))
+    zid = meta[M_ZID] == 1
     for i in range(n):
-        for j in range(r - rank):
+        for j in range(free):
+            if zid:
+                Znew[i, j] = Vt[rank + j, i]
+            else:
+                t = 0.0
+                for a in range(r):
+                    t += Z[i, a] * Vt[rank + j, a]
+                Znew[i, j] = t
+    for i in range(n):
+        for j in range(free):
             Z[i, j] = Znew[i, j]
-    meta[M_R] = r - rank
+    meta[M_R] = free
     meta[M_ZID] = 0
+
+
+@kernel
+def _damped_solve(U: np.ndarray, s: np.ndarray, V: np.ndarray, rhs: np.ndarray, lam2: float, rank: int
+                  ) -> np.ndarray:
+    """z = Σ_{a < rank} V[a] s_a (u_aᵀ rhs) / (s_a² + λ²): the damped least-squares solution from the SVD
+    B = U diag(s) V (the leading ``rank`` singular triplets)."""
+    Utr = tmatvec(U, rhs, U.shape[0])
+    d = np.empty(rank)
+    for a in range(rank):
+        d[a] = s[a] * Utr[a] / (s[a] * s[a] + lam2)
+    return tmatvec(V, d, rank)
 
 
 @kernel

@@ -2,7 +2,9 @@
 loops: products and the singular value decomposition.
 
 From compiled code, ``A @ B`` and ``np.linalg.svd`` call BLAS and LAPACK, which for a 3 x 7 block cost more in
-set-up (Fortran-order copies, workspace queries) than in arithmetic; the loops here do the arithmetic only. The
+set-up (Fortran-order copies, workspace queries) than in arithmetic, and take seconds more to compile; the loops
+here do the arithmetic only, on the leading blocks of the caller's buffers (no strided views, so every call site
+shares one compiled specialisation). The
 SVD is one-sided Jacobi (Hestenes): plane rotations orthogonalise the columns of B (or of Bᵀ when B is wide, so
 that only min(m, n) columns rotate). Its singular values have small relative error (Demmel & Veselić, "Jacobi's
 method is more accurate than QR", 1992), which the rank decisions of ``hqp`` rely on.
@@ -21,12 +23,11 @@ _MAX_SWEEPS = 60
 _EPS = 2.220446049250313e-16
 
 
-# -- products --------------------------------------------------------------------------------------------------
+# -- products (on leading blocks, so that callers pass their buffers and never a strided view) -----------------
 @kernel
-def matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """A B."""
+def matmul(A: np.ndarray, B: np.ndarray, n: int) -> np.ndarray:
+    """A B[:, :n]."""
     m, k = A.shape
-    n = B.shape[1]
     C = np.zeros((m, n))
     for i in range(m):
         for a in range(k):
@@ -38,22 +39,9 @@ def matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 
 @kernel
-def matvec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """A x."""
-    m, k = A.shape
-    y = np.empty(m)
-    for i in range(m):
-        s = 0.0
-        for a in range(k):
-            s += A[i, a] * x[a]
-        y[i] = s
-    return y
-
-
-@kernel
-def tmatvec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Aᵀ x."""
-    m, k = A.shape
+def tmatvec(A: np.ndarray, x: np.ndarray, m: int) -> np.ndarray:
+    """A[:m]ᵀ x[:m]."""
+    k = A.shape[1]
     y = np.zeros(k)
     for i in range(m):
         v = x[i]
@@ -63,9 +51,9 @@ def tmatvec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 @kernel
-def weighted_gram(A: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """Aᵀ diag(d) A."""
-    m, k = A.shape
+def weighted_gram(A: np.ndarray, d: np.ndarray, m: int, shift: float) -> np.ndarray:
+    """A[:m]ᵀ diag(d[:m]) A[:m] + shift I."""
+    k = A.shape[1]
     N = np.zeros((k, k))
     for i in range(m):
         for a in range(k):
@@ -73,6 +61,8 @@ def weighted_gram(A: np.ndarray, d: np.ndarray) -> np.ndarray:
             if v != 0.0:
                 for b in range(k):
                     N[a, b] += v * A[i, b]
+    for a in range(k):
+        N[a, a] += shift
     return N
 
 
@@ -113,9 +103,9 @@ def cholesky_solve_in_place(L: np.ndarray, n: int, b: np.ndarray) -> None:
 
 # -- SVD -------------------------------------------------------------------------------------------------------
 @kernel
-def _orthogonalize_columns(A: np.ndarray, V: np.ndarray) -> bool:
-    """Rotate the columns of A (and of V alongside) until they are mutually orthogonal to working precision;
-    columns shorter than eps·‖A‖_F are zero and left alone. False when the sweeps did not converge."""
+def _orthogonalize_columns(A: np.ndarray, V: np.ndarray, tol: float) -> bool:
+    """Rotate the columns of A (and of V alongside) until every pair's cosine is at most ``tol``; columns shorter
+    than eps·‖A‖_F are zero and left alone. False when the sweeps did not converge."""
     m, n = A.shape
     fro2 = 0.0
     for i in range(m):
@@ -134,7 +124,7 @@ def _orthogonalize_columns(A: np.ndarray, V: np.ndarray) -> bool:
                     beta += A[i, q] * A[i, q]
                     gamma += A[i, p] * A[i, q]
                 if (gamma == 0.0 or alpha <= negligible or beta <= negligible
-                        or abs(gamma) <= _EPS * math.sqrt(alpha * beta)):
+                        or abs(gamma) <= tol * math.sqrt(alpha * beta)):
                     continue
                 rotated = True
                 zeta = (beta - alpha) / (2.0 * gamma)
@@ -206,18 +196,28 @@ def _complete_rows(Vh: np.ndarray, k: int) -> None:
 
 
 @kernel
-def small_svd(B: np.ndarray, U: np.ndarray, s: np.ndarray, Vh: np.ndarray) -> bool:
-    """B (m x n) = U diag(s) Vh[:k] with k = min(m, n): s (k,) descending, U (m x k) and Vh (n x n) with
-    orthonormal columns and rows; rows k..n−1 of Vh (and the rows of zero singular values) span the null space of
-    B. False when the rotations did not converge (the caller then falls back to LAPACK)."""
+def _orthogonalize(A: np.ndarray, V: np.ndarray) -> None:
+    """:func:`_orthogonalize_columns` to working precision (cosines ≤ eps); should the rounding of the pair sums
+    keep that from converging, the sweeps go on to LAPACK's threshold (√m·eps, dgesvj) times 8."""
+    if _orthogonalize_columns(A, V, _EPS):
+        return
+    if _orthogonalize_columns(A, V, 8.0 * _EPS * math.sqrt(A.shape[0])):
+        return
+    raise ArithmeticError("small_svd: the Jacobi rotations did not converge (non-finite entries?)")
+
+
+@kernel
+def small_svd(B: np.ndarray, U: np.ndarray, s: np.ndarray, Vh: np.ndarray) -> None:
+    """B (m x n) = U diag(s) Vh[:k] with k = min(m, n), into the buffers: s (k,) descending, U (m x k) and Vh
+    (n x n) with orthonormal columns and rows; rows k..n−1 of Vh (and the rows of zero singular values) span the
+    null space of B. B must be finite (the callers check)."""
     m, n = B.shape
     if m >= n:  # rotate the n columns of B: B V = A, A's columns σ_j u_j
         A = B.copy()
         V = np.zeros((n, n))
         for j in range(n):
             V[j, j] = 1.0
-        if not _orthogonalize_columns(A, V):
-            return False
+        _orthogonalize(A, V)
         norms, order = _column_norms(A)
         for a in range(n):
             j = order[a]
@@ -226,20 +226,22 @@ def small_svd(B: np.ndarray, U: np.ndarray, s: np.ndarray, Vh: np.ndarray) -> bo
             s[a] = norms[j]
             for i in range(m):
                 U[i, a] = A[i, j] / norms[j] if norms[j] > 0.0 else 0.0
-        return True
+        return
     # wide: rotate the m columns of Bᵀ: Bᵀ W = P, so B = W Pᵀ with W orthogonal (m x m), P's columns σ_j v_j
-    P = np.ascontiguousarray(B.T)
+    P = np.empty((n, m))
+    for i in range(m):
+        for j in range(n):
+            P[j, i] = B[i, j]
     W = np.zeros((m, m))
     for j in range(m):
         W[j, j] = 1.0
-    if not _orthogonalize_columns(P, W):
-        return False
+    _orthogonalize(P, W)
     norms, order = _column_norms(P)
     fro = 0.0
     for j in range(m):
         fro += norms[j] * norms[j]
     tiny = _EPS * math.sqrt(fro)
-    kept = 0
+    kept = np.int64(0)  # not the literal 0: numba would compile a second _complete_rows for it
     for a in range(m):
         j = order[a]
         s[a] = norms[j]
@@ -250,4 +252,3 @@ def small_svd(B: np.ndarray, U: np.ndarray, s: np.ndarray, Vh: np.ndarray) -> bo
                 Vh[kept, i] = P[i, j] / norms[j]
             kept += 1
     _complete_rows(Vh, kept)
-    return True
