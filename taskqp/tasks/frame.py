@@ -119,6 +119,18 @@ class FrameTask(Task):
     def dimension(self) -> int:
         return len(self._rows)
 
+    def _stored(self, record: np.ndarray, free: bool, sink: TargetSink | None, version: int) -> None:
+        """After a compiled store into ``record``: the task reads its target from it, one version later, and so
+        does the fused step's parameter block ``sink`` when the store went into it too."""
+        attributes = self.__dict__
+        if not free:
+            attributes["_record"], attributes["_record_free"] = record, self
+            attributes["target_position"] = attributes["target_rotation"] = _IN_RECORD
+            attributes["target_velocity"] = _IN_RECORD
+        attributes["_version"] = version + 1
+        if sink is not None:
+            sink.version = version + 1
+
     def set_target(self, target: pin.SE3 | np.ndarray, velocity: np.ndarray | None = None) -> None:
         """Target pose (pinocchio.SE3 or 4 x 4), position (3,) in m, or rotation (3 x 3).
 
@@ -141,13 +153,7 @@ class FrameTask(Task):
             code = store_pose(target.homogeneous, _ZERO_TWIST if velocity is None else velocity,
                               ROTATION_TOLERANCE, record, sink.block if push and sink is not None else _NO_SINK)
             if code == STORED:
-                if not free:
-                    attributes["_record"], attributes["_record_free"] = record, self
-                    attributes["target_position"] = attributes["target_rotation"] = _IN_RECORD
-                    attributes["target_velocity"] = _IN_RECORD
-                attributes["_version"] = version + 1
-                if push and sink is not None:
-                    sink.version = version + 1
+                self._stored(record, free, sink if push else None, version)
                 return
         if (type(target) is np.ndarray and target.shape == (3,) and target.dtype == np.float64
                 and attributes.get("target_rotation") is not None
@@ -169,13 +175,7 @@ class FrameTask(Task):
             else:
                 axes = _ALL_AXES if velocity.shape == (6,) else self._rows
             if store_point(target, velocity, axes, record, sink.block if push and sink is not None else _NO_SINK):
-                if not free:
-                    attributes["_record"], attributes["_record_free"] = record, self
-                    attributes["target_position"] = attributes["target_rotation"] = _IN_RECORD
-                    attributes["target_velocity"] = _IN_RECORD
-                attributes["_version"] = version + 1
-                if push and sink is not None:
-                    sink.version = version + 1
+                self._stored(record, free, sink if push else None, version)
                 return
         if attributes.get("_record_free") is self:
             self._share_record()
