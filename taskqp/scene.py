@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._checks import as_matrix, as_vector, positive
+from ._checks import frozen as _frozen  # a read-only copy: changes go through the setters, which tell the scenes
 from .exceptions import InvalidInputError, UnknownNameError
 
 Motion = Callable[[float], "np.ndarray | tuple[np.ndarray, np.ndarray]"]
@@ -445,14 +446,6 @@ class Scene:
 
     def __repr__(self) -> str:
         return f"Scene({list(self._obstacles.values())!r})"
-
-
-def _frozen(array: np.ndarray) -> np.ndarray:
-    """A read-only copy of ``array``: the obstacle keeps its own values (the caller's array may change later)
-    and hands them out without a copy; changes go through the setters, which tell the scenes."""
-    frozen = np.array(array, dtype=float)
-    frozen.flags.writeable = False
-    return frozen
 
 
 def _check_name(value: object) -> str:

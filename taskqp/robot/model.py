@@ -8,6 +8,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._checks import as_vector, positive
+from .._checks import frozen as _frozen  # a read-only copy: changes go through the setters, which bump version
 from ..exceptions import InvalidInputError, ShapeError, UnknownNameError, URDFError
 from ..geometry.pair_kernels import all_finite
 from ..urdf import read_urdf, srdf_disabled_pairs
@@ -293,14 +294,6 @@ class Robot:
     def __repr__(self) -> str:
         return (f"Robot({self.name!r}, nq={self.nq}, end_effectors={self.end_effectors}, "
                 f"{len(self.links)} collision shapes)")
-
-
-def _frozen(array: np.ndarray) -> np.ndarray:
-    """A read-only copy: the robot keeps its own limits (the caller's array may change later) and hands them
-    out without a copy; changes go through the setters, which bump ``version``."""
-    frozen = np.array(array, dtype=float)
-    frozen.flags.writeable = False
-    return frozen
 
 
 def _limit_vector(value: object, size: int, what: str) -> np.ndarray:
