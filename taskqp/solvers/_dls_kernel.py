@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from .._jit import kernel
+from ._small_linalg import cholesky_solve_in_place
 
 SOLVED = 0  # q holds the DLS solution, every σ > ε
 UNCERTIFIED = 1  # some σ ≤ ε (or the normal matrix is not positive definite): q undefined
@@ -83,16 +84,7 @@ def weighted_dls(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, lam2: float, ep
         return UNCERTIFIED
     if not _factor(A, lam2, L):
         return UNCERTIFIED
-    for i in range(k):  # L y = b, then Lᵀ z = y (in b)
-        t = b[i]
-        for c in range(i):
-            t -= L[i, c] * b[c]
-        b[i] = t / L[i, i]
-    for i in range(k - 1, -1, -1):
-        t = b[i]
-        for c in range(i + 1, k):
-            t -= L[c, i] * b[c]
-        b[i] = t / L[i, i]
+    cholesky_solve_in_place(L, k, b)  # L y = b, then Lᵀ z = y (in b)
     if tall:
         for i in range(n):
             q[i] = b[i]
