@@ -13,8 +13,9 @@ from .exceptions import InvalidInputError, ShapeError
 _T = TypeVar("_T")
 
 
-def as_vector(value: object, size: int | None, what: str) -> np.ndarray:
-    """Return ``value`` as a finite float vector of length ``size`` (any length when None)."""
+def as_vector(value: object, size: int | None, what: str, allow_inf: bool = False) -> np.ndarray:
+    """Return ``value`` as a finite float vector of length ``size`` (any length when None); with ``allow_inf``,
+    ±inf entries are kept (a limit that does not bound) and only NaN is refused."""
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -23,7 +24,10 @@ def as_vector(value: object, size: int | None, what: str) -> np.ndarray:
         arr = arr.reshape(1)
     if arr.ndim != 1 or (size is not None and arr.shape[0] != size):
         raise ShapeError(what, (size,) if size is not None else "(n,)", arr.shape)
-    if not np.all(np.isfinite(arr)):
+    if allow_inf:
+        if np.isnan(arr).any():
+            raise InvalidInputError(f"{what}: contains NaN (use ±inf for no bound): {arr}")
+    elif not np.all(np.isfinite(arr)):
         raise InvalidInputError(f"{what}: contains NaN or inf: {arr}")
     return arr
 

@@ -9,7 +9,7 @@ import pinocchio as pin
 
 from .._checks import as_vector, positive
 from .._checks import frozen as _frozen  # a read-only copy: changes go through the setters, which bump version
-from ..exceptions import InvalidInputError, ShapeError, UnknownNameError, URDFError
+from ..exceptions import InvalidInputError, UnknownNameError, URDFError
 from ..geometry.pair_kernels import all_finite
 from ..urdf import read_urdf, srdf_disabled_pairs
 from .home import checked_home, least_singular_home
@@ -125,8 +125,8 @@ class Robot:
         self._limits_changed()
 
     def _check_position_limits(self, q_min: object, q_max: object) -> tuple[np.ndarray, np.ndarray]:
-        lower = _limit_vector(q_min, self.model.nq, f"q_min for robot {self.name!r} (nq={self.model.nq})")
-        upper = _limit_vector(q_max, self.model.nq, f"q_max for robot {self.name!r} (nq={self.model.nq})")
+        lower = as_vector(q_min, self.model.nq, f"q_min for robot {self.name!r} (nq={self.model.nq})", allow_inf=True)
+        upper = as_vector(q_max, self.model.nq, f"q_max for robot {self.name!r} (nq={self.model.nq})", allow_inf=True)
         bad = np.flatnonzero(lower > upper)
         if bad.size:
             raise InvalidInputError(f"robot {self.name!r}: q_min must be <= q_max; joints {bad.tolist()} have "
@@ -134,7 +134,8 @@ class Robot:
         return _frozen(lower), _frozen(upper)
 
     def _check_v_max(self, value: object) -> np.ndarray:
-        v_max = _limit_vector(value, self.model.nv, f"v_max for robot {self.name!r} (nv={self.model.nv})")
+        v_max = as_vector(value, self.model.nv, f"v_max for robot {self.name!r} (nv={self.model.nv})",
+                          allow_inf=True)
         if np.any(v_max <= 0):
             raise InvalidInputError(f"v_max for robot {self.name!r}: every limit must be > 0 (rad/s or m/s; "
                                     f"inf for none), received {v_max}")
@@ -294,18 +295,3 @@ class Robot:
     def __repr__(self) -> str:
         return (f"Robot({self.name!r}, nq={self.nq}, end_effectors={self.end_effectors}, "
                 f"{len(self.links)} collision shapes)")
-
-
-def _limit_vector(value: object, size: int, what: str) -> np.ndarray:
-    """``value`` as a float vector of length ``size`` whose entries are numbers or ±inf, never NaN."""
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(f"{what}: cannot be read as numbers ({exc})") from None
-    if arr.ndim == 0 and size == 1:
-        arr = arr.reshape(1)
-    if arr.shape != (size,):
-        raise ShapeError(what, (size,), arr.shape)
-    if np.isnan(arr).any():
-        raise InvalidInputError(f"{what}: contains NaN (use ±inf for an unbounded joint): {arr}")
-    return arr
