@@ -353,13 +353,12 @@ class _Measures:
         self.q_excess = max(self.q_excess, q_excess)
         speed = np.abs(qdot)
         self.max_joint_speed = max(self.max_joint_speed, float(speed.max(initial=0.0)))
-        v_limit = np.where(np.isfinite(v_max), v_max, np.inf)  # an unlimited joint never exceeds
-        over = speed - v_limit
+        over = speed - v_max  # v_max is > 0 or +inf (the robot refuses NaN): an unlimited joint never exceeds
         v_excess = float(over.max(initial=0.0))
-        if bool((over > v_limit * VELOCITY_TOLERANCE).any()):
+        if bool((over > v_max * VELOCITY_TOLERANCE).any()):
             self.v_excess_steps += 1
         self.v_excess = max(self.v_excess, v_excess)
-        if ok and bool((speed > EXTREME_FACTOR * v_limit).any()):
+        if ok and bool((speed > EXTREME_FACTOR * v_max).any()):
             self.extreme_ok_steps += 1
         accel = np.abs(qdot - qdot_prev) / dt
         ratio = float((accel / a_limit).max(initial=0.0))
