@@ -16,7 +16,11 @@
   velocity-controlled arm can follow); ``info["over_limits"]`` maps every joint above v_max,i (1×, also when
   the status stays "ok") to |q̇_i|/v_max,i. With ``scale_to_limits=True`` a q̇ above the limits is instead
   divided by the largest ratio (its direction kept, every joint within its limit): status ``scaled``,
-  ``info["scaled"]`` the divisor.
+  ``info["scaled"]`` the divisor. Given the previous command ``qdot_previous`` and the period dt, it then also
+  moves from the previous command toward that q̇ by the largest fraction s ≤ 1 of the change that keeps every
+  |Δq̇_i| ≤ a_max,i dt (the direction of the change kept; both ends inside the velocity limits, so every point
+  between is too): status ``scaled``, ``info["rate_limited"]`` = s. The command is then one a velocity-
+  controlled arm can follow, and the unprotected test judges that command, not the unlimited one.
 
 The most severe condition is the status (unprotected > singular > over_limits > scaled > ok); ``info`` holds
 all of them.
@@ -119,6 +123,12 @@ def _slow_points(distance: np.ndarray, d_m: float, floor: float, rows: np.ndarra
     return flagged[:count]
 
 
+def _change_fraction(qdot: np.ndarray, previous: np.ndarray, step_limit: np.ndarray) -> float:
+    """The largest s in [0, 1] with |s (q̇_i − q̇_prev,i)| ≤ step_limit_i (rad/s) for every joint."""
+    change = _worst_ratio(qdot - previous, step_limit)
+    return 1.0 if not change > 1.0 else 1.0 / change
+
+
 @kernel
 def _worst_ratio(qdot: np.ndarray, v_max: np.ndarray) -> float:
     """max_i |q̇_i| / v_max,i (0 for an empty q̇)."""
@@ -154,35 +164,53 @@ def _name_entries(report: list[dict[str, Any]], names: list[list[str]], terms: l
 
 def assess(state: State, qdot: np.ndarray, levels: list[list[Task]], terms: list[list[TaskTerms]],
            report: list[dict[str, Any]], names: list[list[str]], scale_to_limits: bool,
-           info: dict[str, Any]) -> tuple[np.ndarray, str]:
-    """Status of a closed-form q̇ (see the module docstring); fills ``info``, scales q̇ when asked."""
+           info: dict[str, Any], qdot_previous: np.ndarray | None = None, dt: float = 0.0
+           ) -> tuple[np.ndarray, str]:
+    """Status of a closed-form q̇ (see the module docstring); fills ``info``, scales q̇ when asked (into the
+    velocity limits, and with ``qdot_previous`` (rad/s) and ``dt`` (s) into the acceleration limits)."""
     if not math.isfinite(float(qdot.sum())):
         return qdot, "ok"  # solve() replaces a non-finite q̇ by zero with status "failed"
     found = ["ok"]
     if report:
         info["singular"] = _named(report, names, terms)
         found.append("singular")
+    qdot, speed = speed_status(state, qdot, scale_to_limits, info, "ok", qdot_previous, dt)
+    found.append(speed)
     unprotected = unprotected_points(state, qdot, levels, terms)
     if unprotected:
         info["unprotected"] = unprotected
         found.append("unprotected")
-    qdot, speed = speed_status(state, qdot, scale_to_limits, info)
-    found.append(speed)
     return qdot, max(found, key=_SEVERITY.index)
 
 
 def speed_status(state: State, qdot: np.ndarray, scale_to_limits: bool, info: dict[str, Any],
-                 status: str = "ok") -> tuple[np.ndarray, str]:
+                 status: str = "ok", qdot_previous: np.ndarray | None = None, dt: float = 0.0
+                 ) -> tuple[np.ndarray, str]:
     """``qdot`` against the robot's velocity limits: unchanged and ``status`` when within them; else divided
     by the largest |q̇_i|/v_max,i ("scaled") when ``scale_to_limits``, or listed in ``info["over_limits"]``,
-    with status "over_limits" above ``OVER_LIMITS_FACTOR`` × v_max."""
+    with status "over_limits" above ``OVER_LIMITS_FACTOR`` × v_max. With ``scale_to_limits``,
+    ``qdot_previous`` (rad/s) and ``dt`` > 0 (s), the scaled q̇ is then reached from ``qdot_previous`` within
+    the acceleration limits (see the module docstring)."""
     worst = _worst_ratio(qdot, state.robot.v_max)
+    if scale_to_limits:
+        if worst > 1.0:
+            info["scaled"] = worst
+            qdot = qdot / worst
+            status = max(status, "scaled", key=_SEVERITY.index)
+        if qdot_previous is not None and dt > 0.0:
+            fraction = _change_fraction(qdot, qdot_previous, state.robot.a_max * dt)
+            if fraction < 1.0:
+                info["rate_limited"] = fraction
+                qdot = qdot_previous + fraction * (qdot - qdot_previous)
+                status = max(status, "scaled", key=_SEVERITY.index)
+                worst = _worst_ratio(qdot, state.robot.v_max)
+                if worst > 1.0:  # only when qdot_previous itself was above the limits
+                    info["scaled"] = info.get("scaled", 1.0) * worst
+                    qdot = qdot / worst
+        return qdot, status
     if not worst > 1.0:
         return qdot, status
     ratio = np.abs(qdot) / state.robot.v_max
-    if scale_to_limits:
-        info["scaled"] = worst
-        return qdot / worst, max(status, "scaled", key=_SEVERITY.index)
     joints = state.robot.joint_names
     info["over_limits"] = {joints[i] if i < len(joints) else str(i): float(ratio[i])
                            for i in np.flatnonzero(ratio > 1.0)}

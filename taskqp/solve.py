@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from . import _jit, safety
-from ._checks import positive
+from ._checks import as_vector, positive
 from .constraints.base import Constraint
 from .exceptions import InvalidInputError, UnknownNameError, UnsupportedStackError
 from .geometry.pair_kernels import all_finite
@@ -54,7 +54,8 @@ class Solution:
     (a term was damped or truncated at a singularity: ``info["singular"]`` names the tasks or critical point,
     σ_min and the lost velocity), ``"over_limits"`` (some |q̇_i| above 10 × the robot's v_max;
     ``info["over_limits"]`` lists, joint → ratio, every joint above 1 × v_max) and ``"scaled"``
-    (``scale_to_limits``: q̇ divided by ``info["scaled"]`` into the velocity limits). The QPs give
+    (``scale_to_limits``: q̇ divided by ``info["scaled"]`` into the velocity limits, and with ``qdot_previous``
+    reached from it within the acceleration limits, ``info["rate_limited"]``). The QPs give
     ``"unprotected"`` (a constraint could not protect some points: ``info["unprotected"]``), ``"relaxed"`` (the
     hard rows could not all hold and were relaxed to their least violation, or a pair is already inside its
     safety distance: ``info["relaxed"]``, ``info["breached"]``, ``info["problem"]`` the QP that failed),
@@ -141,6 +142,9 @@ class Solution:
                          f"at {worst[1]:.3g} x v_max")
         if "scaled" in self.info:
             lines.append(f"  scaled into the velocity limits: q̇ divided by {self.info['scaled']:.3g}")
+        if "rate_limited" in self.info:
+            lines.append(f"  limited in acceleration: {self.info['rate_limited']:.3g} of the change from the "
+                         "previous q̇ applied")
         return "\n".join(lines)
 
 
@@ -163,7 +167,10 @@ def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: 
     Closed forms and paper controllers: ``robust=True`` (default) damps every inverse near a singularity
     (``cf.ROBUST``, variable damping: ``cf.VariableDamping``; pass one to choose ε and λ_max), ``robust=False``
     gives the exact forms of the paper. ``scale_to_limits=True`` divides q̇ uniformly (same direction) into the
-    robot's velocity limits (status "scaled"). See ``Solution`` for the statuses.
+    robot's velocity limits (status "scaled"); given ``qdot_previous`` (the last command, rad/s), the command
+    then moves from it toward that q̇ only as far as the acceleration limits ``robot.a_max`` allow over ``dt``
+    (``info["rate_limited"]``: the fraction of the change applied; see ``taskqp.safety``). See ``Solution``
+    for the statuses.
     """
     start = time.perf_counter()
     compiled = _jit.compile_seconds()
@@ -184,8 +191,11 @@ def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: 
     if constraints and method not in QP:
         raise UnsupportedStackError(f"method {method!r} is a closed form and cannot honour constraints; "
                                     f"use 'wqp' or 'hqp'")
+    previous = None
+    if scale_to_limits and qdot_previous is not None and method not in QP:
+        previous = as_vector(qdot_previous, state.robot.nv, "qdot_previous (rad/s)")
     if method == "dls":
-        fast = _dls_on_rows(state, stack, lam, robust, reuse, scale_to_limits, start)
+        fast = _dls_on_rows(state, stack, lam, robust, reuse, scale_to_limits, start, previous, dt)
         if fast is not None:
             return fast
     elif method in QP:
@@ -200,7 +210,8 @@ def solve(state: State, stack: Sequence[Any], method: str = "hqp", constraints: 
     terms = [[task.evaluate(state) for task in level] for level in levels]
     _check_terms(state, levels, terms)
     info: dict[str, Any] = {}
-    qdot, status = _explicit(state, method, levels, terms, lam, compensating, robust, scale_to_limits, info)
+    qdot, status = _explicit(state, method, levels, terms, lam, compensating, robust, scale_to_limits, info,
+                             previous, dt)
     if not math.isfinite(qdot.sum()):
         qdot, status = np.zeros(state.robot.nv), "failed"
         info["reason"] = "non-finite joint velocity replaced by zero"
@@ -319,7 +330,8 @@ def _dls(J: np.ndarray, x: np.ndarray, lam: float, robust: cf.VariableDamping | 
 
 
 def _dls_on_rows(state: State, stack: Sequence[Any], lam: float, robust: bool | cf.VariableDamping, reuse: bool,
-                 scale_to_limits: bool, start: float) -> Solution | None:
+                 scale_to_limits: bool, start: float, qdot_previous: np.ndarray | None, dt: float
+                 ) -> Solution | None:
     """"dls" on the kept problem's row buffers in one compiled call (``_dls_kernel.weighted_dls``), or None when
     the general path must answer. Robust: only when the rows certify every σ > ε (then the variable-damping
     inverse is this DLS, so q̇ and status are those of the general path) and no AvoidanceTask asks for the
@@ -347,7 +359,7 @@ def _dls_on_rows(state: State, stack: Sequence[Any], lam: float, robust: bool | 
         if code != DLS_SOLVED:
             qdot = _dls(*problem.weighted_rows(), lam)
     info: dict[str, Any] = {}
-    qdot, status = safety.speed_status(state, qdot, scale_to_limits, info, "ok")
+    qdot, status = safety.speed_status(state, qdot, scale_to_limits, info, "ok", qdot_previous, dt)
     halted = any(task.halts(state) for task in problem.avoidance)
     return Solution(qdot, status, problem.residual_getter(qdot), [], "dls", halted, time.perf_counter() - start,
                     info)
@@ -363,7 +375,7 @@ def _no_inequalities(levels: list[list[Task]], method: str) -> None:
 
 def _explicit(state: State, method: str, levels: list[list[Task]], terms: list[list[TaskTerms]], lam: float,
               compensating: bool, robust: bool | cf.VariableDamping, scale_to_limits: bool,
-              info: dict[str, Any]) -> tuple[np.ndarray, str]:
+              info: dict[str, Any], qdot_previous: np.ndarray | None, dt: float) -> tuple[np.ndarray, str]:
     """A closed form or paper controller, then the safety checks of ``taskqp.safety`` (status and ``info``)."""
     policy = safety.robust_policy(robust)
     report: list[dict[str, Any]] = []
@@ -371,7 +383,7 @@ def _explicit(state: State, method: str, levels: list[list[Task]], terms: list[l
         qdot, names = _closed_form(method, levels, terms, lam, policy, report, info)
     else:
         qdot, names = _paper(method, levels, terms, lam, compensating, policy, report)
-    return safety.assess(state, qdot, levels, terms, report, names, scale_to_limits, info)
+    return safety.assess(state, qdot, levels, terms, report, names, scale_to_limits, info, qdot_previous, dt)
 
 
 def _closed_form(method: str, levels: list[list[Task]], terms: list[list[TaskTerms]], lam: float,

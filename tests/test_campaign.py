@@ -71,13 +71,14 @@ def test_campaign_runs_100_episodes_without_exception_nan_or_referee_disagreemen
 def test_campaign_has_no_silent_breach_and_no_limit_excess(campaign: dict) -> None:
     """No step below d_s with status "ok", no QP step beyond a joint-position or velocity limit, no closed-form
     |q̇|∞ above 10 × v_max with status "ok", never still while below d_s; the QPs (with AccelerationLimits) never
-    exceed the acceleration limit."""
+    exceed the acceleration limit; wqp/hqp never still while below d_s, the closed forms never with status "ok"."""
     overall = campaign["output"]["summary"]["overall"]
     rows = campaign["output"]["episodes"]
     assert [r["index"] for r in rows if r["steps_below_ds_ok"]] == []
     assert overall["silent_breach"] == 0
     assert overall["limit_excess"] == 0
-    assert overall["frozen"] == 0
+    assert [r["index"] for r in rows if r["method"] in ("wqp", "hqp") and r["frozen_steps_below_ds"]] == []
+    assert [r["index"] for r in rows if r["frozen_steps_below_ds_ok"]] == []
     assert [r["index"] for r in rows if r["method"] in ("hqp", "wqp") and r["accel_steps"]] == []
 
 
@@ -160,6 +161,23 @@ def test_report_names_the_goals_and_the_failing_episodes(campaign: dict) -> None
         assert title in text
     failing = summarize(rows)["failing"]
     assert all(f"- {f['index']}: " in text for f in failing[:20])
+
+
+def test_standing_still_below_ds_fails_a_qp_always_and_a_closed_form_only_with_status_ok() -> None:
+    """Issue 16 item 4 (wqp/hqp must move away) against the standards' rule for every method (never still and
+    "ok"); rows written before the ok-count existed are judged by its upper bound."""
+    still = {"steps": 10, "steps_below_ds": 4, "frozen_steps_below_ds": 3}
+    rows = [dict(still, index=0, method="hqp", frozen_steps_below_ds_ok=0, steps_below_ds_ok=0),
+            dict(still, index=1, method="ex", frozen_steps_below_ds_ok=0, steps_below_ds_ok=0),
+            dict(still, index=2, method="ap", frozen_steps_below_ds_ok=2, steps_below_ds_ok=2),
+            dict(still, index=3, method="smooth", steps_below_ds_ok=0),  # an older row, no ok-count
+            dict(still, index=4, method="primary", steps_below_ds_ok=1)]
+    summary = summarize(rows)
+    assert [(f["index"], "frozen" in f["reasons"]) for f in summary["failing"]] == [(0, True), (2, True),
+                                                                                    (4, True)]
+    goals = {g["goal"].split(" (")[0]: g for g in summary["goals"]}
+    assert goals["wqp/hqp: never standing still while a pair is below d_s"]["count"] == 3
+    assert goals["closed forms: never standing still below d_s with status ok"]["count"] == 2 + 1
 
 
 @pytest.mark.parametrize(("args", "message"), [
@@ -292,3 +310,25 @@ def test_a_real_arm_runs_a_campaign_episode() -> None:
     assert row["robot"] == "panda" and row["exception"] is None and row["steps"] == row["steps_planned"]
     assert row["nonfinite_steps"] == row["q_excess_steps"] == row["v_excess_steps"] == row["accel_steps"] == 0
     assert row["steps_below_ds"] == 0 and row["referee_missing"] == 0
+
+
+def test_closed_form_limits_keep_the_paper_controllers_within_the_acceleration_limits() -> None:
+    """--closed-form-limits: the same closed-form episodes (ex, ap, primary, smooth; moving obstacles) with every
+    command reached from the previous one within the velocity and acceleration limits: no step above either
+    limit, no chattering, no silent breach; without the option the same draws jump above the limit."""
+    from taskqp.campaign.episode import run_episode
+
+    common = dict(robots=("planar5", "lwr"), methods=("ex", "ap", "primary", "smooth"), duration=(0.15, 0.15),
+                  obstacles=(2, 4), static_fraction=0.0)
+    limited, free = CampaignConfig(closed_form_limits=True, **common), CampaignConfig(**common)
+    assert "closed_form_limits" not in free.to_dict() and CampaignConfig.from_dict(limited.to_dict()) == limited
+    jumps = 0
+    for index in range(6):
+        row, _ = run_episode(limited, 11, index)
+        assert row["exception"] is None and row["nonfinite_steps"] == 0
+        assert row["accel_steps"] == row["chatter_steps"] == row["v_excess_steps"] == 0, row["method"]
+        assert row["steps_below_ds_ok"] == 0
+        jumps += run_episode(free, 11, index)[0]["accel_steps"]
+    assert jumps > 0
+    with pytest.raises(tq.InvalidInputError, match="closed_form_limits"):
+        CampaignConfig(closed_form_limits="yes")  # type: ignore[arg-type]

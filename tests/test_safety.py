@@ -146,6 +146,58 @@ def test_scale_to_limits_keeps_the_direction():
     assert "scaled into the velocity limits" in scaled.report()
 
 
+@pytest.mark.parametrize("robot_name", ["planar5", "lwr"])
+def test_scale_to_limits_with_the_previous_command_stays_within_the_acceleration_limits(robot_name):
+    """Given the previous command, ``scale_to_limits`` moves from it toward the velocity-scaled q̇ along the
+    change, by the largest fraction the acceleration limits allow over dt: |q̇| <= v_max, |q̇ − q̇_prev| <=
+    a_max dt, q̇ − q̇_prev parallel to (scaled q̇) − q̇_prev, status never "ok" when limited, and the unprotected
+    test applied to the command returned."""
+    robot = tq.load_robot(robot_name)
+    rng = np.random.default_rng(16 + len(robot_name))
+    avoid = tq.AvoidanceTask(d_m=D_M, d_i=D_I)
+    dt = 0.002
+    step = robot.a_max * dt
+    limited = 0
+    for _ in range(6):
+        q = robot.random_configuration(rng, margin=0.1)
+        state = tq.State(robot, q)
+        state = tq.State(robot, q, tq.Scene(_random_obstacles(state, rng, int(rng.integers(1, 6)))))
+        main = _tasks(robot, state, rng)
+        previous = rng.uniform(-1.0, 1.0, robot.nv) * robot.v_max
+        for method in EXPLICIT:
+            stack = _stack(method, main, avoid)
+            target = tq.solve(state, stack, method=method, scale_to_limits=True).qdot
+            sol = tq.solve(state, stack, method=method, scale_to_limits=True, qdot_previous=previous, dt=dt)
+            assert np.all(np.abs(sol.qdot) <= robot.v_max * (1 + 1e-12)), method
+            assert np.all(np.abs(sol.qdot - previous) <= step * (1 + 1e-9)), method
+            if "rate_limited" in sol.info:
+                limited += 1
+                s = sol.info["rate_limited"]
+                assert 0.0 < s < 1.0 and sol.status != "ok", (method, sol.status)
+                np.testing.assert_allclose(sol.qdot - previous, s * (target - previous), rtol=1e-9, atol=1e-12)
+                assert "limited in acceleration" in sol.report()
+            else:
+                np.testing.assert_allclose(sol.qdot, target, rtol=1e-12, atol=1e-15)
+            if "unprotected" in sol.info:
+                assert sol.status == "unprotected"
+                flagged = tq.safety.unprotected_points(state, sol.qdot, *_levels_terms(state, stack))
+                assert len(flagged) == len(sol.info["unprotected"])
+    assert limited > 0  # the random previous commands are far from the answers: the limit must have acted
+
+
+def _levels_terms(state: tq.State, stack: list) -> tuple[list, list]:
+    from taskqp.solvers.problem import normalize_stack
+
+    levels = normalize_stack(stack)
+    return levels, [[task.evaluate(state) for task in level] for level in levels]
+
+
+def test_qdot_previous_of_a_wrong_shape_is_refused_by_the_closed_forms():
+    state = _base_column_state()[0]
+    with pytest.raises(tq.TaskqpError, match="qdot_previous"):
+        tq.solve(state, [tq.FrameTask("ee")], method="dls", scale_to_limits=True, qdot_previous=np.zeros(3))
+
+
 def test_avoiding_speed_has_a_ceiling():
     """α_v (16) grows without bound as d → 0; the task asks at most max_speed (m/s)."""
     state, _, _ = _base_column_state()

@@ -132,6 +132,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    default=d.lead_time, help="start every moving obstacle this long upstream on its path, s, so "
                                              "that it approaches from farther away (default 0 = at its drawn "
                                              "place near the arm)")
+    p.add_argument("--closed-form-limits", action="store_true",
+                   help="run the closed forms (ex, ap, primary, smooth) with scale_to_limits and the previous "
+                        "command: every command within the velocity and acceleration limits (default off: the "
+                        "paper's unlimited commands)")
     p.add_argument("--results", type=Path, default=None,
                    help="JSON-lines results file, one episode per line, appended as episodes finish "
                         "(default out/campaign_<seed>.jsonl)")
@@ -151,7 +155,8 @@ def _config(args: argparse.Namespace) -> CampaignConfig:
         return CampaignConfig(robots=tuple(args.robots), methods=tuple(args.methods), speed=tuple(args.speed),
                               static_fraction=args.static_fraction, dt=tuple(args.dt), duration=tuple(args.duration),
                               obstacles=tuple(args.obstacles), accel_limit=args.accel_limit,
-                              reaction_time=args.reaction_time, lead_time=args.lead_time)
+                              reaction_time=args.reaction_time, lead_time=args.lead_time,
+                              closed_form_limits=args.closed_form_limits)
     except tq.InvalidInputError as exc:
         args.campaign_parser.error(str(exc))  # exits 2 with the usage
         raise
@@ -167,6 +172,8 @@ def _option_text(args: argparse.Namespace) -> str:
         parts.append(f"--reaction-time {args.reaction_time:g}")
     if args.lead_time:
         parts.append(f"--lead-time {args.lead_time:g}")
+    if args.closed_form_limits:
+        parts.append("--closed-form-limits")
     return " ".join(parts)
 
 

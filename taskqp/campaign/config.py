@@ -43,6 +43,8 @@ class CampaignConfig:
     the QP methods: d_s and d_i grow with the approach speed and the arm's braking distance. ``lead_time`` (s,
     0 = off) starts every moving obstacle that many seconds upstream on its path (its drawn place reached after
     ``lead_time``), so that it comes from outside the protective distance instead of appearing inside it.
+    ``closed_form_limits`` runs the closed forms with ``scale_to_limits`` and the previous command (every command
+    within the velocity and acceleration limits) instead of the paper's unlimited commands.
     """
 
     robots: tuple[str, ...] = DEFAULT_ROBOTS
@@ -59,6 +61,7 @@ class CampaignConfig:
     accel_limit: float = 50.0
     reaction_time: float = 0.0
     lead_time: float = 0.0
+    closed_form_limits: bool = False
     kinds: tuple[str, ...] = field(default=OBSTACLE_KINDS)
 
     def __post_init__(self) -> None:
@@ -97,12 +100,18 @@ class CampaignConfig:
             raise InvalidInputError(f"campaign: lead_time must lie in [0, {MAX_LEAD_TIME:g}] s, received "
                                     f"{self.lead_time}")
 
+        if not isinstance(self.closed_form_limits, bool):
+            raise InvalidInputError(f"campaign: closed_form_limits must be True or False, received "
+                                    f"{self.closed_form_limits!r}")
+
     def to_dict(self) -> dict:
-        """The settings as JSON-ready data (lists for the ranges; ``lead_time`` only when set, so that the
-        fingerprints of earlier results files stay valid)."""
+        """The settings as JSON-ready data (lists for the ranges; ``lead_time`` and ``closed_form_limits`` only
+        when set, so that the fingerprints of earlier results files stay valid)."""
         data = json.loads(json.dumps(asdict(self)))
         if not self.lead_time:
             data.pop("lead_time")
+        if not self.closed_form_limits:
+            data.pop("closed_form_limits")
         return data
 
     @classmethod

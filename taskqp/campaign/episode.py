@@ -154,6 +154,8 @@ class _Episode:
                                                         reaction_time=config.reaction_time, a_max=self.a_limit),
                                 tq.AccelerationLimits(self.a_limit)]
             self.options = {"damping": QP_DAMPING}
+        elif config.closed_form_limits:
+            self.options = {"scale_to_limits": True}
         if method == "hqp":
             self.stack: list[Any] = [self.tools, avoid, posture]
         elif method == "wqp":
@@ -286,7 +288,7 @@ class _Measures:
         self.q_excess_steps = self.v_excess_steps = 0
         self.peak_accel = 0.0
         self.peak_accel_ratio = 0.0
-        self.accel_steps = self.chatter_steps = self.frozen_steps = self.extreme_ok_steps = 0
+        self.accel_steps = self.chatter_steps = self.frozen_steps = self.frozen_ok_steps = self.extreme_ok_steps = 0
         self.nonfinite_steps = 0
         self.max_joint_speed = 0.0
         self.below_ds_movable = self.below_ds_outrun = 0
@@ -341,6 +343,7 @@ class _Measures:
             self.below_ds_ok += ok
             if float(np.abs(qdot).max(initial=0.0)) < REST:
                 self.frozen_steps += 1
+                self.frozen_ok_steps += ok
         if distance < 0.0:
             self.below_zero += 1
             self.below_zero_ok += ok
@@ -378,6 +381,7 @@ class _Measures:
                 "steps_below_ds_movable": self.below_ds_movable, "steps_below_ds_outrun": self.below_ds_outrun,
                 "first_breach": self.first_breach,
                 "frozen_steps_below_ds": self.frozen_steps,
+                "frozen_steps_below_ds_ok": self.frozen_ok_steps,
                 "referee_diff_primitive": self.referee_primitive, "referee_diff_box": self.referee_box,
                 "referee_diff_box_inside": self.referee_box_inside,
                 "referee_missing": self.referee_missing,

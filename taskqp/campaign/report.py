@@ -77,10 +77,28 @@ def referee_disagrees(row: dict[str, Any]) -> bool:
             or _n(row, "referee_below_bound") > 0)
 
 
+def frozen_ok_steps(row: dict[str, Any]) -> int:
+    """Steps standing still below d_s with status ``"ok"``. Rows written before the campaign counted them
+    (no ``frozen_steps_below_ds_ok``) give the upper bound min(still steps, steps below d_s with "ok")."""
+    if "frozen_steps_below_ds_ok" in row:
+        return _n(row, "frozen_steps_below_ds_ok")
+    return min(_n(row, "frozen_steps_below_ds"), _n(row, "steps_below_ds_ok"))
+
+
+def frozen_failure(row: dict[str, Any]) -> bool:
+    """Standing still below d_s as a failure: always for ``wqp``/``hqp`` (their relaxed QP must move the arm
+    away, issue 16 item 4); for the closed forms only with status ``"ok"``, since a tool-priority method standing
+    still because no joint in its null space moves the point says so with status ``"unprotected"``."""
+    if row.get("method") in QP_METHODS:
+        return _n(row, "frozen_steps_below_ds") > 0
+    return frozen_ok_steps(row) > 0
+
+
 def failures(row: dict[str, Any]) -> list[str]:
     """Why an episode counts as failing (empty when it does not)."""
+    tests = dict(_FLAG, frozen=frozen_failure)
     reasons = [key for key in ("exception", "nonfinite", "silent_breach", "limit_excess", "frozen", "failed")
-               if _FLAG[key](row)]
+               if tests[key](row)]
     if referee_disagrees(row):
         reasons.append("referee")
     return reasons
@@ -161,6 +179,7 @@ def first_breach_kind(row: dict[str, Any]) -> str:
 def goals(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """The measurable goals of the never-silently-unsafe issue, each with its count and met / not met."""
     qp = [r for r in rows if r.get("method") in QP_METHODS]
+    closed = [r for r in rows if r.get("method") not in QP_METHODS]
     lwr_slow_qp = [r for r in qp if r.get("robot") == "lwr" and float(r.get("max_speed") or 0.0) <= GOAL_SPEED]
     items = [
         ("no exception and no NaN/inf", sum(1 for r in rows if _FLAG["exception"](r) or _FLAG["nonfinite"](r)),
@@ -169,8 +188,11 @@ def goals(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
          sum(_n(r, "extreme_ok_steps") for r in rows), sum(_n(r, "steps") for r in rows), "steps"),
         ("no step below d_s with status ok (unprotected points reported)",
          sum(_n(r, "steps_below_ds_ok") for r in rows), sum(_n(r, "steps") for r in rows), "steps"),
-        ("never standing still while a pair is below d_s", sum(_n(r, "frozen_steps_below_ds") for r in rows),
-         sum(_n(r, "steps") for r in rows), "steps"),
+        ("wqp/hqp: never standing still while a pair is below d_s", sum(_n(r, "frozen_steps_below_ds") for r in qp),
+         sum(_n(r, "steps") for r in qp), "steps"),
+        ("closed forms: never standing still below d_s with status ok (still steps: "
+         f"{sum(_n(r, 'frozen_steps_below_ds') for r in closed)}, flagged unprotected)",
+         sum(frozen_ok_steps(r) for r in closed), sum(_n(r, "steps") for r in closed), "steps"),
         (f"lwr, wqp/hqp, obstacles up to {GOAL_SPEED:g} m/s: no episode below d_s",
          sum(1 for r in lwr_slow_qp if _FLAG["breach"](r)), len(lwr_slow_qp), "episodes"),
         (f"lwr, wqp/hqp, up to {GOAL_SPEED:g} m/s: no first breach on a movable point (‖nᵀJ‖ > "
