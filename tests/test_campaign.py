@@ -178,6 +178,8 @@ def test_standing_still_below_ds_fails_a_qp_always_and_a_closed_form_only_with_s
     goals = {g["goal"].split(" (")[0]: g for g in summary["goals"]}
     assert goals["wqp/hqp: never standing still while a pair is below d_s"]["count"] == 3
     assert goals["closed forms: never standing still below d_s with status ok"]["count"] == 2 + 1
+    assert goals["lwr, wqp/hqp, obstacles up to 1 m/s: no episode below d_s"]["met"] is None  # no lwr episode
+    assert "n/a (no such episode)" in format_report(summary, replay="taskqp campaign --replay")
 
 
 @pytest.mark.parametrize(("args", "message"), [

@@ -177,7 +177,8 @@ def first_breach_kind(row: dict[str, Any]) -> str:
 
 
 def goals(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """The measurable goals of the never-silently-unsafe issue, each with its count and met / not met."""
+    """The measurable goals of the never-silently-unsafe issue, each with its count and met (True, False, or None
+    when no episode of the campaign is of the kind the goal concerns)."""
     qp = [r for r in rows if r.get("method") in QP_METHODS]
     closed = [r for r in rows if r.get("method") not in QP_METHODS]
     lwr_slow_qp = [r for r in qp if r.get("robot") == "lwr" and float(r.get("max_speed") or 0.0) <= GOAL_SPEED]
@@ -208,11 +209,16 @@ def goals(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         ("no status failed", sum(_n(r.get("statuses") or {}, "failed") for r in rows),
          sum(_n(r, "steps") for r in rows), "steps"),
     ]
-    return [{"goal": goal, "count": count, "of": total, "unit": unit, "met": count == 0 and total > 0}
+    return [{"goal": goal, "count": count, "of": total, "unit": unit, "met": None if total == 0 else count == 0}
             for goal, count, total, unit in items]
 
 
 # -- text ------------------------------------------------------------------------------------------------------
+def _verdict(met: bool | None) -> str:
+    """A goal's cell: met, not met, or n/a when the campaign has no episode it applies to."""
+    return "n/a (no such episode)" if met is None else "met" if met else "not met"
+
+
 def _rate(count: int, total: int) -> str:
     return f"{count} ({100.0 * count / total:.1f} %)" if total else "0"
 
@@ -250,7 +256,7 @@ def format_report(summary: dict[str, Any], header: str = "", replay: str = "") -
               f"bound of a farther pair); box pairs {ref['max_diff_box']:.2e} m when apart, "
               f"{ref['max_diff_box_inside']:.2e} m when a shape is inside a box."]
     goal_lines = ["| goal (issue 16) | count | of | met |", "|---|---|---|---|"]
-    goal_lines += [f"| {g['goal']} | {g['count']} | {g['of']} {g['unit']} | {'met' if g['met'] else 'not met'} |"
+    goal_lines += [f"| {g['goal']} | {g['count']} | {g['of']} {g['unit']} | {_verdict(g['met'])} |"
                    for g in summary["goals"]]
     parts.append("\n".join(goal_lines))
     failing = summary["failing"]
