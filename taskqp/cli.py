@@ -41,6 +41,9 @@ def _parser() -> argparse.ArgumentParser:
                        help="comma-separated methods to run (default: every method of the scenario)")
         p.add_argument("--duration", type=_duration, default=None,
                        help=f"simulated time in s, at most {MAX_DURATION:.0f} (default: the scenario's full run)")
+        p.add_argument("--closed-form-limits", action="store_true",
+                       help="run the closed forms within the robot's velocity and acceleration limits "
+                            "(scale_to_limits with the previous command; default: the paper's unlimited commands)")
 
     demo = sub.add_parser("demo", help="run a scenario with every method: table, plots (PNG), animation (HTML)")
     scenario_args(demo)
@@ -121,6 +124,8 @@ def _select(args: argparse.Namespace) -> tuple[Any, list[str]]:
     if args.scenario not in SCENARIOS:
         raise UsageError(f"unknown scenario {args.scenario!r}; valid scenarios: {', '.join(SCENARIOS)}")
     scenario = get_scenario(args.scenario)
+    if args.closed_form_limits:
+        scenario = scenario.with_closed_form_limits()
     if args.methods is None:
         return scenario, list(scenario.methods)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]

@@ -22,7 +22,7 @@ from .constraints.base import Constraint
 from .exceptions import InvalidInputError
 from .robot import Robot
 from .scene import Scene
-from .solve import solve
+from .solve import QP, solve
 from .state import State
 from .tasks.base import Task
 from .tasks.frame import FrameTask
@@ -121,14 +121,17 @@ def simulate(robot: Robot, scene: Scene, q0: np.ndarray, stack: Sequence[Any], e
              scenario: str = "", goal_tolerance: float = 0.01, stuck_window: float = 0.5,
              stuck_progress: float = 0.01,
              on_step: Callable[[State, Any], None] | None = None, progress: bool | None = None,
-             before_step: Callable[[float, float], None] | None = None, **solve_options: Any) -> SimLog:
+             before_step: Callable[[float, float], None] | None = None, closed_form_limits: bool = False,
+             **solve_options: Any) -> SimLog:
     """Run ``method`` on ``stack`` for ``duration`` s with step ``dt`` s; ``ee_task`` follows ``trajectory``.
 
     Stuck: at the end the tool is farther than ``goal_tolerance`` (m) from the goal and got less than
     ``stuck_progress`` (m) closer to it over the last ``stuck_window`` s (a creep of 2 cm/s or less).
     ``before_step(t, dt)`` runs before each state update, with the trajectory time t (e.g. to move obstacles from
     a sensor stream, or other tasks' targets), ``on_step(state, solution)`` after the solve (e.g. a live
-    viewer). A progress bar shows on a terminal unless ``progress=False``.
+    viewer). A progress bar shows on a terminal unless ``progress=False``. ``closed_form_limits=True`` runs a
+    closed form or paper controller with ``scale_to_limits`` and the previous command: every command within the
+    robot's velocity and acceleration limits (QP methods carry their limits as constraints).
     """
     dt = positive(dt, "dt")
     duration = positive(duration, "duration")
@@ -137,6 +140,8 @@ def simulate(robot: Robot, scene: Scene, q0: np.ndarray, stack: Sequence[Any], e
     for task in ee_task, *[t for item in stack for t in (item if isinstance(item, list | tuple) else [item])]:
         if not isinstance(task, Task):
             raise InvalidInputError(f"simulate: the stack holds a {type(task).__name__}, not a task")
+    if closed_form_limits and method not in QP:
+        solve_options["scale_to_limits"] = True
     steps = round(duration / dt) + 1
     q = robot.check_q(q0, "q0").copy()
     scene.set_time(0.0)

@@ -266,3 +266,34 @@ def test_a_point_inside_the_stop_distance_or_in_contact_is_unprotected(method: s
     state, tool = _elbow_sphere(0.03, np.zeros(3))
     avoid = tq.AvoidanceTask(d_m=D_M, d_i=D_I, v_o=0.3)
     assert "unprotected" not in tq.solve(state, _stack(method, [tool], avoid), method=method).info
+
+
+def test_a_scenario_with_closed_form_limits_never_steps_above_the_acceleration_limit():
+    """``Scenario.with_closed_form_limits()`` (``--closed-form-limits``): planar5-line's ``primary``, which jumps
+    above planar5's 10 rad/s² as its critical points switch, stays within it and within the velocity limits,
+    and never chatters; the scenario's parameters say so."""
+    from taskqp.scenarios import get_scenario
+
+    scenario = get_scenario("planar5-line")
+    free, limited = scenario.run("primary", progress=False), \
+        scenario.with_closed_form_limits().run("primary", progress=False)
+    robot = tq.load_robot("planar5")
+    for log, bounded in ((free, False), (limited, True)):
+        qdot = np.asarray(log.qdot)
+        jump = np.abs(np.diff(qdot, axis=0)) / (scenario.dt * robot.a_max)
+        assert (jump.max() <= 1 + 1e-9) == bounded, jump.max()
+        if bounded:
+            assert np.all(np.abs(qdot) <= robot.v_max * (1 + 1e-12))
+    assert scenario.with_closed_form_limits().params()["closed_form_limits"] is True
+    assert "closed_form_limits" not in scenario.params()
+
+
+def test_compare_takes_closed_form_limits_and_prints_it_with_the_parameters(capsys):
+    import json
+
+    from taskqp.cli import main
+
+    assert main(["compare", "planar5-line", "--methods", "primary", "--duration", "0.05", "--closed-form-limits",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["params"]["closed_form_limits"] is True and list(out["methods"]) == ["primary"]

@@ -7,6 +7,7 @@ configuration are ours, chosen from Fig. 2 and Fig. 8 so that the obstacle obstr
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -51,6 +52,16 @@ class ScenarioBase:
         name: str
         robot: str
 
+    #: Run the closed forms within the velocity and acceleration limits (``simulate(closed_form_limits=True)``);
+    #: ``with_closed_form_limits()`` gives such a copy.
+    closed_form_limits: bool = False
+
+    def with_closed_form_limits(self) -> Any:
+        """A copy of this scenario whose closed forms run within the robot's velocity and acceleration limits."""
+        twin = copy.copy(self)
+        twin.closed_form_limits = True
+        return twin
+
     def params(self) -> dict[str, Any]:
         """Every parameter (SI units), as printed with the results and written into the JSON."""
         out = asdict(self)  # type: ignore[call-overload]
@@ -58,6 +69,8 @@ class ScenarioBase:
         out.pop("notes")
         if hasattr(self, "duration"):
             out["duration"] = self.duration
+        if self.closed_form_limits:
+            out["closed_form_limits"] = True
         return out
 
     def setup(self) -> tuple[Robot, Scene]:
@@ -158,7 +171,8 @@ class Scenario(ScenarioBase):
         solver = options.pop("method", method)
         log = simulate(robot, scene, self.start_configuration(robot), stack, ee, self.trajectory(),
                        duration if duration is not None else self.duration, self.dt, solver,
-                       constraints, scenario=self.name, progress=progress, on_step=on_step, **options)
+                       constraints, scenario=self.name, progress=progress, on_step=on_step,
+                       closed_form_limits=self.closed_form_limits, **options)
         log.method = method
         return log
 

@@ -128,7 +128,8 @@ class _LearnedReach(ScenarioBase):
         is labelled ``method`` and keeps the DMP path the source generated in ``info["dmp_path"]``."""
         log = simulate(robot, scene, self.start_configuration(robot), stack, tracked, source,
                        duration if duration is not None else self.duration, self.dt, solver, constraints,
-                       scenario=self.name, progress=progress, on_step=on_step, **options)
+                       scenario=self.name, progress=progress, on_step=on_step,
+                       closed_form_limits=self.closed_form_limits, **options)
         log.method = method
         path = source.path()
         log.info["dmp_path"] = {"t": path.t, "y": path.y, "yd": path.yd}

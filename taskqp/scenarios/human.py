@@ -29,7 +29,7 @@ gains are ours and are listed by ``params()``.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -44,7 +44,7 @@ from ..scene import Scene
 from ..sim import SimLog, simulate
 from ..state import State
 from ..tasks import AvoidanceTask, OrientationTask, PositionTask, PostureTask, RelativeFrameTask
-from .base import register
+from .base import ScenarioBase, register
 
 __all__ = ["HumanScenario", "LwrHumanScenario", "PlateScenario", "plate_figure"]
 
@@ -63,7 +63,7 @@ class _Hold:
 
 
 @dataclass
-class HumanScenario:
+class HumanScenario(ScenarioBase):
     """What both human scenarios share: robot start, camera, calibration, the human's path, distances, timing.
 
     Units: m, s, m/s, rad. ``keyframes`` are ``(t (s), wrist position (m, base frame))`` of the human arm,
@@ -145,9 +145,7 @@ class HumanScenario:
     # -- the CLI interface ------------------------------------------------------------------------------
     def params(self) -> dict[str, Any]:
         """Every parameter (SI units), plus the calibration's residual and error against the true pose."""
-        out = asdict(self)
-        out.pop("description")
-        out.pop("notes")
+        out = super().params()
         _, rms = self.calibrate()
         rot, trans = self.calibration_error()
         out.update(calibration_rms=rms, calibration_rotation_error_deg=rot, calibration_translation_error=trans)
@@ -233,7 +231,7 @@ class LwrHumanScenario(HumanScenario):
 
         log = simulate(robot, scene, q0, stack, tool, hold, duration if duration is not None else self.duration,
                        self.dt, method, constraints, scenario=self.name, progress=progress, on_step=record,
-                       before_step=player, **options)
+                       before_step=player, closed_form_limits=self.closed_form_limits, **options)
         return self._finish(log, method, tracker, extra)
 
 
@@ -309,7 +307,7 @@ class PlateScenario(HumanScenario):
         hold = _Hold(state0.frame_position("left_ee"))
         log = simulate(robot, scene, q0, stack, plate, hold, duration if duration is not None else self.duration,
                        self.dt, method, constraints, scenario=self.name, progress=progress, on_step=record,
-                       before_step=player, **options)
+                       before_step=player, closed_form_limits=self.closed_form_limits, **options)
         return self._finish(log, method, tracker, extra)
 
     def extra_figures(self, logs: Mapping[str, SimLog], out: Path | str) -> list[Path]:

@@ -131,7 +131,8 @@ class PrioritiesScenario(ScenarioBase):
         log = simulate(robot, scene, q0, [tasks], tasks[-1], lines[-1],
                        duration if duration is not None else self.duration, self.dt, "pwdls",
                        damping=self.sim_damping, scenario=self.name, progress=progress,
-                       on_step=on_step, before_step=followers.advance)
+                       on_step=on_step, before_step=followers.advance,
+                       closed_form_limits=self.closed_form_limits)
         log.method = method
         return log
 
