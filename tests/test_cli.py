@@ -22,8 +22,9 @@ METRIC_KEYS = {"min_distance", "max_tracking_error", "rms_tracking_error", "max_
                "chatter_steps"}
 COUNT_KEYS = {"accel_over_limit_steps", "chatter_steps"}
 OPTIONS = {
-    "demo": ["scenario", "--methods", "--duration", "--out", "--live", "--screenshot", "--no-plots", "--no-html"],
-    "compare": ["scenario", "--methods", "--duration", "--json"],
+    "demo": ["scenario", "--methods", "--duration", "--closed-form-limits", "--out", "--live", "--screenshot",
+             "--no-plots", "--no-html"],
+    "compare": ["scenario", "--methods", "--duration", "--closed-form-limits", "--json"],
     "bench": ["--quick", "--json", "--steps"],
     "scenarios": [],
     "compile": ["--processes", "--all"],
