@@ -5,7 +5,10 @@ hierarchy solver).
 ``tq.solve(State(robot, q), stack, "wqp", constraints, dt=dt)`` returns, computed as pinocchio's joint kinematics
 (``computeJointJacobians``, one call) and one numba kernel (``solvers._fused_kernels.fused_wqp``) that derives the
 frame placements and world-aligned Jacobians, writes every task's rows and the joint bounds, and solves the QP:
-the unconstrained minimiser (Cholesky), else an exact active-set method on the box bounds.
+the unconstrained minimiser (Cholesky), else an exact active-set method on the box bounds. With a
+CollisionConstraint the step is ``State.update`` (kinematics and the pair table) and the same kernel, which also
+writes the velocity dampers from the pair table and, when a row or bound binds, solves the QP by a dual
+active-set method (``solvers._dual_qp``).
 
 The tasks' and constraints' parameters are pushed, not pulled: each write bumps the object's parameter version
 and a frame task's ``set_target`` writes its target into the kernel's parameters directly, so a step reads only
@@ -17,10 +20,12 @@ With ``method="hqp"`` the kernel writes the rows and bounds only, and the hierar
 call, one fused kernel, then the hierarchy's own calls.
 
 What it fuses: tasks FrameTask / PositionTask / OrientationTask, PostureTask and JointTask (their own row
-methods, not a subclass's), constraints JointLimits and VelocityLimits, a robot with nq = nv. A
+methods, not a subclass's), constraints JointLimits, VelocityLimits and ("wqp") one CollisionConstraint
+without ``reaction_time``, a robot with nq = nv. A
 stack it cannot fuse is solved by ``tq.solve`` every step, with ``info["fused"] = "fell back: <why>"`` on the first
-step. A step the kernel cannot decide (contradictory bounds, which ``tq.solve`` relaxes; λ = 0 with rank-deficient
-rows; a task parameter not in its canonical array form; the active-set method not concluding) is handed to
+step. A step the kernel cannot decide (contradictory bounds or collision rows, which ``tq.solve`` relaxes; a
+collision pair inside d_s, which it reports; λ = 0 with rank-deficient rows; a task parameter not in its
+canonical array form; an active-set method not concluding) is handed to
 ``tq.solve`` for that step, ``info["fused"] = "deferred: <why>"``, so statuses and errors are those of
 ``tq.solve``.
 """
@@ -44,10 +49,9 @@ from .solve import DEFAULT_DAMPING, Solution, _elapsed, solve
 from .solvers import _fused_kernels as fk
 from .solvers import _kernels as kern
 from .solvers.backends import OPTIMAL, WorkspaceCache, get_backend
-from .solvers.fused import FusedRows, bound_steps, unfusable_reason
+from .solvers.fused import FusedRows, unfusable_reason
 from .solvers.hqp import HierarchySolver
-from .solvers.problem import _RANK_TOL, bound_kind, bound_names, normalize_stack
-from .solvers.qp import LinearConstraints
+from .solvers.problem import _RANK_TOL, FUSED_PATHS, bound_kind, fused_active, normalize_stack
 from .state import State, _copy_placement_rows, _placement_rows
 from .tasks.base import Task
 
@@ -64,11 +68,12 @@ class Controller:
     Args:
         robot: the robot.
         stack: tasks as for ``tq.solve`` (for "wqp" every task is one weighted level).
-        constraints: JointLimits and VelocityLimits are fused; others make the controller fall back.
+        constraints: JointLimits, VelocityLimits and ("wqp") a CollisionConstraint are fused; others make the
+            controller fall back.
         dt: control period (s), used by the constraints.
         damping: λ of λ²‖q̇‖² (default ``tq.solve``'s for "wqp").
         backend: QP backend of the fallback ``tq.solve`` calls.
-        scene: obstacles, used by the fallback State only.
+        scene: obstacles (of the CollisionConstraint's rows; the State of the fallback steps).
         method: "wqp" (one fused kernel) or "hqp" (the fused rows, then the hierarchy's compiled levels).
     """
 
@@ -97,7 +102,7 @@ class Controller:
         # compile seconds before and after) from which solution() builds one
         self._last: tuple[np.ndarray, Any, float, float, float, float] | Solution | None = None
         self._shape = (robot.nq,)
-        self.fell_back = unfusable_reason(robot, self.tasks, self.constraints)
+        self.fell_back = unfusable_reason(robot, self.tasks, self.constraints, method)
         self._note_pending = self.fell_back is not None
         if self.fell_back is None:
             self._build()
@@ -133,11 +138,18 @@ class Controller:
         if why is not None:
             qdot = self._solve_slow(q, start, compiled, f"deferred: {why}")
             return (qdot, self.robot.integrate(q, qdot, self.dt)) if integrate else qdot
-        pin.computeJointJacobians(self._model, self._data, q)
-        oMi = self._oMi if self._oMi is not None else _copy_placement_rows(self._data.oMi)
-        code = fk.fused_wqp(q, oMi, self._Jw, self._ints, self._floats, self._work, self.dt, self._lam2,
-                            self._solve_in_kernel)
-        if code == kern.SOLVED or code == fk.SOLVED_ACTIVE_SET:
+        state = self._collision_state
+        if state is not None:  # kinematics and the pair table, then the kernel with the collision rows
+            state.update(q)
+            placements = state._placements
+            code = rows.run_state(state, placements if placements is not None else
+                                  _copy_placement_rows(state.data.oMi), self.dt, self._lam2, True)
+        else:
+            pin.computeJointJacobians(self._model, self._data, q)
+            oMi = self._oMi if self._oMi is not None else _copy_placement_rows(self._data.oMi)
+            code = fk.fused_wqp(q, oMi, self._Jw, self._ints, self._floats, self._work, self.dt, self._lam2,
+                                self._solve_in_kernel)
+        if code == kern.SOLVED or code == fk.SOLVED_ACTIVE_SET or code == fk.SOLVED_DUAL:
             x = self._x.copy()
             self._last = (x, code, start, time.perf_counter(), compiled, _jit.compile_seconds())
             if integrate:
@@ -170,7 +182,9 @@ class Controller:
                                     f"(check their targets, gains and feed-forward velocities)")
         why = {kern.NOT_PD: "the normal matrix is singular (damping 0 with rank-deficient rows)",
                fk.EMPTY_BOX: "the joint bounds do not intersect (tq.solve relaxes them)",
-               fk.UNDECIDED: "the box active-set method did not conclude (tq.solve's QP solver takes it)"}[code]
+               fk.BREACHED: "a collision pair is inside the safety distance d_s (tq.solve reports it)",
+               fk.INFEASIBLE: "the collision rows and the joint bounds cannot all hold (tq.solve relaxes them)",
+               fk.UNDECIDED: "the active-set method did not conclude (tq.solve's QP solver takes it)"}[code]
         return self._solve_slow(q, start, compiled, f"deferred: {why}")
 
     def solution(self) -> Solution:
@@ -181,8 +195,7 @@ class Controller:
         if isinstance(last, Solution):
             return last
         x, outcome, start, end, compiled_before, compiled_after = last
-        info: dict[str, Any] = (dict(outcome) if isinstance(outcome, dict) else
-                                {"fused": "closed_form" if outcome == kern.SOLVED else "active_set"})
+        info: dict[str, Any] = (dict(outcome) if isinstance(outcome, dict) else {"fused": FUSED_PATHS[outcome]})
         spent = compiled_after - compiled_before
         if spent > 0.0:  # kernels compiled in this step: not solve time (as tq.solve reports it)
             info["compile_seconds"] = spent
@@ -192,18 +205,8 @@ class Controller:
         norms = np.empty(len(self.tasks))
         kern.residual_norms(rows.Jr, rows.vel, rows.task_starts, x, norms)
         residuals = {t.name: float(n) for t, n in zip(self.tasks, norms, strict=True)}
-        lb, ub = rows.lb.copy(), rows.ub.copy()
-        q = np.array(self._last_q)
-
-        def active() -> list[str]:
-            if not (np.isfinite(lb).any() or np.isfinite(ub).any()):
-                return []
-            # the kind of each binding bound, as tq.solve names it: each constraint's bounds at q, in order
-            steps = bound_steps(self.robot, self.constraints, q, self.dt, self._kinds)
-            names = bound_names(steps, lb, ub, x, self.robot.joint_names)
-            return LinearConstraints(np.zeros((0, x.shape[0])), np.zeros(0), np.zeros(0), lb, ub,
-                                     bound_names=names).active(x)
-
+        # the kernel's rows and bounds of this step (its buffers hold them until the next step), copied now
+        active = fused_active(rows, self._last_q, x, self.dt, self._kinds)
         return Solution(x, status, residuals, active, self.method, False, elapsed, info)
 
     # -- fallback ------------------------------------------------------------------------------------------
@@ -228,6 +231,10 @@ class Controller:
         self._oMi = _placement_rows(self._data.oMi, model.njoints)
         self._Jw = self._data.J  # a view of pinocchio's buffer, updated in place by computeJointJacobians
         rows = self._rows = FusedRows(robot, self.tasks, self.constraints)
+        # with a CollisionConstraint: a State for the pair table, updated every step (and used by the fallback)
+        self._collision_state: State | None = None
+        if rows.collision is not None:
+            self._state = self._collision_state = State(robot, robot.q_home, self.scene)
         self._ints, self._floats, self._work = rows.arguments
         self._x, self._q_next = rows.x, rows.q_next
         self._solve_in_kernel = self.method == "wqp"

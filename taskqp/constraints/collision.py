@@ -108,7 +108,8 @@ class CollisionConstraint(Constraint):
             G, lower = G[:size], lower[:size]
         return G, lower, unbounded(size), LazyList(lambda: self._row_names(rows, links, obstacles, size - k), size)
 
-    def _row_names(self, rows: np.ndarray, links: list[str], obstacles: list[str], inactive: int) -> list[str]:
+    def _row_names(self, rows: np.ndarray, links: Sequence[str], obstacles: Sequence[str], inactive: int
+                   ) -> list[str]:
         """``collision:<link>-<obstacle>`` per active row (pair indices ``rows``), then ``collision:inactive[i]``
         (cached strings)."""
         cache = self._names

@@ -11,6 +11,11 @@ When the unconstrained minimiser leaves the box, a primal active-set method on t
 minimiser of the strictly convex QP (Nocedal & Wright, Algorithm 16.3, with bounds only): it starts from the
 minimiser clipped into the box, solves the equality QP of the free variables by Cholesky, steps to the first
 blocking bound, and releases the bound of most negative multiplier; it ends with the KKT conditions satisfied.
+
+With a CollisionConstraint (``fused_wqp_collision``) the velocity dampers (eq. 14 rows) are written from the
+State's pair table by ``geometry.pair_kernels.damper_rows``, the kernel of ``CollisionConstraint.damper``, and a
+violated row or bound is answered by the dual active-set method of ``_dual_qp`` (Goldfarb–Idnani), exact for the
+strictly convex QP; a pair inside d_s, an infeasible or an undecided problem is left to the caller.
 """
 
 from __future__ import annotations
@@ -21,7 +26,9 @@ import numba
 import numpy as np
 
 from ..constraints._bounds_kernel import position_box, symmetric_box
+from ..geometry.pair_kernels import damper_rows
 from ..tasks._row_kernels import frame_rows, selection_rows
+from ._dual_qp import DUAL_INFEASIBLE, DUAL_SOLVED, dual_qp
 from ._kernels import BOX_EMPTY, NEED_QP, NOT_FINITE, NOT_PD, SOLVED, box_state, wqp_solve
 from ._small_linalg import cholesky_in_place, cholesky_solve_in_place
 
@@ -31,11 +38,14 @@ BAD_Q = -3  # q holds NaN or inf
 EMPTY_BOX = -4  # some lower bound is above its upper bound: the caller relaxes (tq.solve)
 UNDECIDED = -5  # the active-set method did not conclude: the caller solves the QP (tq.solve, daqp)
 ROWS_READY = 3  # (``solve=False``) the rows and bounds are written, finite, the box not empty
+SOLVED_DUAL = 4  # x solves the QP with the collision rows (dual active-set method, ``_dual_qp``)
+BREACHED = -6  # a collision pair is inside d_s, or a point no joint moves is: the caller reports it (tq.solve)
+INFEASIBLE = -7  # the collision rows and the bounds cannot all hold: the caller relaxes them (tq.solve)
 
 #: Task kinds of the ``task_kind`` array.
 KIND_FRAME, KIND_SELECTION = 0, 1
 #: Constraint kinds of the ``con_kind`` array.
-CON_JOINT_LIMITS, CON_VELOCITY_LIMITS = 0, 1
+CON_JOINT_LIMITS, CON_VELOCITY_LIMITS, CON_COLLISION = 0, 1, 2
 
 
 
@@ -143,12 +153,14 @@ def box_qp(H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray, x: np.n
 #: The packed layout of :func:`fused_wqp`: ``ints[:HEADER]`` holds the sizes (T tasks, M rows, F frame tasks,
 #: C constraints) and then the offset of every block, in the order of INT_BLOCKS, FLOAT_BLOCKS, WORK_BLOCKS.
 INT_BLOCKS = ("task_kind", "task_index", "task_r0", "task_r1", "row_axis", "frame_joint", "frame_support",
-              "frame_needs_rotation", "con_kind", "side")
+              "frame_needs_rotation", "con_kind", "side", "collision_out")
 #: ``frame_target[k]`` is frame task k's target as ``FrameTask.set_target`` writes it: [p_d; R_d (rows); v_d; ω_d].
 FLOAT_BLOCKS = ("task_weight", "task_cap", "row_gain", "frame_target", "row_target", "row_ff", "frame_local",
-                "con_scalar", "con_vector", "q_min", "q_max")
+                "con_scalar", "con_vector", "q_min", "q_max", "collision")
 #: ``q_next`` = q + q̇ dt (the integrated configuration, for joints whose configuration space is a vector space).
-WORK_BLOCKS = ("Jr", "vel", "w", "err", "lb", "ub", "H", "f", "x", "placements", "q_next", "J6", "target")
+#: ``previous`` (zeros) is the previous q̇ and joint acceleration limits of the dampers without speed margins.
+WORK_BLOCKS = ("Jr", "vel", "w", "err", "lb", "ub", "H", "f", "x", "placements", "q_next", "J6", "target",
+               "previous")
 HEADER = 4 + len(INT_BLOCKS) + len(FLOAT_BLOCKS) + len(WORK_BLOCKS)
 
 
@@ -161,7 +173,7 @@ def block_shapes(T: int, M: int, F: int, C: int, nv: int) -> dict[str, tuple[int
             "con_vector": (C, nv), "q_min": (nv,), "q_max": (nv,),
             "Jr": (M, nv), "vel": (M,), "w": (M,), "err": (M,), "lb": (nv,), "ub": (nv,), "H": (nv, nv),
             "f": (nv,), "x": (nv,), "placements": (F, 12), "q_next": (nv,), "J6": (6, nv),
-            "target": (18,)}
+            "target": (18,), "collision_out": (2,), "collision": (3,), "previous": (nv,)}
 
 
 _I = 4  # first offset slot of the int blocks
@@ -180,6 +192,37 @@ def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, 
     after the rows and bounds (ROWS_READY, NOT_FINITE, BAD_Q or EMPTY_BOX): the "hqp" path hands them to the
     hierarchy solver."""
     nv = Jw.shape[1]
+    no_table = np.empty((0, 13))
+    no_rows = np.empty((0, nv))
+    no_values = np.empty(0)
+    no_index = np.empty((0, 2), dtype=np.int64)
+    return _fused_step(q, oMi, Jw, ints, floats, work, dt, lam2, solve, no_table, no_index, no_rows, no_rows,
+                       no_values, no_values, no_index[:, 0].copy(), no_values, no_values)
+
+
+@numba.njit(cache=True)
+def fused_wqp_collision(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, floats: np.ndarray,
+                        work: np.ndarray, dt: float, lam2: float, solve: bool, table: np.ndarray,
+                        table_joints: np.ndarray, support: np.ndarray, G: np.ndarray, lower: np.ndarray,
+                        upper: np.ndarray, rows: np.ndarray, margins: np.ndarray, multipliers: np.ndarray) -> int:
+    """:func:`fused_wqp` with the velocity dampers of a CollisionConstraint (``geometry.pair_kernels.
+    damper_rows``, from the State's pair table ``table`` / ``table_joints`` / ``support``) as hard rows
+    ``G q̇ ≥ lower``: the active rows' count and the unprotected points' count go to the block collision_out,
+    their pair rows to ``rows``, the multipliers of the dual method (``_dual_qp`` numbering: lower, upper bounds,
+    then the rows' lower and upper sides; 2 nv + 2 len(G) values) to ``multipliers``. Solved by the dual
+    active-set method when the unconstrained minimiser violates a row or bound: SOLVED_DUAL, or BREACHED (a pair
+    inside d_s), INFEASIBLE or UNDECIDED for the caller (``tq.solve`` then relaxes and diagnoses)."""
+    return _fused_step(q, oMi, Jw, ints, floats, work, dt, lam2, solve, table, table_joints, support, G, lower,
+                       upper, rows, margins, multipliers)
+
+
+@numba.njit(cache=True)
+def _fused_step(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, floats: np.ndarray,
+                work: np.ndarray, dt: float, lam2: float, solve: bool, table: np.ndarray, table_joints: np.ndarray,
+                support: np.ndarray, G: np.ndarray, lower: np.ndarray, upper: np.ndarray, rows: np.ndarray,
+                margins: np.ndarray, multipliers: np.ndarray) -> int:
+    """The body of :func:`fused_wqp` and :func:`fused_wqp_collision` (an empty ``table``: no collision rows)."""
+    nv = Jw.shape[1]
     T, M, F, C = ints[0], ints[1], ints[2], ints[3]
     for i in range(q.shape[0]):
         if not math.isfinite(q[i]):
@@ -194,6 +237,7 @@ def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, 
     frame_needs_rotation = ints[ints[_I + 7]:ints[_I + 7] + F]
     con_kind = ints[ints[_I + 8]:ints[_I + 8] + C]
     side = ints[ints[_I + 9]:ints[_I + 9] + nv]
+    collision_out = ints[ints[_I + 10]:ints[_I + 10] + 2]
     task_weight = floats[ints[_P]:ints[_P] + T]
     task_cap = floats[ints[_P + 1]:ints[_P + 1] + T]
     row_gain = floats[ints[_P + 2]:ints[_P + 2] + M]
@@ -205,6 +249,7 @@ def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, 
     con_vector = floats[ints[_P + 8]:ints[_P + 8] + C * nv].reshape((C, nv))
     q_min = floats[ints[_P + 9]:ints[_P + 9] + nv]
     q_max = floats[ints[_P + 10]:ints[_P + 10] + nv]
+    collision = floats[ints[_P + 11]:ints[_P + 11] + 3]
     Jr = work[ints[_W]:ints[_W] + M * nv].reshape((M, nv))
     vel = work[ints[_W + 1]:ints[_W + 1] + M]
     w = work[ints[_W + 2]:ints[_W + 2] + M]
@@ -218,6 +263,7 @@ def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, 
     q_next = work[ints[_W + 10]:ints[_W + 10] + nv]
     J6 = work[ints[_W + 11]:ints[_W + 11] + 6 * nv].reshape((6, nv))  # scratch blocks: no allocation per call
     scratch = work[ints[_W + 12]:ints[_W + 12] + 18]
+    previous = work[ints[_W + 13]:ints[_W + 13] + nv]  # zeros: no speed margins (reaction_time 0)
     position, rotation, feedforward = scratch[0:3], scratch[3:12].reshape((3, 3)), scratch[12:18]
     for t in range(T):
         r0, r1 = task_r0[t], task_r1[t]
@@ -244,11 +290,35 @@ def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, 
     for c in range(C):
         if con_kind[c] == CON_JOINT_LIMITS:
             position_box(q, q_min, q_max, con_scalar[c], dt, con_vector[c], lb, ub)
-        else:
+        elif con_kind[c] == CON_VELOCITY_LIMITS:
             symmetric_box(con_vector[c], con_scalar[c], lb, ub)
     box = box_state(lb, ub) if C else 0
     if box == BOX_EMPTY:
         return EMPTY_BOX
+    K = 0
+    collision_out[0], collision_out[1] = 0, 0
+    if table.shape[0]:  # the collision rows: a pair inside d_s goes to tq.solve (status "relaxed", "breached")
+        d_s, d_i, xi = collision[0], collision[1], collision[2]
+        for r in range(table.shape[0]):
+            if table[r, 0] < d_s:
+                return BREACHED
+        K = damper_rows(table, table_joints, support, Jw, d_s, d_i, xi, G, lower, rows, previous, previous, 0.0,
+                        margins)
+        unprotected = 0
+        for i in range(K):  # relaxed rows (|n^T J_o| ~ 0) inside d_s + margin: unprotected points
+            if lower[i] == -math.inf and table[rows[i], 0] < d_s + margins[i]:
+                unprotected += 1
+        collision_out[0], collision_out[1] = K, unprotected
+        if unprotected:
+            return BREACHED
+        total = 0.0
+        for i in range(K):
+            if lower[i] > -math.inf:
+                total += lower[i]
+            for c in range(nv):
+                total += G[i, c]
+        if not math.isfinite(total):  # NaN in the pair table: tq.solve names the bad rows
+            return UNDECIDED
     if not solve:
         total = 0.0
         for r in range(M):
@@ -256,11 +326,18 @@ def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, 
             for j in range(nv):
                 total += Jr[r, j]
         return ROWS_READY if math.isfinite(total) else NOT_FINITE
-    G, no_rows = Jr[0:0], vel[0:0]  # no inequality rows (empty views: no allocation)
-    code = wqp_solve(Jr, vel, w, lam2, lb, ub, box != 0, G, no_rows, no_rows, H, f, x)
+    code = wqp_solve(Jr, vel, w, lam2, lb, ub, box != 0, G[:K], lower[:K], upper[:K], H, f, x)
     if code == NEED_QP:
-        code = SOLVED_ACTIVE_SET if box_qp(H, f, lb, ub, x, side, 4 * nv + 8) else UNDECIDED
-    if code >= 0:  # SOLVED or SOLVED_ACTIVE_SET (the failure codes are negative)
+        if K == 0:
+            code = SOLVED_ACTIVE_SET if box_qp(H, f, lb, ub, x, side, 4 * nv + 8) else UNDECIDED
+        else:  # the collision rows bind (or rows and bounds together)
+            dual = dual_qp(H, x, G[:K], lower[:K], upper[:K], lb, ub, box != 0, multipliers[:2 * nv + 2 * K],
+                           8 * (nv + K) + 16)
+            code = SOLVED_DUAL if dual == DUAL_SOLVED else (INFEASIBLE if dual == DUAL_INFEASIBLE else UNDECIDED)
+    if code != SOLVED_DUAL:
+        for i in range(min(2 * nv + 2 * K, multipliers.shape[0])):
+            multipliers[i] = 0.0
+    if code >= 0:  # SOLVED, SOLVED_ACTIVE_SET or SOLVED_DUAL (the failure codes are negative)
         for i in range(nv):  # finite rows and a positive definite H give a finite x; overflow is left to tq.solve
             if not math.isfinite(x[i]):
                 return UNDECIDED
@@ -270,19 +347,24 @@ def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, 
 
 __all__ = [
     "BAD_Q",
+    "BREACHED",
+    "CON_COLLISION",
     "EMPTY_BOX",
     "FLOAT_BLOCKS",
     "HEADER",
+    "INFEASIBLE",
     "INT_BLOCKS",
     "NOT_FINITE",
     "NOT_PD",
     "ROWS_READY",
     "SOLVED",
     "SOLVED_ACTIVE_SET",
+    "SOLVED_DUAL",
     "UNDECIDED",
     "WORK_BLOCKS",
     "block_shapes",
     "box_qp",
     "frame_kinematics",
     "fused_wqp",
+    "fused_wqp_collision",
 ]

@@ -12,7 +12,11 @@ kinematics (``oMi`` rows and ``data.J``) and, for "wqp", solves the QP: the same
 ``write_rows`` and the constraints' ``write_rows`` (the kernel calls the same row and bound kernels).
 
 What it fuses: tasks FrameTask / PositionTask / OrientationTask, PostureTask and JointTask (their own row methods,
-not a subclass's), constraints JointLimits and VelocityLimits, a robot with nq = nv (``unfusable_reason``).
+not a subclass's), constraints JointLimits and VelocityLimits and, for "wqp", one CollisionConstraint (its
+dampers written from the State's pair table in the same kernel, ``run_state``), a robot with nq = nv
+(``unfusable_reason``). A CollisionConstraint with ``reaction_time`` > 0 (speed margins) is not fused: its
+steps are deferred to the general path. Hull (mesh) links are refined up to d_i (``State._refine``, once,
+before the kernel), as ``CollisionConstraint.damper`` does.
 """
 
 from __future__ import annotations
@@ -24,7 +28,9 @@ from typing import Any, cast
 import numpy as np
 import pinocchio as pin
 
+from .._checks import LazyList
 from ..constraints.base import Constraint, StepContext
+from ..constraints.collision import CollisionConstraint
 from ..constraints.joint_limits import JointLimits
 from ..constraints.velocity_limits import VelocityLimits
 from ..tasks.base import Task
@@ -37,8 +43,10 @@ _FRAME_METHODS = ("compute_error", "compute_jacobian", "feedforward", "write_row
 _SELECTION_METHODS = ("compute_error", "compute_jacobian", "feedforward", "write_rows", "row_count")
 
 
-def unfusable_reason(robot: Any, tasks: Sequence[Task], constraints: Sequence[Constraint]) -> str | None:
-    """Why this robot, task list and constraint set cannot run in the fused kernel (None: they can)."""
+def unfusable_reason(robot: Any, tasks: Sequence[Task], constraints: Sequence[Constraint], method: str = "wqp"
+                     ) -> str | None:
+    """Why this robot, task list and constraint set cannot run in the fused kernel for ``method`` (None: they
+    can)."""
     if robot.nq != robot.nv:
         return f"the robot has nq = {robot.nq} != nv = {robot.nv}"
     if robot.nv < 2:  # pinocchio hands back a one-joint robot's Jacobians as 6-vectors
@@ -57,8 +65,17 @@ def unfusable_reason(robot: Any, tasks: Sequence[Task], constraints: Sequence[Co
         changed = [m for m in methods if getattr(type(task), m) is not getattr(base, m)]
         if changed:
             return f"task {task.name!r} redefines {changed}"
+    collisions = 0
     for c in constraints:
-        if isinstance(c, JointLimits):
+        if isinstance(c, CollisionConstraint):
+            if method != "wqp":
+                return f"constraint CollisionConstraint has no fused kernel for {method!r}"
+            collisions += 1
+            if collisions > 1:
+                return "more than one CollisionConstraint"
+            changed = [m for m in ("rows", "damper", "write_rows", "_row_names") if getattr(type(c), m) is not
+                       getattr(CollisionConstraint, m)]
+        elif isinstance(c, JointLimits):
             changed = [m for m in ("write_rows", "_accelerations") if getattr(type(c), m) is not
                        getattr(JointLimits, m)]
         elif isinstance(c, VelocityLimits):
@@ -87,7 +104,8 @@ def bound_steps(robot: Any, constraints: Sequence[Constraint], q: np.ndarray, dt
     lo, hi = np.full(q.shape[0], -np.inf), np.full(q.shape[0], np.inf)
     steps = []
     for c, kind in zip(constraints, kinds, strict=True):
-        c.write_rows(source, context, lo, hi)  # type: ignore[arg-type]  # the limits read .q and .robot only
+        if not isinstance(c, CollisionConstraint):  # rows only: the bounds stay
+            c.write_rows(source, context, lo, hi)  # type: ignore[arg-type]  # the limits read .q and .robot only
         steps.append((kind, lo.copy(), hi.copy()))
     return steps
 
@@ -168,8 +186,15 @@ class FusedRows:
         self._robot_seen = -1
         self._weight, self._cap, self._gain = v["task_weight"], v["task_cap"], v["row_gain"]
         self._target, self._ff = v["row_target"], v["row_ff"]
-        v["con_kind"][:] = [fk.CON_JOINT_LIMITS if isinstance(c, JointLimits) else fk.CON_VELOCITY_LIMITS
+        v["con_kind"][:] = [fk.CON_JOINT_LIMITS if isinstance(c, JointLimits) else fk.CON_COLLISION
+                            if isinstance(c, CollisionConstraint) else fk.CON_VELOCITY_LIMITS
                             for c in self.constraints]
+        #: The CollisionConstraint whose dampers the kernel writes (None: bounds only).
+        self.collision = next((c for c in self.constraints if isinstance(c, CollisionConstraint)), None)
+        self._collision_params, self._collision_out = v["collision"], v["collision_out"]
+        self._links: Sequence[str] = []
+        self._obstacles: Sequence[str] = []
+        self._allocate_collision_rows(0)
         self._con_scalar, self._con_vector = v["con_scalar"], v["con_vector"]
         self._q_min, self._q_max = v["q_min"], v["q_max"]
         self.Jr, self.vel, self.w, self.err = v["Jr"], v["vel"], v["w"], v["err"]
@@ -187,8 +212,53 @@ class FusedRows:
                                                                       + self.Jr[self.span(t)].sum()))]
 
     def run(self, q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, dt: float, lam2: float, solve: bool) -> int:
-        """The fused kernel on q and the joint kinematics (``oMi`` rows, ``data.J``): a ``_fused_kernels`` code."""
+        """The fused kernel on q and the joint kinematics (``oMi`` rows, ``data.J``): a ``_fused_kernels`` code.
+        Without collision rows only (see :meth:`run_state`)."""
         return fk.fused_wqp(q, oMi, Jw, self._ints, self._floats, self._work, dt, lam2, solve)
+
+    def run_state(self, state: Any, oMi: np.ndarray, dt: float, lam2: float, solve: bool) -> int:
+        """The fused kernel on an updated State (its joint kinematics, ``oMi`` its placement rows) and, with a
+        CollisionConstraint, its pair table: the dampers within d_i (hull rows refined up to d_i first, as
+        ``CollisionConstraint.damper`` does), the QP with them. A ``_fused_kernels`` code; call
+        :meth:`refresh` first."""
+        if self.collision is None:
+            return fk.fused_wqp(state.q, oMi, state.data.J, self._ints, self._floats, self._work, dt, lam2, solve)
+        state._refine(float(self._collision_params[1]))
+        table = state._table
+        if table.shape[0] != self._G.shape[0]:
+            self._allocate_collision_rows(table.shape[0])
+        self._links, self._obstacles = state._pair_links, state._pair_obstacles
+        code = fk.fused_wqp_collision(state.q, oMi, state.data.J, self._ints, self._floats, self._work, dt, lam2,
+                                      solve, table, state._table_joints, state._support, self._G, self._lower,
+                                      self._upper, self._pair_rows, self._margins, self._multipliers)
+        if code != fk.BREACHED and self.collision.last_unprotected:
+            self.collision.last_unprotected = []  # as its damper() says: no point inside d_s is unprotected
+        return code
+
+    def _allocate_collision_rows(self, pairs: int) -> None:
+        """Buffers of the collision rows for ``pairs`` candidate pairs (the State's pair count)."""
+        nv = self.robot.nv
+        self._G = np.zeros((pairs, nv))
+        self._lower = np.zeros(pairs)
+        self._upper = np.full(pairs, np.inf)
+        self._pair_rows = np.zeros(pairs, dtype=np.int64)
+        self._margins = np.zeros(pairs)
+        self._multipliers = np.zeros(2 * nv + 2 * pairs)
+        self._links, self._obstacles = [], []
+
+    def collision_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, Sequence[str], np.ndarray]:
+        """Copies of the last :meth:`run_state`'s active collision rows ``lower ≤ G q̇ ≤ upper`` (m/s), their
+        names ("collision:<link>-<obstacle>", made on first read) and their dual multipliers (0 when the
+        unconstrained minimiser or the box method answered)."""
+        nv = self.robot.nv
+        if self.collision is None:
+            return np.zeros((0, nv)), np.zeros(0), np.zeros(0), [], np.zeros(0)
+        k = int(self._collision_out[0])
+        rows = self._pair_rows[:k].copy()
+        links, obstacles, collision = self._links, self._obstacles, self.collision
+        names = LazyList(lambda: collision._row_names(rows, links, obstacles, 0), k)
+        return (self._G[:k].copy(), self._lower[:k].copy(), self._upper[:k].copy(), names,
+                self._multipliers[2 * nv:2 * nv + k].copy())
 
     def store_errors(self) -> None:
         """Each task's ``last_error`` from the step's rows (as its ``write_rows`` sets it)."""
@@ -286,6 +356,12 @@ class FusedRows:
         nv, robot = self.robot.nv, self.robot
         version = con._version
         source: np.ndarray
+        if isinstance(con, CollisionConstraint):
+            if con.reaction_time > 0.0:
+                return "CollisionConstraint.reaction_time > 0: its speed margins are not fused"
+            self._collision_params[:] = con.d_s, con.d_i, con.xi
+            self._con_seen[c].version = version
+            return None
         if isinstance(con, JointLimits):
             self._con_scalar[c] = con.gain
             source = con._accelerations(robot, nv)

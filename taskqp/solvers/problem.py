@@ -112,9 +112,10 @@ class Problem:
         self.layout: tuple[int, ...] = ()
         self.bound_steps: list[tuple[str, np.ndarray, np.ndarray]] = []
         self._set_layout([0] * len(self.tasks))
-        # built-in tasks and joint limits only: their rows, bounds and ("wqp") the QP in one compiled call
+        # built-in tasks, joint limits and ("wqp") a collision constraint: their rows, bounds and ("wqp") the QP in
+        # one compiled call
         self.fused: FusedRows | None = None
-        if not (self.collision or self.avoidance) and unfusable_reason(robot, self.task_list, self.constraints) is None:
+        if not self.avoidance and unfusable_reason(robot, self.task_list, self.constraints, method) is None:
             self.fused = FusedRows(robot, self.task_list, self.constraints)
             counts = np.cumsum([0] + [len(level) for level in self.levels])
             self._fused_level_starts = np.ascontiguousarray(self.fused.task_starts[counts])
@@ -369,14 +370,15 @@ class Problem:
 
     def _solve_fused(self, state: State, lam: float, dt: float) -> Outcome | None:
         """The step in the fused kernel (``FusedRows``): None when it cannot decide (a task parameter not in array
-        form, NaN rows, empty bounds, the active-set method or a hierarchy level not concluding, a pinocchio
-        layout that cannot be viewed), and the general path then answers with its diagnostics."""
+        form, NaN rows, empty bounds, a collision pair inside d_s, infeasible collision rows, the active-set
+        methods or a hierarchy level not concluding, a pinocchio layout that cannot be viewed), and the general
+        path then answers with its diagnostics."""
         rows, placements = self.fused, state._placements
         assert rows is not None
         if placements is None or rows.refresh(state.q, state.model, state.data) is not None:
             return None
         lam2 = lam * lam
-        code = rows.run(state.q, placements, state.data.J, dt, lam2, self.method == "wqp")
+        code = rows.run_state(state, placements, dt, lam2, self.method == "wqp")
         if self.method == "hqp":
             if code != fk.ROWS_READY:
                 return None
@@ -388,9 +390,9 @@ class Problem:
                 return None
             x = run.x
             info: dict[str, Any] = {k: v for k, v in run.info.items() if k in ("paths", "level_residuals", "retried")}
-        elif code == kern.SOLVED or code == fk.SOLVED_ACTIVE_SET:
+        elif code in FUSED_PATHS:
             x = rows.x.copy()
-            info = {"path": "closed_form" if code == kern.SOLVED else "active_set"}
+            info = {"path": FUSED_PATHS[code]}
         else:
             return None
         rows.store_errors()
@@ -403,15 +405,7 @@ class Problem:
 
         if not self.constraints:
             return x, "ok", residuals, list, False, info
-        lb, ub, q = rows.lb.copy(), rows.ub.copy(), state.q.copy()
-        robot, constraints, kinds = self.robot, self.constraints, self._kinds
-
-        def active() -> list[str]:
-            steps = bound_steps(robot, constraints, q, dt, kinds)  # each constraint's bounds at q: who binds
-            return LinearConstraints.checked(self._no_rows, _NO_ROWS, _NO_ROWS, lb, ub, [],
-                                             bound_names(steps, lb, ub, x, robot.joint_names)).active(x)
-
-        return x, "ok", residuals, active, False, info
+        return x, "ok", residuals, fused_active(rows, state.q, x, dt, self._kinds), False, info
 
     def _run(self, lam2: float, G: np.ndarray, lower: np.ndarray, upper: np.ndarray, lb: np.ndarray,
              ub: np.ndarray, has_box: bool, soft_rows: list) -> tuple[np.ndarray, str, dict[str, Any], Any]:
@@ -442,6 +436,29 @@ class Problem:
                 out += [{"link": link, "obstacle": obs, "distance": float(d)}
                         for link, obs, d in zip(cs.links, cs.obstacles, cs.distance, strict=True)]
         return out
+
+
+#: ``info["path"]`` of a step the fused kernel solved, by its code.
+FUSED_PATHS = {kern.SOLVED: "closed_form", fk.SOLVED_ACTIVE_SET: "active_set", fk.SOLVED_DUAL: "dual_active_set"}
+
+
+def fused_active(rows: FusedRows, q: np.ndarray, x: np.ndarray, dt: float, kinds: Sequence[str]
+                 ) -> Callable[[], list[str]]:
+    """``Solution.active`` of a step the fused kernel solved (``tq.Controller`` and :class:`Problem` alike):
+    the binding collision rows by name and the binding bounds by the kind of limit that set them, from copies
+    of this step's rows and bounds."""
+    lb, ub, q = rows.lb.copy(), rows.ub.copy(), q.copy()
+    G, lower, upper, names, _ = rows.collision_rows()
+    robot, constraints = rows.robot, rows.constraints
+
+    def active() -> list[str]:
+        if not (G.shape[0] or np.isfinite(lb).any() or np.isfinite(ub).any()):
+            return []
+        steps = bound_steps(robot, constraints, q, dt, kinds)  # each constraint's bounds at q: who binds
+        return LinearConstraints.checked(G, lower, upper, lb, ub, names,
+                                         bound_names(steps, lb, ub, x, robot.joint_names)).active(x)
+
+    return active
 
 
 #: Kind of the joint bounds of each constraint class, the prefix of a binding bound's name in ``Solution.active``.
