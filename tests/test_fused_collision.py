@@ -216,3 +216,29 @@ def test_collision_parameters_and_scene_changes_reach_the_fused_step():
     assert status_f == status_g and np.abs(x_f - x_g).max() <= 1e-12 * max(1.0, np.abs(x_g).max())
     assert problem.fused is not None and problem.fused.collision_rows()[0].shape[0] == sum(
         1 for d in state.critical_set(0.4).distance if d < 0.4)
+
+
+def test_hull_links_are_refined_before_the_fused_step():
+    """The Panda's mesh links (exact hull distances refined up to d_i, as the damper does) give the general
+    path's q̇ and binding rows through the fused kernel."""
+    from taskqp.scenarios.real import load_example_robot
+
+    robot = load_example_robot("panda")
+    rng = np.random.default_rng(3)
+    tool = robot.end_effectors[0]
+    for _ in range(4):
+        state = tq.State(robot, robot.q_home + rng.uniform(-0.4, 0.4, robot.nv))
+        state.scene = _scene_near_the_arm(state, rng, 8)
+        ee = tq.FrameTask(tool, gain=20.0)
+        pose = state.frame_pose(tool)
+        ee.set_target(pin.SE3(pose.rotation, pose.translation + rng.uniform(-0.3, 0.3, 3)))
+        stack = [[ee, tq.PostureTask(robot.q_home, gain=2.0, weight=1e-2)]]
+        constraints = [tq.JointLimits(0.5), tq.VelocityLimits(scale=0.5), tq.CollisionConstraint(0.05, 0.3, 0.2)]
+        fused = Problem(robot, stack, constraints, "wqp", None)
+        general = Problem(robot, stack, constraints, "wqp", None)
+        general.fused = None
+        x_f, status_f, _, active_f, _, info_f = fused.solve(state, 1e-3, DT, None)
+        x_g, status_g, _, active_g, _, _ = general.solve(tq.State(robot, state.q, state.scene), 1e-3, DT, None)
+        assert status_f == status_g == "ok" and info_f["path"] == "dual_active_set"
+        assert np.abs(x_f - x_g).max() <= 1e-12 * max(1.0, np.abs(x_g).max())
+        assert sorted(active_f()) == sorted(active_g())
