@@ -128,8 +128,9 @@ def test_fused_collision_step_equals_the_general_path_and_meets_kkt():
             dual_steps += 1
             rows = fused.fused
             assert rows is not None
-            G, lower, _, _, row_lam = rows.collision_rows()
-            lam = np.concatenate([rows._multipliers[:2 * nv], row_lam, np.zeros(len(lower))])
+            G, lower, _, _ = rows.collision_rows()
+            lam = np.concatenate([rows.multipliers(), np.zeros(len(lower))])
+            row_lam = lam[2 * nv:2 * nv + len(lower)]
             H, f = rows.blocks["H"], rows.blocks["f"]
             stationarity = H @ x_f + f - _normals(G, nv).T @ lam
             assert np.abs(stationarity).max() <= 1e-10 * (1.0 + np.abs(f).max())

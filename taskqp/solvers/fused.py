@@ -246,19 +246,22 @@ class FusedRows:
         self._multipliers = np.zeros(2 * nv + 2 * pairs)
         self._links, self._obstacles = [], []
 
-    def collision_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, Sequence[str], np.ndarray]:
-        """Copies of the last :meth:`run_state`'s active collision rows ``lower ≤ G q̇ ≤ upper`` (m/s), their
-        names ("collision:<link>-<obstacle>", made on first read) and their dual multipliers (0 when the
-        unconstrained minimiser or the box method answered)."""
-        nv = self.robot.nv
+    def collision_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, Sequence[str]]:
+        """Copies of the last :meth:`run_state`'s active collision rows ``lower ≤ G q̇ ≤ upper`` (m/s) and their
+        names ("collision:<link>-<obstacle>", made on first read)."""
         if self.collision is None:
-            return np.zeros((0, nv)), np.zeros(0), np.zeros(0), [], np.zeros(0)
+            return np.zeros((0, self.robot.nv)), np.zeros(0), np.zeros(0), []
         k = int(self._collision_out[0])
         rows = self._pair_rows[:k].copy()
         links, obstacles, collision = self._links, self._obstacles, self.collision
         names = LazyList(lambda: collision._row_names(rows, links, obstacles, 0), k)
-        return (self._G[:k].copy(), self._lower[:k].copy(), self._upper[:k].copy(), names,
-                self._multipliers[2 * nv:2 * nv + k].copy())
+        return self._G[:k].copy(), self._lower[:k].copy(), self._upper[:k].copy(), names
+
+    def multipliers(self) -> np.ndarray:
+        """The dual multipliers of the last :meth:`run_state` (``_dual_qp`` numbering: the nv lower bounds, the nv
+        upper bounds, then the K collision rows' lower sides; all 0 unless the dual method answered)."""
+        nv, k = self.robot.nv, int(self._collision_out[0])
+        return self._multipliers[:2 * nv + k].copy()
 
     def store_errors(self) -> None:
         """Each task's ``last_error`` from the step's rows (as its ``write_rows`` sets it)."""

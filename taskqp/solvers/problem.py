@@ -448,7 +448,7 @@ def fused_active(rows: FusedRows, q: np.ndarray, x: np.ndarray, dt: float, kinds
     the binding collision rows by name and the binding bounds by the kind of limit that set them, from copies
     of this step's rows and bounds."""
     lb, ub, q = rows.lb.copy(), rows.ub.copy(), q.copy()
-    G, lower, upper, names, _ = rows.collision_rows()
+    G, lower, upper, names = rows.collision_rows()
     robot, constraints = rows.robot, rows.constraints
 
     def active() -> list[str]:
