@@ -20,8 +20,8 @@ With ``method="hqp"`` the kernel writes the rows and bounds only, and the hierar
 call, one fused kernel, then the hierarchy's own calls.
 
 What it fuses: tasks FrameTask / PositionTask / OrientationTask, PostureTask and JointTask (their own row
-methods, not a subclass's), constraints JointLimits, VelocityLimits and ("wqp") one CollisionConstraint
-without ``reaction_time``, a robot with nq = nv. A
+methods, not a subclass's), constraints JointLimits, VelocityLimits and one CollisionConstraint without
+``reaction_time`` ("hqp": its rows are hard rows of the hierarchy), a robot with nq = nv. A
 stack it cannot fuse is solved by ``tq.solve`` every step, with ``info["fused"] = "fell back: <why>"`` on the first
 step. A step the kernel cannot decide (contradictory bounds or collision rows, which ``tq.solve`` relaxes; a
 collision pair inside d_s, which it reports; λ = 0 with rank-deficient rows; a task parameter not in its
@@ -68,7 +68,7 @@ class Controller:
     Args:
         robot: the robot.
         stack: tasks as for ``tq.solve`` (for "wqp" every task is one weighted level).
-        constraints: JointLimits, VelocityLimits and ("wqp") a CollisionConstraint are fused; others make the
+        constraints: JointLimits, VelocityLimits and a CollisionConstraint are fused; others make the
             controller fall back.
         dt: control period (s), used by the constraints.
         damping: λ of λ²‖q̇‖² (default ``tq.solve``'s for "wqp").
@@ -102,7 +102,7 @@ class Controller:
         # compile seconds before and after) from which solution() builds one
         self._last: tuple[np.ndarray, Any, float, float, float, float] | Solution | None = None
         self._shape = (robot.nq,)
-        self.fell_back = unfusable_reason(robot, self.tasks, self.constraints, method)
+        self.fell_back = unfusable_reason(robot, self.tasks, self.constraints)
         self._note_pending = self.fell_back is not None
         if self.fell_back is None:
             self._build()
@@ -143,7 +143,7 @@ class Controller:
             state.update(q)
             placements = state._placements
             code = rows.run_state(state, placements if placements is not None else
-                                  _copy_placement_rows(state.data.oMi), self.dt, self._lam2, True)
+                                  _copy_placement_rows(state.data.oMi), self.dt, self._lam2, self._solve_in_kernel)
         else:
             pin.computeJointJacobians(self._model, self._data, q)
             oMi = self._oMi if self._oMi is not None else _copy_placement_rows(self._data.oMi)
@@ -164,8 +164,9 @@ class Controller:
         rows = self._rows
         if code == fk.ROWS_READY and self._hierarchy is not None:  # "hqp": the hierarchy's compiled levels on the
             lb, ub = rows.lb, rows.ub                                 # fused rows (daqp where needed)
+            G, lower, upper = rows.collision_views()  # the collision rows: hard rows of every level
             run = self._hierarchy.run(rows.Jr, rows.vel, rows.w, self._level_starts, self._lam2, _RANK_TOL, lb,
-                                      ub, kern.box_state(lb, ub) == kern.BOX_OK, self._no_rows, _EMPTY, _EMPTY,
+                                      ub, kern.box_state(lb, ub) == kern.BOX_OK, G, lower, upper,
                                       self._no_rows, _EMPTY, _EMPTY, self._no_istarts)
             if run.status == OPTIMAL:
                 x = run.x.copy()  # the caller's: the next step does not change it

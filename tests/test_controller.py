@@ -109,14 +109,11 @@ def test_bad_input_raises(lwr):
 
 
 def test_unfusable_stack_falls_back_with_a_one_time_note(lwr):
-    """Acceleration limits (and a CollisionConstraint under "hqp") are not fused: every step is tq.solve's, the
-    first one says so in info["fused"]."""
+    """Acceleration limits are not fused: every step is tq.solve's, the first one says so in info["fused"]."""
     scene = tq.Scene([tq.Sphere(0.1, position=[0.45, 0.0, 0.6], name="ball")])
     ee = tq.FrameTask("ee")
     ee.set_target(np.array([0.5, 0.1, 0.5]))
     stack = [[ee, tq.PostureTask(lwr.q_home, weight=1e-2)]]
-    assert "CollisionConstraint" in tq.Controller(lwr, stack, [tq.CollisionConstraint()], dt=DT, scene=scene,
-                                                  method="hqp").fell_back
     constraints = [tq.VelocityLimits(), tq.AccelerationLimits(), tq.CollisionConstraint(d_s=0.05, d_i=0.3)]
     controller = tq.Controller(lwr, stack, constraints, dt=DT, scene=scene)
     assert not controller.fused and "AccelerationLimits" in controller.fell_back

@@ -243,3 +243,30 @@ def test_hull_links_are_refined_before_the_fused_step():
         assert status_f == status_g == "ok" and info_f["path"] == "dual_active_set"
         assert np.abs(x_f - x_g).max() <= 1e-12 * max(1.0, np.abs(x_g).max())
         assert sorted(active_f()) == sorted(active_g())
+
+
+def test_fused_hqp_with_collision_rows_equals_the_general_path():
+    """"hqp" [ee] > [posture] with the collision rows as hard rows of every level: the fused rows handed to the
+    hierarchy solver give the general path's q̇, level residuals and binding rows (Problem and Controller)."""
+    rng = np.random.default_rng(9)
+    robot = lwr()
+    binding = 0
+    for _ in range(12):
+        state, stack, constraints = _case(rng)
+        stack = [task for level in stack for task in level]  # two levels
+        fused = Problem(robot, stack, constraints, "hqp", None)
+        general = Problem(robot, stack, constraints, "hqp", None)
+        assert fused.fused is not None
+        general.fused = None
+        x_f, status_f, _, active_f, _, info_f = fused.solve(state, 1e-3, DT, None)
+        x_g, status_g, _, active_g, _, info_g = general.solve(state, 1e-3, DT, None)
+        assert status_f == status_g == "ok"
+        assert np.abs(x_f - x_g).max() <= 1e-10 * max(1.0, np.abs(x_g).max())
+        assert np.allclose(info_f["level_residuals"], info_g["level_residuals"], rtol=1e-9, atol=1e-12)
+        assert sorted(active_f()) == sorted(active_g())
+        binding += any(name.startswith("collision:") for name in active_f())
+        controller = tq.Controller(robot, stack, constraints, dt=DT, damping=1e-3, scene=state.scene, method="hqp")
+        assert np.abs(controller.step(state.q) - x_g).max() <= 1e-10 * max(1.0, np.abs(x_g).max())
+        assert controller.solution().info["fused"] == "hqp"
+        assert sorted(controller.solution().active) == sorted(active_g())
+    assert binding >= 6

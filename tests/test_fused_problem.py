@@ -90,7 +90,6 @@ def test_unfusable_stacks_keep_the_general_path() -> None:
 
     two = [tq.CollisionConstraint(0.05, 0.3), tq.CollisionConstraint(0.02, 0.2)]
     for method, stack, constraints in (("wqp", [Shifted("ee")], []), ("wqp", [tq.FrameTask("ee")], two),
-                                       ("hqp", [tq.FrameTask("ee")], [tq.CollisionConstraint(0.05, 0.3)]),
                                        ("wqp", [tq.FrameTask("ee")], [tq.AccelerationLimits()])):
         assert Problem(robot, stack, constraints, method, None).fused is None
         assert tq.solve(state, stack, method, constraints, dt=0.001).status in ("ok", "relaxed", "unprotected")

@@ -12,8 +12,8 @@ kinematics (``oMi`` rows and ``data.J``) and, for "wqp", solves the QP: the same
 ``write_rows`` and the constraints' ``write_rows`` (the kernel calls the same row and bound kernels).
 
 What it fuses: tasks FrameTask / PositionTask / OrientationTask, PostureTask and JointTask (their own row methods,
-not a subclass's), constraints JointLimits and VelocityLimits and, for "wqp", one CollisionConstraint (its
-dampers written from the State's pair table in the same kernel, ``run_state``), a robot with nq = nv
+not a subclass's), constraints JointLimits and VelocityLimits and one CollisionConstraint (its dampers written
+from the State's pair table in the same kernel, ``run_state``; "hqp" takes them as hard rows), a robot with nq = nv
 (``unfusable_reason``). A CollisionConstraint with ``reaction_time`` > 0 (speed margins) is not fused: its
 steps are deferred to the general path. Hull (mesh) links are refined up to d_i (``State._refine``, once,
 before the kernel), as ``CollisionConstraint.damper`` does.
@@ -43,10 +43,8 @@ _FRAME_METHODS = ("compute_error", "compute_jacobian", "feedforward", "write_row
 _SELECTION_METHODS = ("compute_error", "compute_jacobian", "feedforward", "write_rows", "row_count")
 
 
-def unfusable_reason(robot: Any, tasks: Sequence[Task], constraints: Sequence[Constraint], method: str = "wqp"
-                     ) -> str | None:
-    """Why this robot, task list and constraint set cannot run in the fused kernel for ``method`` (None: they
-    can)."""
+def unfusable_reason(robot: Any, tasks: Sequence[Task], constraints: Sequence[Constraint]) -> str | None:
+    """Why this robot, task list and constraint set cannot run in the fused kernel (None: they can)."""
     if robot.nq != robot.nv:
         return f"the robot has nq = {robot.nq} != nv = {robot.nv}"
     if robot.nv < 2:  # pinocchio hands back a one-joint robot's Jacobians as 6-vectors
@@ -68,8 +66,6 @@ def unfusable_reason(robot: Any, tasks: Sequence[Task], constraints: Sequence[Co
     collisions = 0
     for c in constraints:
         if isinstance(c, CollisionConstraint):
-            if method != "wqp":
-                return f"constraint CollisionConstraint has no fused kernel for {method!r}"
             collisions += 1
             if collisions > 1:
                 return "more than one CollisionConstraint"
@@ -256,6 +252,12 @@ class FusedRows:
         links, obstacles, collision = self._links, self._obstacles, self.collision
         names = LazyList(lambda: collision._row_names(rows, links, obstacles, 0), k)
         return self._G[:k].copy(), self._lower[:k].copy(), self._upper[:k].copy(), names
+
+    def collision_views(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Views (no copies) of the last :meth:`run_state`'s active collision rows (G, lower, upper), for a solver
+        called on them before the next step."""
+        k = int(self._collision_out[0])
+        return self._G[:k], self._lower[:k], self._upper[:k]
 
     def multipliers(self) -> np.ndarray:
         """The dual multipliers of the last :meth:`run_state` (``_dual_qp`` numbering: the nv lower bounds, the nv

@@ -112,10 +112,10 @@ class Problem:
         self.layout: tuple[int, ...] = ()
         self.bound_steps: list[tuple[str, np.ndarray, np.ndarray]] = []
         self._set_layout([0] * len(self.tasks))
-        # built-in tasks, joint limits and ("wqp") a collision constraint: their rows, bounds and ("wqp") the QP in
-        # one compiled call
+        # built-in tasks, joint limits and a collision constraint: their rows, bounds and ("wqp") the QP in one
+        # compiled call ("hqp": then the hierarchy solver on them)
         self.fused: FusedRows | None = None
-        if not self.avoidance and unfusable_reason(robot, self.task_list, self.constraints, method) is None:
+        if not self.avoidance and unfusable_reason(robot, self.task_list, self.constraints) is None:
             self.fused = FusedRows(robot, self.task_list, self.constraints)
             counts = np.cumsum([0] + [len(level) for level in self.levels])
             self._fused_level_starts = np.ascontiguousarray(self.fused.task_starts[counts])
@@ -383,8 +383,9 @@ class Problem:
             if code != fk.ROWS_READY:
                 return None
             lb, ub = rows.lb, rows.ub
+            G, lower, upper = rows.collision_views()
             run = self.hierarchy.run(rows.Jr, rows.vel, rows.w, self._fused_level_starts, lam2, _RANK_TOL, lb, ub,
-                                     kern.box_state(lb, ub) == kern.BOX_OK, self._no_rows, _NO_ROWS, _NO_ROWS,
+                                     kern.box_state(lb, ub) == kern.BOX_OK, G, lower, upper,
                                      self._no_rows, _NO_ROWS, _NO_ROWS, self._no_istarts)
             if run.status != OPTIMAL:
                 return None
