@@ -162,7 +162,8 @@ def build_cases(sc: scen.Scenario, qs: np.ndarray, peers: bool = True) -> tuple[
     cases.append(taskqp_case("c", "hqp", 10, "hqp 3 levels", constraints=loops._limits(), stack="hqp3-avoid",
                              floor="hqp3-10", note="[avoidance ≥] > [ee] > [posture]",
                              ratio="hqp3_avoid10_over_floor"))
-    # fused steps (tq.Controller): (a), (b) with 20 spheres and hqp 3 levels; "fused" in the note says whether the
+    # fused steps (tq.Controller): (a), (b) with 20 spheres, hqp 3 levels without and with collision rows (10
+    # spheres, against the hqp3-10 floor: kinematics, distances, 3 daqp calls); "fused" in the note says whether the
     # controller fused the stack or fell back to tq.solve
     def fused_case(case: str, method: str, n: int, constraints: list, stack: str, floor: str, ratio: str,
                    note: str) -> loops.Case:
@@ -177,6 +178,8 @@ def build_cases(sc: scen.Scenario, qs: np.ndarray, peers: bool = True) -> tuple[
     cases.append(fused_case("b", "wqp", 20, collision(), "pose+posture", "b20", "fused_b20_over_floor_b20", ""))
     cases.append(fused_case("c", "hqp", 0, loops._limits(), "hqp3", "hqp3", "fused_hqp3_over_floor",
                             "[position] > [orientation] > [posture]"))
+    cases.append(fused_case("c", "hqp", 10, collision(), "hqp3", "hqp3-10", "fused_hqp3_collision10_over_floor",
+                            "[position] > [orientation] > [posture] + CollisionConstraint"))
     # (f) foundation / tasks items
     state_loop = loops.StateLoop(sc.robot, sc.scene(10), qs)
     cases.append(loops.Case("f", "taskqp", "State.update + critical_points", "-", 10, state_loop.step, "state10",

@@ -14,6 +14,10 @@ largest deceleration a_r = Σ|n^T J_o|_c a_max,c from the joint acceleration lim
 ``robot.a_max``) and its stopping time T_s = v_r/a_r (s); see ``taskqp._pair_kernels.damper_rows``.
 The number of rows is fixed (``max_rows``, default: every candidate pair): pairs beyond d_i are relaxed rows
 (−inf lower bound), so a solver kept alive across steps sees the same problem size and warm-starts.
+
+The fused step (``tq.Controller``, and ``tq.solve`` for built-in stacks: ``solvers.fused.FusedRows.run_state``)
+writes the same rows with the same kernel (``damper_rows``) inside its compiled call, without ``reaction_time``;
+a step with a pair inside d_s, or with speed margins, is left to :meth:`damper` and the general path.
 """
 
 from __future__ import annotations
