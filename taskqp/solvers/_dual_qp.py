@@ -109,19 +109,20 @@ def dual_qp(H: np.ndarray, x: np.ndarray, G: np.ndarray, lower: np.ndarray, uppe
     first = 0 if has_box else 2 * n
     for j in range(total):
         multipliers[j] = 0.0
-    L = np.empty((n, n))
+    scratch = np.empty(3 * n * n + 4 * n)  # one allocation: L, V, S (n x n), u, r, vp, w (n)
+    L = scratch[:n * n].reshape((n, n))
     for i in range(n):
         for k in range(n):
             L[i, k] = H[i, k]
     if not cholesky_in_place(L, n):
         return DUAL_UNDECIDED
     active = np.empty(n, dtype=np.int64)  # at most n independent active normals
-    u = np.zeros(n)  # their multipliers
-    V = np.empty((n, n))  # row i: L⁻¹ n_{active[i]}
-    S = np.empty((n, n))
-    r = np.empty(n)
-    vp = np.empty(n)
-    w = np.empty(n)
+    V = scratch[n * n:2 * n * n].reshape((n, n))  # row i: L⁻¹ n_{active[i]}
+    S = scratch[2 * n * n:3 * n * n].reshape((n, n))
+    u = scratch[3 * n * n:3 * n * n + n]  # the active normals' multipliers
+    r = scratch[3 * n * n + n:3 * n * n + 2 * n]
+    vp = scratch[3 * n * n + 2 * n:3 * n * n + 3 * n]
+    w = scratch[3 * n * n + 3 * n:]
     q = 0
     steps = 0
     while True:

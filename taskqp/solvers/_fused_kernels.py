@@ -192,12 +192,11 @@ def fused_wqp(q: np.ndarray, oMi: np.ndarray, Jw: np.ndarray, ints: np.ndarray, 
     after the rows and bounds (ROWS_READY, NOT_FINITE, BAD_Q or EMPTY_BOX): the "hqp" path hands them to the
     hierarchy solver."""
     nv = Jw.shape[1]
-    no_table = np.empty((0, 13))
-    no_rows = np.empty((0, nv))
-    no_values = np.empty(0)
-    no_index = np.empty((0, 2), dtype=np.int64)
-    return _fused_step(q, oMi, Jw, ints, floats, work, dt, lam2, solve, no_table, no_index, no_rows, no_rows,
-                       no_values, no_values, no_index[:, 0].copy(), no_values, no_values)
+    no_values = work[0:0]  # empty views of the packed arrays for the collision arguments: no allocation
+    no_index = ints[0:0]
+    return _fused_step(q, oMi, Jw, ints, floats, work, dt, lam2, solve, no_values.reshape((0, 13)),
+                       no_index.reshape((0, 2)), no_values.reshape((0, nv)), no_values.reshape((0, nv)), no_values,
+                       no_values, no_index, no_values, no_values)
 
 
 @numba.njit(cache=True)
