@@ -236,7 +236,7 @@ class FusedRows:
         nv = self.robot.nv
         self._G = np.zeros((pairs, nv))
         self._lower = np.zeros(pairs)
-        self._upper = np.full(pairs, np.inf)
+        self._upper = np.full(pairs, np.inf)  # the dampers are bounded below only: read, never written
         self._pair_rows = np.zeros(pairs, dtype=np.int64)
         self._margins = np.zeros(pairs)
         self._multipliers = np.zeros(2 * nv + 2 * pairs)
@@ -251,7 +251,7 @@ class FusedRows:
         rows = self._pair_rows[:k].copy()
         links, obstacles, collision = self._links, self._obstacles, self.collision
         names = LazyList(lambda: collision._row_names(rows, links, obstacles, 0), k)
-        return self._G[:k].copy(), self._lower[:k].copy(), self._upper[:k].copy(), names
+        return self._G[:k].copy(), self._lower[:k].copy(), self._upper[:k], names  # upper: +inf, never written
 
     def collision_views(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Views (no copies) of the last :meth:`run_state`'s active collision rows (G, lower, upper), for a solver
