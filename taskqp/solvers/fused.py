@@ -109,9 +109,10 @@ def bound_steps(robot: Any, constraints: Sequence[Constraint], q: np.ndarray, dt
 class FusedRows:
     """The fused kernel's packed arrays for ``tasks`` (level order) and ``constraints`` of ``robot``.
 
-    After :meth:`run`, the views ``Jr``, ``vel``, ``w``, ``err`` (rows of task i: ``task_starts[i]:
-    task_starts[i+1]``), ``lb``, ``ub``, ``x`` and ``q_next`` hold the step's rows, bounds, q̇ (``solve``) and
-    q + q̇ dt.
+    After :meth:`run` or :meth:`run_state`, the views ``Jr``, ``vel``, ``w``, ``err`` (rows of task i:
+    ``task_starts[i]:task_starts[i+1]``), ``lb``, ``ub``, ``x`` and ``q_next`` hold the step's rows, bounds, q̇
+    (``solve``) and q + q̇ dt; with a CollisionConstraint (``collision``), :meth:`collision_rows` the damper rows
+    within d_i and :meth:`multipliers` the dual method's multipliers.
     """
 
     def __init__(self, robot: Any, tasks: Sequence[Task], constraints: Sequence[Constraint]) -> None:
