@@ -251,9 +251,12 @@ class State:
         cached = self._cache.get(influence)
         if cached is not None:
             return cached
-        self._refine(float(influence))
-        block = kernels.critical_rows(self._table, self._table_joints, self._support, self._joint_jacobians(),
-                                      float(influence))
+        if len(self._hulls[1]):  # mesh links: their rows refined and the critical rows written in one call
+            block = hull_table.refined_critical_rows(self._refine_placements, self._joint_jacobians(), self._support,
+                                                     self._table_joints, *self._hull_arguments(), float(influence))
+        else:
+            block = kernels.critical_rows(self._table, self._table_joints, self._support, self._joint_jacobians(),
+                                          float(influence))
         k, nv = kernels, self.robot.nv
         rows = block[:, k.ROW_INDEX]
         links, obstacles = self._pair_links, self._pair_obstacles
@@ -393,6 +396,9 @@ class State:
             row[1:4], row[4:13], row[13:16], row[16:19] = (solid.position, solid.rotation.ravel(order="F"), shape,
                                                            solid.velocity)
 
+    #: (links, graph) of ``hull_table.pack`` for this robot, made at the first update (the robot never changes).
+    _hull_pack: tuple[np.ndarray, np.ndarray] | None = None
+
     def _fill_table(self, placements: np.ndarray) -> None:
         """The capsule kernels' rows of the pair table at this update (hull rows are refined on demand)."""
         if self._has_points:
@@ -407,28 +413,24 @@ class State:
         if len(self._hulls[1]):
             np.copyto(self._done, self._exact_rows)
             self._refine_placements = placements
+            if self._hull_pack is None:
+                hull_of, ranges, _, nb_start, nb = self._hulls
+                self._hull_pack = hull_table.pack(self._capsule_joint, hull_of, ranges, nb_start, nb)
+
+    def _hull_arguments(self) -> tuple[np.ndarray, ...]:
+        """The arrays of ``hull_table.refine_rows`` after the placements, read at this call (the scene's arrays
+        are laid out anew when its structure changes)."""
+        links, graph = self._hull_pack  # type: ignore[misc]  # set by _fill_table whenever there are hulls
+        return (self._capsules, links, self._hulls[2], graph, self._points, self._groups, self._solids,
+                self._self_capsules, self._table, self._warm, self._done)
 
     def _refine(self, upto: float, stop_above: float | None = None) -> None:
         """Exact hull distances for the rows with a distance below ``upto`` (m) not yet refined; rows found
-        beyond ``stop_above`` (default ``upto``) get that lower bound only."""
-        stop_above = upto if stop_above is None else stop_above
-        hull_of, ranges, points, nb_start, nb = self._hulls
-        if not len(ranges):
-            return
-        placements = self._refine_placements
-        n_p, n_s = len(self._point_table), len(self._solid_table)
-        if self._has_points:
-            hull_table.refine_points(placements, self._capsules, self._capsule_joint, hull_of, ranges, points,
-                                     nb_start, nb, self._points, self._groups, self._point_table,
-                                     self._warm[:n_p], self._done[:n_p], upto, stop_above)
-        if self._has_solids:
-            hull_table.refine_solids(placements, self._capsule_joint, hull_of, ranges, points, nb_start, nb,
-                                     self._solids, self._solid_table, self._warm[n_p:n_p + n_s],
-                                     self._done[n_p:n_p + n_s], upto, stop_above)
-        if len(self._self_capsules):
-            hull_table.refine_self(placements, self._capsules, self._capsule_joint, hull_of, ranges, points,
-                                   nb_start, nb, self._self_capsules, self._self_table, self._warm[n_p + n_s:],
-                                   self._done[n_p + n_s:], upto, stop_above)
+        beyond ``stop_above`` (default ``upto``) get that lower bound only. One compiled call for the whole
+        table."""
+        if len(self._hulls[1]):
+            hull_table.refine_rows(self._refine_placements, *self._hull_arguments(), upto,
+                                   upto if stop_above is None else stop_above)
 
 
 def _hull_arrays(shapes: Sequence) -> tuple[np.ndarray, ...]:

@@ -16,6 +16,12 @@ so most queries end after one support evaluation. The helpers are inlined into `
 ``inline="always"``): as separate calls, their array arguments' reference counting made ``gjk`` 4–5× slower;
 ``gjk`` itself is inlined into the kernels that call it per pair (``hull_table``): called, its nine array
 arguments took 350 ns of a warm hull–sphere query, inlined 190 ns (this 2-core machine).
+
+_HELD: every inlined helper here reads each of its array arguments once more at its one exit (``_held = a.size
++ ...``). Inlining binds the caller's arrays to new names, each holding a reference; numba drops a reference
+after its name's last use, and when that last use sits in a branch the drop is duplicated into every branch,
+which its reference-count pruning cannot match with the taking: every call then pays an atomic increment and
+decrement per array (about 25 ns for a helper with six arrays, measured here, against 1 ns with the final read).
 """
 
 from __future__ import annotations
@@ -57,56 +63,55 @@ def _support(kind: int, geo: np.ndarray, start: int, count: int, points: np.ndar
     POINT: geo[0:3]; SEGMENT: a = geo[0:3], u = geo[3:6]; BOX: centre geo[0:3], rotation column-major
     geo[3:12], half edges geo[12:15]; HULL: rotation column-major geo[0:9], translation geo[9:12], vertices
     points[start:start + count] in the hull's frame, ``warm[side]`` the last support vertex (updated)."""
+    best = 0
     if kind == POINT:
         work[o], work[o + 1], work[o + 2] = geo[0], geo[1], geo[2]
-        return 0
-    if kind == SEGMENT:
-        end = 1 if geo[3] * dx + geo[4] * dy + geo[5] * dz > 0.0 else 0
-        work[o], work[o + 1], work[o + 2] = geo[0] + end * geo[3], geo[1] + end * geo[4], geo[2] + end * geo[5]
-        return end
-    if kind == BOX:
-        corner = 0
+    elif kind == SEGMENT:
+        best = 1 if geo[3] * dx + geo[4] * dy + geo[5] * dz > 0.0 else 0
+        work[o], work[o + 1], work[o + 2] = geo[0] + best * geo[3], geo[1] + best * geo[4], geo[2] + best * geo[5]
+    elif kind == BOX:
         x, y, z = geo[0], geo[1], geo[2]
         for k in range(3):
             c = 3 + 3 * k
             s = -geo[12 + k]
             if geo[c] * dx + geo[c + 1] * dy + geo[c + 2] * dz > 0.0:
                 s = geo[12 + k]
-                corner += 1 << k
+                best += 1 << k
             x += s * geo[c]
             y += s * geo[c + 1]
             z += s * geo[c + 2]
         work[o], work[o + 1], work[o + 2] = x, y, z
-        return corner
-    lx = geo[0] * dx + geo[1] * dy + geo[2] * dz  # HULL: Rᵀ d
-    ly = geo[3] * dx + geo[4] * dy + geo[5] * dz
-    lz = geo[6] * dx + geo[7] * dy + geo[8] * dz
-    if count <= _SCAN_LIMIT:
-        best, best_dot = start, -math.inf
-        for v in range(start, start + count):
-            d = points[v, 0] * lx + points[v, 1] * ly + points[v, 2] * lz
-            if d > best_dot:
-                best, best_dot = v, d
-    else:  # steepest ascent on the vertex graph: a local maximum of a linear function is global
-        best = warm[side]
-        if best < start or best >= start + count:
-            best = start
-        best_dot = points[best, 0] * lx + points[best, 1] * ly + points[best, 2] * lz
-        while True:
-            step, step_dot = -1, best_dot
-            for e in range(nb_start[best], nb_start[best + 1]):
-                n = nb[e]
-                d = points[n, 0] * lx + points[n, 1] * ly + points[n, 2] * lz
-                if d > step_dot:
-                    step, step_dot = n, d
-            if step < 0:
-                break
-            best, best_dot = step, step_dot
-        warm[side] = best
-    x, y, z = points[best, 0], points[best, 1], points[best, 2]
-    work[o] = geo[0] * x + geo[3] * y + geo[6] * z + geo[9]
-    work[o + 1] = geo[1] * x + geo[4] * y + geo[7] * z + geo[10]
-    work[o + 2] = geo[2] * x + geo[5] * y + geo[8] * z + geo[11]
+    else:
+        lx = geo[0] * dx + geo[1] * dy + geo[2] * dz  # HULL: Rᵀ d
+        ly = geo[3] * dx + geo[4] * dy + geo[5] * dz
+        lz = geo[6] * dx + geo[7] * dy + geo[8] * dz
+        if count <= _SCAN_LIMIT:
+            best, best_dot = start, -math.inf
+            for v in range(start, start + count):
+                d = points[v, 0] * lx + points[v, 1] * ly + points[v, 2] * lz
+                if d > best_dot:
+                    best, best_dot = v, d
+        else:  # steepest ascent on the vertex graph: a local maximum of a linear function is global
+            best = warm[side]
+            if best < start or best >= start + count:
+                best = start
+            best_dot = points[best, 0] * lx + points[best, 1] * ly + points[best, 2] * lz
+            while True:
+                step, step_dot = -1, best_dot
+                for e in range(nb_start[best], nb_start[best + 1]):
+                    n = nb[e]
+                    d = points[n, 0] * lx + points[n, 1] * ly + points[n, 2] * lz
+                    if d > step_dot:
+                        step, step_dot = n, d
+                if step < 0:
+                    break
+                best, best_dot = step, step_dot
+            warm[side] = best
+        x, y, z = points[best, 0], points[best, 1], points[best, 2]
+        work[o] = geo[0] * x + geo[3] * y + geo[6] * z + geo[9]
+        work[o + 1] = geo[1] * x + geo[4] * y + geo[7] * z + geo[10]
+        work[o + 2] = geo[2] * x + geo[5] * y + geo[8] * z + geo[11]
+    _held = geo.size + points.size + nb_start.size + nb.size + warm.size + work.size  # _HELD (module docstring)
     return best
 
 
@@ -139,6 +144,7 @@ def _vertex(kind: int, geo: np.ndarray, start: int, count: int, points: np.ndarr
             z = geo[2] * px + geo[5] * py + geo[8] * pz + geo[11]
     if valid:
         work[o], work[o + 1], work[o + 2] = x, y, z
+    _held = geo.size + points.size + work.size  # _HELD (module docstring)
     return valid
 
 
@@ -154,41 +160,35 @@ def _triangle(S: np.ndarray, a: int, b: int, c: int, iwork: np.ndarray, ko: int,
     their barycentric weights (work[lo:]); returns how many are kept (Ericson 5.1.5, query point 0)."""
     aa, ab, ac, bb, bc, cc = _dot(S, a, a), _dot(S, a, b), _dot(S, a, c), _dot(S, b, b), _dot(S, b, c), _dot(S, c, c)
     d1, d2 = aa - ab, aa - ac        # (b − a)·(0 − a), (c − a)·(0 − a)
+    d3, d4 = ab - bb, ab - bc        # (b − a)·(0 − b), (c − a)·(0 − b)
+    d5, d6 = ac - bc, ac - cc        # (b − a)·(0 − c), (c − a)·(0 − c)
+    vc, vb, va = d1 * d4 - d3 * d2, d5 * d2 - d1 * d6, d3 * d6 - d5 * d4
+    m = 1
     if d1 <= 0.0 and d2 <= 0.0:
         iwork[ko], work[lo] = a, 1.0
-        return 1
-    d3, d4 = ab - bb, ab - bc        # (b − a)·(0 − b), (c − a)·(0 − b)
-    if d3 >= 0.0 and d4 <= d3:
+    elif d3 >= 0.0 and d4 <= d3:
         iwork[ko], work[lo] = b, 1.0
-        return 1
-    vc = d1 * d4 - d3 * d2
-    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0 and d1 - d3 > 0.0:
+    elif vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0 and d1 - d3 > 0.0:
         v = d1 / (d1 - d3)
-        iwork[ko], iwork[ko + 1], work[lo], work[lo + 1] = a, b, 1.0 - v, v
-        return 2
-    # (b − a)·(0 − c), (c − a)·(0 − c)
-    d5, d6 = ac - bc, ac - cc
-    if d6 >= 0.0 and d5 <= d6:
+        iwork[ko], iwork[ko + 1], work[lo], work[lo + 1], m = a, b, 1.0 - v, v, 2
+    elif d6 >= 0.0 and d5 <= d6:
         iwork[ko], work[lo] = c, 1.0
-        return 1
-    vb = d5 * d2 - d1 * d6
-    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0 and d2 - d6 > 0.0:
+    elif vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0 and d2 - d6 > 0.0:
         w = d2 / (d2 - d6)
-        iwork[ko], iwork[ko + 1], work[lo], work[lo + 1] = a, c, 1.0 - w, w
-        return 2
-    va = d3 * d6 - d5 * d4
-    if va <= 0.0 and d4 - d3 >= 0.0 and d5 - d6 >= 0.0 and (d4 - d3) + (d5 - d6) > 0.0:
+        iwork[ko], iwork[ko + 1], work[lo], work[lo + 1], m = a, c, 1.0 - w, w, 2
+    elif va <= 0.0 and d4 - d3 >= 0.0 and d5 - d6 >= 0.0 and (d4 - d3) + (d5 - d6) > 0.0:
         w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        iwork[ko], iwork[ko + 1], work[lo], work[lo + 1] = b, c, 1.0 - w, w
-        return 2
-    denom = va + vb + vc
-    if denom <= 0.0:  # degenerate (collinear) triangle: the best of its edges is found by the callers' tests
+        iwork[ko], iwork[ko + 1], work[lo], work[lo + 1], m = b, c, 1.0 - w, w, 2
+    elif va + vb + vc <= 0.0:  # degenerate (collinear) triangle: the best of its edges is found by the callers' tests
         iwork[ko], work[lo] = a, 1.0
-        return 1
-    v, w = vb / denom, vc / denom
-    iwork[ko], iwork[ko + 1], iwork[ko + 2] = a, b, c
-    work[lo], work[lo + 1], work[lo + 2] = 1.0 - v - w, v, w
-    return 3
+    else:
+        denom = va + vb + vc
+        v, w = vb / denom, vc / denom
+        iwork[ko], iwork[ko + 1], iwork[ko + 2] = a, b, c
+        work[lo], work[lo + 1], work[lo + 2] = 1.0 - v - w, v, w
+        m = 3
+    _held = S.size + iwork.size + work.size  # _HELD (module docstring)
+    return m
 
 
 @kernel(inline="always")
@@ -266,6 +266,7 @@ def _reduce(S: np.ndarray, n: int, work: np.ndarray, iwork: np.ndarray) -> int:
             for s in range(3):
                 for c in range(3):
                     S[s, i, c] = S[3 + s, i, c]
+    _held = S.size + work.size + iwork.size  # _HELD (module docstring)
     return m
 
 
@@ -367,6 +368,46 @@ def gjk(kind_a: int, geo_a: np.ndarray, start_a: int, count_a: int, kind_b: int,
                     out[3 + c] += work[_LAM + i] * S[2, i, c]
     if result != -1.0:
         _remember(warm, iwork, n)
+    _held = (geo_a.size + geo_b.size + points.size + nb_start.size + nb.size + warm.size  # _HELD (module docstring)
+             + simplex.size + work.size + iwork.size + out.size)
+    return result
+
+
+@kernel(inline="always")
+def vertex_restart(geo: np.ndarray, start: int, count: int, points: np.ndarray, nb_start: np.ndarray,
+                   nb: np.ndarray, warm: np.ndarray, px: float, py: float, pz: float, out: np.ndarray) -> float:
+    """The cheap restart of a hull–point pair whose last final simplex was one hull vertex: the distance (m) from
+    the hull (geo, vertices points[start:start + count], as in ``gjk``) to the world point p when that vertex is
+    still its closest point, with the vertex in out[0:3] and p in out[3:6]; −1 otherwise (GJK then runs).
+
+    The vertex v is the closest point of a convex set to p exactly when the set's support along p − v is v, and
+    the support of a polytope is v exactly when no neighbour of v on the vertex graph goes farther along p − v (a
+    local maximum of a linear function on a polytope is global): one pass over v's neighbours instead of a GJK
+    iteration. −1 as well for another simplex, a stale id, a vertex without neighbours (flat hulls have no
+    graph) or p within 1e-10 m of v (touching: GJK's answer)."""
+    result = -1.0
+    v = warm[_SIMPLEX + 1]
+    if warm[_SIMPLEX] == 1 and start <= v < start + count and nb_start[v] < nb_start[v + 1]:
+        x, y, z = points[v, 0], points[v, 1], points[v, 2]
+        ax = geo[0] * x + geo[3] * y + geo[6] * z + geo[9]
+        ay = geo[1] * x + geo[4] * y + geo[7] * z + geo[10]
+        az = geo[2] * x + geo[5] * y + geo[8] * z + geo[11]
+        dx, dy, dz = px - ax, py - ay, pz - az
+        dd = dx * dx + dy * dy + dz * dz
+        if dd >= _TOUCH:
+            lx = geo[0] * dx + geo[1] * dy + geo[2] * dz  # Rᵀ (p − v): the direction in the hull's frame
+            ly = geo[3] * dx + geo[4] * dy + geo[5] * dz
+            lz = geo[6] * dx + geo[7] * dy + geo[8] * dz
+            top = x * lx + y * ly + z * lz
+            result = math.sqrt(dd)
+            for e in range(nb_start[v], nb_start[v + 1]):
+                n = nb[e]
+                if points[n, 0] * lx + points[n, 1] * ly + points[n, 2] * lz > top:
+                    result = -1.0
+                    break
+            if result > 0.0:
+                out[0], out[1], out[2], out[3], out[4], out[5] = ax, ay, az, px, py, pz
+    _held = geo.size + points.size + nb_start.size + nb.size + warm.size + out.size  # _HELD (module docstring)
     return result
 
 

@@ -97,12 +97,14 @@ def _perpendicular(ux: float, uy: float, uz: float, row: np.ndarray) -> None:
 
 
 @kernel(inline="always")
-def _rate_row(row: np.ndarray, own: int, other: int, support: np.ndarray, J: np.ndarray, out: np.ndarray) -> None:
-    """out = n^T J_o = n^T J_v + (p × n)^T J_ω over the joints that move the robot point, minus the same for the
-    other point of a self-collision pair (eq. 14; row: a pair-table row)."""
-    nx, ny, nz = row[1], row[2], row[3]
-    ax, ay, az = row[5] * nz - row[6] * ny, row[6] * nx - row[4] * nz, row[4] * ny - row[5] * nx  # p x n
-    bx, by, bz = row[8] * nz - row[9] * ny, row[9] * nx - row[7] * nz, row[7] * ny - row[8] * nx  # q x n
+def _rate_row(table: np.ndarray, r: int, own: int, other: int, support: np.ndarray, J: np.ndarray, out: np.ndarray,
+              k: int, start: int) -> None:
+    """out[k, start:start + nv] = n^T J_o = n^T J_v + (p × n)^T J_ω over the joints that move the robot point of
+    table row r, minus the same for the other point of a self-collision pair (eq. 14). Scalar loops only."""
+    nx, ny, nz = table[r, 1], table[r, 2], table[r, 3]
+    px, py, pz, qx, qy, qz = table[r, 4], table[r, 5], table[r, 6], table[r, 7], table[r, 8], table[r, 9]
+    ax, ay, az = py * nz - pz * ny, pz * nx - px * nz, px * ny - py * nx  # p x n
+    bx, by, bz = qy * nz - qz * ny, qz * nx - qx * nz, qx * ny - qy * nx  # q x n
     for c in range(J.shape[1]):
         rate = 0.0
         linear = nx * J[0, c] + ny * J[1, c] + nz * J[2, c]
@@ -110,7 +112,7 @@ def _rate_row(row: np.ndarray, own: int, other: int, support: np.ndarray, J: np.
             rate = linear + ax * J[3, c] + ay * J[4, c] + az * J[5, c]
         if support[other, c] != 0.0:
             rate -= linear + bx * J[3, c] + by * J[4, c] + bz * J[5, c]
-        out[c] = rate
+        out[k, start + c] = rate
 
 
 #: Columns of a ``critical_rows`` block before the Jacobians: the table row, then the pair's row index.
@@ -127,7 +129,8 @@ def critical_rows(table: np.ndarray, joints: np.ndarray, support: np.ndarray, J:
     ``joints`` (N, 2): the joint carrying the robot point and, for a self-collision pair, the joint carrying
     the other point (0 otherwise); ``support`` (njoints, nv) is 1 where a joint moves the points of a joint's
     body; ``J`` (6, nv) the world-frame joint Jacobians (linear rows first). For a self-collision pair n^T J_o
-    is the rate of the distance, n^T (J_robot − J_other) (eq. 14 for two moving points).
+    is the rate of the distance, n^T (J_robot − J_other) (eq. 14 for two moving points). Scalar loops only: no
+    array expressions (numba compiles those slowly).
     """
     count = 0
     for r in range(table.shape[0]):
@@ -135,26 +138,26 @@ def critical_rows(table: np.ndarray, joints: np.ndarray, support: np.ndarray, J:
             count += 1
     nv = J.shape[1]
     block = np.empty((count, JACOBIAN_START + 4 * nv))
+    j3 = JACOBIAN_START
+    j1 = JACOBIAN_START + 3 * nv
     k = 0
     for r in range(table.shape[0]):
         if not table[r, 0] < influence:
             continue
-        out = block[k]
-        out[:TABLE_COLUMNS] = table[r]
-        out[ROW_INDEX] = r
+        for i in range(TABLE_COLUMNS):
+            block[k, i] = table[r, i]
+        block[k, ROW_INDEX] = r
         px, py, pz = table[r, 4], table[r, 5], table[r, 6]
         own, other = joints[r, 0], joints[r, 1]
-        j3 = JACOBIAN_START
-        j1 = JACOBIAN_START + 3 * nv
         for c in range(nv):
-            vx, vy, vz, wx, wy, wz = J[0, c], J[1, c], J[2, c], J[3, c], J[4, c], J[5, c]
             jx = jy = jz = 0.0
             if support[own, c] != 0.0:
+                vx, vy, vz, wx, wy, wz = J[0, c], J[1, c], J[2, c], J[3, c], J[4, c], J[5, c]
                 jx = vx + wy * pz - wz * py  # v + ω x p
                 jy = vy + wz * px - wx * pz
                 jz = vz + wx * py - wy * px
-            out[j3 + c], out[j3 + nv + c], out[j3 + 2 * nv + c] = jx, jy, jz
-        _rate_row(table[r], own, other, support, J, out[j1:j1 + nv])
+            block[k, j3 + c], block[k, j3 + nv + c], block[k, j3 + 2 * nv + c] = jx, jy, jz
+        _rate_row(table, r, own, other, support, J, block, k, j1)
         k += 1
     return block
 
@@ -180,7 +183,7 @@ def damper_rows(table: np.ndarray, joints: np.ndarray, support: np.ndarray, J: n
         if not speed_scaled and not table[r, 0] < d_i:
             continue
         s = 0.0
-        _rate_row(table[r], joints[r, 0], joints[r, 1], support, J, G[k])
+        _rate_row(table, r, joints[r, 0], joints[r, 1], support, J, G, k, 0)
         for c in range(nv):
             s += G[k, c] * G[k, c]
         approach = table[r, 1] * table[r, 10] + table[r, 2] * table[r, 11] + table[r, 3] * table[r, 12]
