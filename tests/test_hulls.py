@@ -170,3 +170,41 @@ def test_warm_restart_equals_a_cold_start_along_a_motion():
             assert cold_d > 0.0, (kind_b, step)
             assert warm_d == pytest.approx(cold_d, abs=1e-12), (kind_b, step)
         assert warm[2] > 0  # a simplex is remembered
+
+
+def test_simplex_restart_equals_a_cold_gjk_along_a_motion():
+    """The hull–point restart from a pair's last vertex or edge (the control-rate path of the hull rows): whenever
+    it answers, the distance and closest point of a cold GJK; along slow motions it answers on most steps, from
+    vertices and from edges, and it refuses a memory whose ids this hull lacks."""
+    rng = np.random.default_rng(6)
+    part = hulls.convex_part(rng.normal(size=(150, 3)) * [0.05, 0.03, 0.1], True)
+    P, start, nb = part.points, part.neighbours_start, part.neighbours
+    simplex, work, iwork = ck.gjk_workspace()
+    out, cold_out = np.zeros(ck.OUT_SIZE), np.zeros(ck.OUT_SIZE)
+    answered, steps, sizes = 0, 0, set()
+    for target in rng.normal(size=(8, 3)) * np.repeat([0.15, 0.5], 4)[:, None]:  # near: edges; far: vertices
+        warm = ck.gjk_memory(1)[0]
+        for step in range(30):
+            R = pin.exp3(np.array([0.01, 0.02, -0.01]) * step)
+            geo_a = np.concatenate([R.ravel(order="F"), [0.001 * step, 0.0, 0.0]])
+            p = target + np.array([0.0, 0.002, 0.001]) * step
+            geo_b = np.r_[p, np.zeros(12)]
+            size = int(warm[2])
+            d = ck.simplex_restart(geo_a, 0, len(P), P, start, nb, warm, *p, out)
+            cold = ck.gjk(ck.HULL, geo_a, 0, len(P), ck.POINT, geo_b, 0, 0, P, start, nb, ck.gjk_memory(1)[0],
+                          1.0, 0.0, 0.0, np.inf, simplex, work, iwork, cold_out)
+            assert cold > 0.0
+            steps += 1
+            if d < 0.0:  # refused: GJK runs from the memory, as in the hull rows
+                ck.gjk(ck.HULL, geo_a, 0, len(P), ck.POINT, geo_b, 0, 0, P, start, nb, warm, 1.0, 0.0, 0.0, np.inf,
+                       simplex, work, iwork, out)
+                continue
+            answered += 1
+            sizes.add(size)
+            assert d == pytest.approx(cold, abs=1e-11)
+            assert np.linalg.norm(out[:3] - cold_out[:3]) < 1e-6
+            assert np.array_equal(out[3:6], p)
+    assert answered > steps / 2 and sizes == {1, 2}, (answered, steps, sizes)
+    stale = ck.gjk_memory(1)[0]
+    stale[2:5] = [1, len(P) + 5, 0]
+    assert ck.simplex_restart(geo_a, 0, len(P), P, start, nb, stale, *p, out) == -1.0

@@ -374,39 +374,52 @@ def gjk(kind_a: int, geo_a: np.ndarray, start_a: int, count_a: int, kind_b: int,
 
 
 @kernel(inline="always")
-def vertex_restart(geo: np.ndarray, start: int, count: int, points: np.ndarray, nb_start: np.ndarray,
-                   nb: np.ndarray, warm: np.ndarray, px: float, py: float, pz: float, out: np.ndarray) -> float:
-    """The cheap restart of a hull–point pair whose last final simplex was one hull vertex: the distance (m) from
-    the hull (geo, vertices points[start:start + count], as in ``gjk``) to the world point p when that vertex is
-    still its closest point, with the vertex in out[0:3] and p in out[3:6]; −1 otherwise (GJK then runs).
+def simplex_restart(geo: np.ndarray, start: int, count: int, points: np.ndarray, nb_start: np.ndarray,
+                    nb: np.ndarray, warm: np.ndarray, px: float, py: float, pz: float, out: np.ndarray) -> float:
+    """The cheap restart of a hull–point pair whose last final simplex was one hull vertex or two: the distance
+    (m) from the hull (geo, vertices points[start:start + count], as in ``gjk``) to the world point p when the
+    point q of that simplex closest to p is still the hull's closest point, with q in out[0:3] and p in out[3:6];
+    −1 otherwise (GJK then runs).
 
-    The vertex v is the closest point of a convex set to p exactly when the set's support along p − v is v, and
-    the support of a polytope is v exactly when no neighbour of v on the vertex graph goes farther along p − v (a
-    local maximum of a linear function on a polytope is global): one pass over v's neighbours instead of a GJK
-    iteration. −1 as well for another simplex, a stale id, a vertex without neighbours (flat hulls have no
-    graph) or p within 1e-10 m of v (touching: GJK's answer)."""
+    q is the closest point of a convex set to p when the set's support along d = p − q goes no farther than q:
+    GJK's own stopping test, d·(x − q) ≤ 1e-12 ‖d‖² for the support x (exact when the simplex is one vertex).
+    The support is found from the simplex vertex nearest to q in one pass over its neighbours on the vertex
+    graph: that vertex lies on q's level along d, and a vertex no neighbour of which goes farther along d is the
+    support (a local maximum of a linear function on a polytope is global). So a pair whose closest feature has
+    not changed costs one pass over a vertex's neighbours instead of a GJK iteration. −1 as well for a larger
+    simplex, a stale id, a vertex without neighbours (flat hulls have no graph) or p within 1e-10 m of q
+    (touching: GJK's answer)."""
     result = -1.0
-    v = warm[_SIMPLEX + 1]
-    if warm[_SIMPLEX] == 1 and start <= v < start + count and nb_start[v] < nb_start[v + 1]:
-        x, y, z = points[v, 0], points[v, 1], points[v, 2]
-        ax = geo[0] * x + geo[3] * y + geo[6] * z + geo[9]
-        ay = geo[1] * x + geo[4] * y + geo[7] * z + geo[10]
-        az = geo[2] * x + geo[5] * y + geo[8] * z + geo[11]
-        dx, dy, dz = px - ax, py - ay, pz - az
+    m = warm[_SIMPLEX]
+    v1 = warm[_SIMPLEX + 1]
+    v2 = warm[_SIMPLEX + 2] if m == 2 else v1
+    if ((m == 1 or m == 2) and start <= v1 < start + count and start <= v2 < start + count
+            and nb_start[v1] < nb_start[v1 + 1] and nb_start[v2] < nb_start[v2 + 1]):
+        x, y, z = px - geo[9], py - geo[10], pz - geo[11]
+        lx = geo[0] * x + geo[1] * y + geo[2] * z  # p in the hull's frame: Rᵀ (p − t)
+        ly = geo[3] * x + geo[4] * y + geo[5] * z
+        lz = geo[6] * x + geo[7] * y + geo[8] * z
+        ax, ay, az = points[v1, 0], points[v1, 1], points[v1, 2]
+        ex, ey, ez = points[v2, 0] - ax, points[v2, 1] - ay, points[v2, 2] - az
+        ee = ex * ex + ey * ey + ez * ez
+        t = min(max(((lx - ax) * ex + (ly - ay) * ey + (lz - az) * ez) / ee, 0.0), 1.0) if ee > 0.0 else 0.0
+        qx, qy, qz = ax + t * ex, ay + t * ey, az + t * ez  # q, hull frame
+        dx, dy, dz = lx - qx, ly - qy, lz - qz           # d = p − q, hull frame (the same length as in the world)
         dd = dx * dx + dy * dy + dz * dz
         if dd >= _TOUCH:
-            lx = geo[0] * dx + geo[1] * dy + geo[2] * dz  # Rᵀ (p − v): the direction in the hull's frame
-            ly = geo[3] * dx + geo[4] * dy + geo[5] * dz
-            lz = geo[6] * dx + geo[7] * dy + geo[8] * dz
-            top = x * lx + y * ly + z * lz
+            top = qx * dx + qy * dy + qz * dz + _RELATIVE_GAP * dd
+            v = v1 if t < 0.5 else v2
             result = math.sqrt(dd)
             for e in range(nb_start[v], nb_start[v + 1]):
                 n = nb[e]
-                if points[n, 0] * lx + points[n, 1] * ly + points[n, 2] * lz > top:
+                if points[n, 0] * dx + points[n, 1] * dy + points[n, 2] * dz > top:
                     result = -1.0
                     break
             if result > 0.0:
-                out[0], out[1], out[2], out[3], out[4], out[5] = ax, ay, az, px, py, pz
+                out[0] = geo[0] * qx + geo[3] * qy + geo[6] * qz + geo[9]
+                out[1] = geo[1] * qx + geo[4] * qy + geo[7] * qz + geo[10]
+                out[2] = geo[2] * qx + geo[5] * qy + geo[8] * qz + geo[11]
+                out[3], out[4], out[5] = px, py, pz
     _held = geo.size + points.size + nb_start.size + nb.size + warm.size + out.size  # _HELD (module docstring)
     return result
 

@@ -13,8 +13,9 @@ velocity. Rows whose core shapes overlap keep their capsule values (a deeper pen
 conservative). ``refined_critical_rows`` refines up to an influence distance and writes the critical rows of
 ``pair_kernels.critical_rows`` in the same call (the critical set of a mesh robot: one call per update).
 
-A hull–point pair whose last GJK simplex was a single hull vertex first tries ``convex_kernels.vertex_restart``
-(one pass over the vertex's neighbours); GJK runs only when the closest point has left that vertex.
+A hull–point pair whose last GJK simplex was one hull vertex or an edge first tries
+``convex_kernels.simplex_restart`` (one pass over a vertex's neighbours); GJK runs only when the closest point has
+left that feature.
 
 Hull data, packed once per robot by ``pack``: ``links`` (L, ``LINK_COLUMNS``) per robot shape its joint, the first
 vertex of its hull in ``vertices`` and the hull's vertex count (0: no hull); ``vertices`` (V, 3, joint frames, m);
@@ -41,7 +42,7 @@ from .convex_kernels import (
     SIMPLEX_SHAPE,
     WORK_SIZE,
     gjk,
-    vertex_restart,
+    simplex_restart,
 )
 from .pair_kernels import _perpendicular, _to_world, critical_rows
 
@@ -154,7 +155,7 @@ def _refine_points(placements: np.ndarray, capsules: np.ndarray, links: np.ndarr
                 r_p = points[p, 3]
                 if norm - radius - r_p >= best:  # its capsule is already farther: so is its hull
                     continue
-                d = vertex_restart(placement, start, count, vertices, graph, graph, memory, points[p, 0],
+                d = simplex_restart(placement, start, count, vertices, graph, graph, memory, points[p, 0],
                                    points[p, 1], points[p, 2], out)
                 if d < 0.0:
                     geo_b[0], geo_b[1], geo_b[2] = points[p, 0], points[p, 1], points[p, 2]
