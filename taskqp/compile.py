@@ -2,14 +2,16 @@
 
 The kernels compile on first use and numba caches them on disk (taskqp/_jit.py). Compiling them means calling
 them with the argument types the library really passes, so this module runs small real problems through the
-public API instead of listing signatures: a list that other modules' changes would silently outdate. The
-problems are split into groups that share few kernels, one process per group, up to one per core, since a
-numba compile is single-threaded; each process writes its kernels to the shared cache.
+public API instead of listing signatures: a list that other modules' changes would silently outdate. The one
+exception is the largest kernel, ``hqp_run`` (about half of the quick start's compile): one process compiles it
+alone for the argument types ``taskqp.solvers.hqp`` passes (``hqp_run_argument_types``, checked by a test),
+holding its compile lock, while a second process runs the demo's methods and the README's quick start, whose
+other kernels do not need it; when that second process reaches ``hqp_run`` it waits for the lock and loads the
+kernel from the shared cache. A numba compile is single-threaded, so this is one process per core.
 
-By default it compiles what ``taskqp demo`` and the README's quick start run (``make demo`` calls it): the
-largest kernel, ``hqp_run``, alone takes about half of the compile time, so its group is the critical path and
-the other group is kept lighter. ``--all`` adds the kernels of the other obstacle shapes (capsule, box, point
-cloud); any kernel left out compiles on its first use instead, announced by one line.
+By default it compiles what ``taskqp demo`` and the README's quick start run (``make demo`` calls it). ``--all``
+adds the kernels of the other obstacle shapes (capsule, box, point cloud); any kernel left out compiles on its
+first use instead, announced by one line. ``--helper`` is the second process of a first use (taskqp/_jit.py).
 """
 
 from __future__ import annotations
@@ -42,9 +44,17 @@ class CompileReport:
                 f"({self.processes} processes in parallel); later runs load them from the cache")
 
 
-def _hierarchy() -> None:
+def _hierarchy_kernel() -> None:
+    """``hqp_run`` alone, holding its compile lock (another process that needs it meanwhile waits)."""
+    from . import _jit
+
+    _jit.compile_helper_kernel(lambda line: None)
+
+
+def _quick_start() -> None:
     """The README's quick start (lwr, ``hqp`` with limits and collision rows) and the demo's ``hqp`` run: the
-    kernels of the state (pairs, critical points), of the tasks and limits, and ``hqp_run``."""
+    kernels of the state (pairs, critical points), of the tasks and limits; ``hqp_run`` is loaded from the
+    cache once the other process compiled it."""
     import taskqp as tq
     from taskqp.scenarios import get_scenario
 
@@ -62,13 +72,15 @@ def _hierarchy() -> None:
 
 
 def _demo_methods() -> None:
-    """The demo's other methods on planar5-line: the closed forms, the paper's controllers and ``wqp``."""
+    """The demo's other methods on planar5-line (the closed forms, the paper's controllers and ``wqp``), then
+    the quick start: the kernels that do not need ``hqp_run`` first."""
     from taskqp.scenarios import get_scenario
 
     scenario = get_scenario("planar5-line")
     for method in scenario.methods:
         if method != "hqp":
             scenario.run(method, progress=False, duration=0.02)
+    _quick_start()
 
 
 def _obstacle_shapes() -> None:
@@ -90,7 +102,7 @@ def _obstacle_shapes() -> None:
 
 
 #: The groups ``taskqp compile`` runs by default (what the demo and the quick start use), largest first.
-GROUPS: dict[str, Callable[[], None]] = {"hierarchy": _hierarchy, "demo methods": _demo_methods}
+GROUPS: dict[str, Callable[[], None]] = {"hqp_run": _hierarchy_kernel, "demo and quick start": _demo_methods}
 #: The groups ``taskqp compile --all`` adds.
 EXTRA_GROUPS: dict[str, Callable[[], None]] = {"obstacle shapes": _obstacle_shapes}
 
@@ -99,6 +111,7 @@ def _run_group(name: str) -> tuple[float, int]:
     from . import _jit
 
     _jit.set_announce(False)
+    _jit.set_helper(False)  # the groups are the parallel processes
     seconds, kernels = _jit.compile_seconds(), _jit.compiled_kernels()  # a process may run several groups
     {**GROUPS, **EXTRA_GROUPS}[name]()
     return _jit.compile_seconds() - seconds, _jit.compiled_kernels() - kernels
@@ -122,7 +135,13 @@ def compile_kernels(processes: int | None = None, announce: Callable[[str], None
 
 
 def main(argv: list[str] | None = None) -> int:
-    everything = "--all" in (sys.argv[1:] if argv is None else argv)
+    args = sys.argv[1:] if argv is None else argv
+    if "--helper" in args:  # the second process of a first use (taskqp/_jit.py): its protocol on stdout
+        from . import _jit
+
+        _jit.compile_helper_kernel(lambda line: print(line, flush=True))
+        return 0
+    everything = "--all" in args
     report = compile_kernels(announce=lambda line: print(line, flush=True), everything=everything)
     print(report.summary(), flush=True)
     return 0

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import types
 
 from .._jit import kernel
 from ._small_linalg import cholesky_in_place, cholesky_solve_in_place, matmul, small_svd, tmatvec, weighted_gram
@@ -400,6 +401,17 @@ def hqp_run(Jr: np.ndarray, vel: np.ndarray, w: np.ndarray, starts: np.ndarray, 
         ranks[k] = rank
         return k
     return K
+
+
+def hqp_run_argument_types() -> tuple[types.Type, ...]:
+    """The argument types ``taskqp.solvers.hqp`` calls :func:`hqp_run` with (C-contiguous writable float64 and
+    int64 arrays, float64 scalars, two flags, an int64 level): what a second process compiles ahead on a cold
+    cache (taskqp/_jit.py); tests/test_parallel_compile.py checks that the library calls exactly this one."""
+    f1, f2, i1 = types.float64[::1], types.float64[:, ::1], types.int64[::1]
+    f, flag = types.float64, types.boolean
+    return (f2, f1, f1, i1, f, f, f1, f1, flag, flag, f2, f1, f1, f2, f1, f1, i1,  # Jr .. istarts
+            f2, f1, f1, f1, f2, f2, i1, i1, i1, f1, f1, f1, f1, f1, f1, f1,  # RG .. qub
+            types.int64, f1)  # k0, zs
 
 
 @kernel
