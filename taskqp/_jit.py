@@ -53,6 +53,16 @@ ANNOUNCEMENT = ("taskqp: compiling taskqp's kernels, once per install: about 15 
 HELPER_KERNEL = ("taskqp.solvers._kernels", "hqp_run", "hqp_run_argument_types")
 #: Environment variable that turns the helper process off when "0".
 HELPER_SWITCH = "TASKQP_COMPILE_HELPER"
+#: The helper's program: the kernel's modules only (numba, numpy), without the package's imports (pinocchio,
+#: coal, the QP solvers: about 0.7 s of CPU), from the same taskqp folder (argv[1]) as this process.
+_HELPER_PROGRAM = """
+import sys, types
+package = types.ModuleType("taskqp")
+package.__path__ = [sys.argv[1]]
+sys.modules["taskqp"] = package
+from taskqp._jit import compile_helper_kernel
+compile_helper_kernel(lambda line: print(line, flush=True))
+"""
 
 
 class _Kernel(CPUDispatcher):
@@ -175,10 +185,9 @@ class _Helper:
         if glob.glob(os.path.join(target.stats.cache_path, f"{source}.{target.py_func.__qualname__}-*.nbi")):
             return  # cached (or stale: then it compiles where it is used, as any other kernel)
         env = dict(os.environ, **{HELPER_SWITCH: "0"})
-        root = str(Path(__file__).resolve().parent.parent)  # this taskqp, whatever sys.path found it through
-        env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
+        package = str(Path(__file__).resolve().parent)  # this taskqp, whatever sys.path found it through
         try:
-            self.process = subprocess.Popen([sys.executable, "-m", "taskqp.compile", "--helper"], env=env,
+            self.process = subprocess.Popen([sys.executable, "-c", _HELPER_PROGRAM, package], env=env,
                                             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                             stderr=subprocess.DEVNULL, text=True)
         except OSError:

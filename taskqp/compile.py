@@ -11,7 +11,7 @@ kernel from the shared cache. A numba compile is single-threaded, so this is one
 
 By default it compiles what ``taskqp demo`` and the README's quick start run (``make demo`` calls it). ``--all``
 adds the kernels of the other obstacle shapes (capsule, box, point cloud); any kernel left out compiles on its
-first use instead, announced by one line. ``--helper`` is the second process of a first use (taskqp/_jit.py).
+first use instead, announced by one line.
 """
 
 from __future__ import annotations
@@ -135,13 +135,7 @@ def compile_kernels(processes: int | None = None, announce: Callable[[str], None
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = sys.argv[1:] if argv is None else argv
-    if "--helper" in args:  # the second process of a first use (taskqp/_jit.py): its protocol on stdout
-        from . import _jit
-
-        _jit.compile_helper_kernel(lambda line: print(line, flush=True))
-        return 0
-    everything = "--all" in args
+    everything = "--all" in (sys.argv[1:] if argv is None else argv)
     report = compile_kernels(announce=lambda line: print(line, flush=True), everything=everything)
     print(report.summary(), flush=True)
     return 0

@@ -11,9 +11,12 @@ from .._jit import kernel
 from ._frame_kernel import frame_error
 
 
-@kernel
+@kernel(inline="always")
 def velocity_rows(err: np.ndarray, ff: np.ndarray, gain: np.ndarray, max_fb: float, vel: np.ndarray) -> None:
-    """vel = ẋ_d + K e with ‖K e‖ scaled down to ``max_fb`` when above it (inf: no cap); per-row gains."""
+    """vel = ẋ_d + K e with ‖K e‖ scaled down to ``max_fb`` when above it (inf: no cap); per-row gains.
+
+    Inlined into the compiled callers (``frame_rows``, ``selection_rows``, the fused kernel): they pass ẋ_d
+    read-only or writable, and a separate kernel would compile once per combination."""
     m = err.shape[0]
     s = 0.0
     for i in range(m):
