@@ -226,11 +226,12 @@ class _Helper:
         finally:
             os.close(fd)
         kernels = 0
-        if process is not None:
+        if process is not None and process.stdout is not None:
             with contextlib.suppress(subprocess.TimeoutExpired, ValueError, OSError):
-                out, _ = process.communicate(timeout=30)
-                done = [line.split() for line in out.splitlines() if line.startswith("done ")]
-                kernels = int(done[-1][1]) if done else 0
+                for line in process.stdout:  # the lock is free: the helper says "done" and exits
+                    if line.startswith("done "):
+                        kernels = int(line.split()[1])
+                process.wait(timeout=30)
         waited = time.perf_counter() - started
         if kernels or waited > 0.05:
             _REPORTER.waited(waited, kernels, dispatcher.stats.cache_path)
