@@ -30,6 +30,7 @@ import glob
 import importlib
 import inspect
 import os
+import select
 import subprocess
 import sys
 import time
@@ -51,6 +52,8 @@ ANNOUNCEMENT = ("taskqp: compiling taskqp's kernels, once per install: about 15 
 
 #: The kernel the helper process compiles: (module, kernel, function returning its argument types).
 HELPER_KERNEL = ("taskqp.solvers._kernels", "hqp_run", "hqp_run_argument_types")
+#: The longest wait (s) for another process's compile of a kernel; after it, this process compiles it itself.
+WAIT_LIMIT = 600.0
 #: Environment variable that turns the helper process off when "0".
 HELPER_SWITCH = "TASKQP_COMPILE_HELPER"
 #: The helper's program: the kernel's modules only (numba, numpy), without the package's imports (pinocchio,
@@ -163,6 +166,7 @@ class _Helper:
     def __init__(self) -> None:
         self.enabled = os.environ.get(HELPER_SWITCH, "1") != "0"
         self.process: subprocess.Popen[str] | None = None
+        self.spawner = 0  # the pid that started ``process``
         self.tried = False
         self.holding = False  # this process holds the lock (it is the helper or a ``taskqp compile`` group)
         self.waited_for = False
@@ -193,40 +197,54 @@ class _Helper:
         except OSError:
             self.process = None
             return
+        self.spawner = os.getpid()
         atexit.register(self.stop)
 
     def stop(self) -> None:
         """At exit: end a helper still compiling (numba writes its cache files atomically)."""
-        process = self.process
+        process = self._own_process()
         if process is not None and process.poll() is None:
             process.terminate()
             with contextlib.suppress(subprocess.TimeoutExpired):
                 process.wait(timeout=5)
 
+    def _own_process(self) -> subprocess.Popen[str] | None:
+        """The helper this process started (not one inherited through ``fork``)."""
+        return self.process if self.process is not None and self.spawner == os.getpid() else None
+
     def wait_for(self, dispatcher: Any) -> None:
-        """Block until no other process holds ``dispatcher``'s compile lock; the wait counts as compile time."""
+        """Block until no other process holds ``dispatcher``'s compile lock (at most ``WAIT_LIMIT`` s, then this
+        process compiles it itself); the wait counts as compile time."""
         if self.holding or self.waited_for or fcntl is None:
             return
         self.waited_for = True
         started = time.perf_counter()
-        process = self.process
+        deadline = started + WAIT_LIMIT
+        process = self._own_process()
         if process is not None and process.stdout is not None:
-            process.stdout.readline()  # "locked" or "busy": the helper took the lock, or another process has it
+            # its first line, "locked" or "busy", says that the lock is taken (by the helper or by another process)
+            if select.select([process.stdout], [], [], WAIT_LIMIT)[0]:
+                process.stdout.readline()
+            else:
+                process = None
         try:
             fd = os.open(_lock_path(dispatcher), os.O_RDWR | os.O_CREAT, 0o666)
         except OSError:
             return
+        free = False
         try:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
-            except BlockingIOError:
-                _REPORTER.say_compiling()
-                fcntl.flock(fd, fcntl.LOCK_SH)
-            fcntl.flock(fd, fcntl.LOCK_UN)
+            while not free and time.perf_counter() < deadline:
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+                    fcntl.flock(fd, fcntl.LOCK_UN)
+                    free = True
+                except BlockingIOError:
+                    _REPORTER.say_compiling()
+                    time.sleep(0.02)
         finally:
             os.close(fd)
         kernels = 0
-        if process is not None and process.stdout is not None:
+        if free and process is not None and process.stdout is not None:
             with contextlib.suppress(subprocess.TimeoutExpired, ValueError, OSError):
                 for line in process.stdout:  # the lock is free: the helper says "done" and exits
                     if line.startswith("done "):
