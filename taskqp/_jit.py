@@ -47,7 +47,7 @@ try:
 except ImportError:  # pragma: no cover - Windows: no helper process, every kernel compiles where it is used
     fcntl = None  # type: ignore[assignment]
 
-ANNOUNCEMENT = ("taskqp: compiling taskqp's kernels, once per install: about 15 s on 2 cores, then cached"
+ANNOUNCEMENT = ("taskqp: compiling taskqp's kernels, once per install: about 15 s on 2 idle cores, then cached"
                 " (run `taskqp compile` to do it ahead)")
 
 #: The kernel the helper process compiles: (module, kernel, function returning its argument types).

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 
 #: What the announcement says the default compile takes (measured on the 2-core development machine).
-COMPILE_ESTIMATE = "about 30 s on 2 cores"
+COMPILE_ESTIMATE = "about 20 s on 2 idle cores"
 
 
 @dataclass
