@@ -155,6 +155,11 @@ class _CompileReporter(event.Listener):
                 f"{self.cache_path}{helper}; later runs load them in about a second")
 
 
+def _cores() -> int:
+    """The cores this process may run on (its affinity, where the system tells it)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 def _lock_path(dispatcher: Any) -> str:
     """The lock file beside a kernel's cache entry (numba's cache folder for it is writable)."""
     return os.path.join(dispatcher.stats.cache_path, f"{dispatcher.py_func.__qualname__}.taskqp-compile.lock")
@@ -180,7 +185,7 @@ class _Helper:
         if self.tried:
             return
         self.tried = True
-        if not (self.enabled and fcntl is not None and (os.cpu_count() or 1) >= 2 and sys.executable):
+        if not (self.enabled and fcntl is not None and _cores() >= 2 and sys.executable):
             return
         if _qualified(compiling.py_func) == HELPER_KERNEL[:2]:
             return  # the first compile is the target itself: nothing left to overlap with
