@@ -24,6 +24,8 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
 
+#: The demo's methods compiled after ``hqp_run``, in its process (it is done about 5 s of CPU before the other).
+PAPER_CONTROLLERS = ("ex", "ap", "primary", "smooth")
 #: What the announcement says the default compile takes (measured on the 2-core development machine).
 COMPILE_ESTIMATE = "about 20 s on 2 idle cores"
 
@@ -45,10 +47,16 @@ class CompileReport:
 
 
 def _hierarchy_kernel() -> None:
-    """``hqp_run`` alone, holding its compile lock (another process that needs it meanwhile waits)."""
+    """``hqp_run`` alone, holding its compile lock (another process that needs it meanwhile waits), then the
+    paper's controllers on planar5-line (their State kernels are cached by then by the other group)."""
+    from taskqp.scenarios import get_scenario
+
     from . import _jit
 
     _jit.compile_helper_kernel(lambda line: None)
+    scenario = get_scenario("planar5-line")
+    for method in PAPER_CONTROLLERS:
+        scenario.run(method, progress=False, duration=0.02)
 
 
 def _quick_start() -> None:
@@ -72,13 +80,13 @@ def _quick_start() -> None:
 
 
 def _demo_methods() -> None:
-    """The demo's other methods on planar5-line (the closed forms, the paper's controllers and ``wqp``), then
-    the quick start: the kernels that do not need ``hqp_run`` first."""
+    """The demo's other methods on planar5-line (the closed forms and ``wqp``), then the quick start: the
+    kernels that do not need ``hqp_run`` first."""
     from taskqp.scenarios import get_scenario
 
     scenario = get_scenario("planar5-line")
     for method in scenario.methods:
-        if method != "hqp":
+        if method != "hqp" and method not in PAPER_CONTROLLERS:
             scenario.run(method, progress=False, duration=0.02)
     _quick_start()
 
