@@ -5,9 +5,10 @@ them with the argument types the library really passes, so this module runs smal
 public API instead of listing signatures: a list that other modules' changes would silently outdate. The one
 exception is the largest kernel, ``hqp_run`` (about half of the quick start's compile): one process compiles it
 alone for the argument types ``taskqp.solvers.hqp`` passes (``hqp_run_argument_types``, checked by a test),
-holding its compile lock, while a second process runs the demo's methods and the README's quick start, whose
-other kernels do not need it; when that second process reaches ``hqp_run`` it waits for the lock and loads the
-kernel from the shared cache. A numba compile is single-threaded, so this is one process per core.
+holding its compile lock, then the paper's controllers, while a second process runs the demo's other methods
+and the README's quick start, whose other kernels do not need it; when that second process reaches
+``hqp_run`` it waits for the lock and loads the kernel from the shared cache. A numba compile is
+single-threaded, so this is one process per core (the two took 17.0 and 15.7 s of CPU).
 
 By default it compiles what ``taskqp demo`` and the README's quick start run (``make demo`` calls it). ``--all``
 adds the kernels of the other obstacle shapes (capsule, box, point cloud); any kernel left out compiles on its
