@@ -96,7 +96,7 @@ def box_qp(H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray, x: np.n
     L = np.empty((n, n))
     xs = np.empty(n)
     for _ in range(max_iter):
-        nf = 0
+        nf = np.int64(0)  # not the literal 0: the Cholesky helpers would compile a second specialisation
         for i in range(n):
             if side[i] == 0:
                 free[nf] = i
