@@ -26,7 +26,7 @@ def wheel(tmp_path_factory) -> Path:
 
 
 def test_wheel_holds_every_package_folder_the_robots_and_the_licence(wheel):
-    """Package discovery (``[tool.setuptools.packages.find]``) leaves no folder of taskqp/ out and takes nothing
+    """The build backend (flit, ``[tool.flit.module]``) leaves no folder of taskqp/ out and takes nothing
     from outside it; the bundled URDFs, py.typed and the LICENSE ride along."""
     names = set(zipfile.ZipFile(wheel).namelist())
     packages = {p.relative_to(ROOT).as_posix() for p in (ROOT / "taskqp").rglob("__init__.py")}
