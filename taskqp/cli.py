@@ -20,7 +20,7 @@ from typing import Any
 
 from . import __version__
 from ._extras import require
-from .demo_figures import BackgroundFigures, method_figures, scenario_figures
+from .demo_runs import DemoRuns, method_figures, run_one, scenario_figures
 from .exceptions import TaskqpError
 from .scenarios import SCENARIOS, get_scenario
 from .sim import SimLog
@@ -149,46 +149,15 @@ def _check_out(out: Path) -> Path:
     return out
 
 
-class ProgressLines:
-    """``on_step`` callback printing "label: 40% (1200/3001 steps), 2.1 s, ETA 3.2 s" lines to ``stream`` at
-    every ``every`` percent and at least every ``interval`` s (for logs and CI, where a bar does not show)."""
-
-    def __init__(self, label: str, total: int, stream: Any = None, every: int = 25, interval: float = 15.0) -> None:
-        self.label, self.total, self.every, self.interval = label, max(1, total), every, interval
-        self.stream = stream if stream is not None else sys.stderr
-        self.done = 0
-        self.started = self.last = time.perf_counter()
-        self.next_percent = every
-
-    def __call__(self, *_: Any) -> None:
-        self.done += 1
-        percent = 100 * self.done // self.total
-        now = time.perf_counter()
-        if percent >= self.next_percent or now - self.last >= self.interval:
-            elapsed = now - self.started
-            eta = elapsed * (self.total - self.done) / self.done
-            print(f"{self.label}: {percent}% ({self.done}/{self.total} steps), {elapsed:.1f} s, ETA {eta:.1f} s",
-                  file=self.stream, flush=True)
-            self.last = now
-            while self.next_percent <= percent:
-                self.next_percent += self.every
-
-
 def run_methods(scenario: Any, methods: Sequence[str], duration: float | None = None,
                 progress: bool | None = None, on_done: Callable[[str, SimLog], None] | None = None
                 ) -> dict[str, SimLog]:
-    """Simulate every method of ``methods`` on ``scenario``: a progress bar on a terminal (stderr), progress
-    lines otherwise; ``progress=False`` shows neither. ``on_done(method, log)`` is called after each run."""
+    """Simulate every method of ``methods`` on ``scenario``, one after the other: a progress bar on a terminal
+    (stderr), progress lines otherwise; ``progress=False`` shows neither. ``on_done(method, log)`` is called after
+    each run."""
     logs = {}
     for m in methods:
-        if progress is False:
-            logs[m] = scenario.run(m, progress=False, duration=duration)
-        elif sys.stderr.isatty():
-            logs[m] = scenario.run(m, progress=True, duration=duration)
-        else:
-            total = round((duration if duration is not None else scenario.duration) / scenario.dt) + 1
-            logs[m] = scenario.run(m, progress=False, on_step=ProgressLines(f"{scenario.name} {m}", total),
-                                   duration=duration)
+        logs[m] = run_one(scenario, m, duration, progress)
         if on_done is not None:
             on_done(m, logs[m])
     return logs
@@ -282,17 +251,14 @@ def _demo(args: argparse.Namespace) -> int:
         require("taskqp demo's figures, animation and live view", "viz", "meshcat", "matplotlib")
     print(f"scenario {scenario.name}: {scenario.description}")
     print("parameters:\n" + format_params(scenario), flush=True)
-    if args.no_plots:
-        logs = run_methods(scenario, methods, args.duration)
-        print(_table(scenario, comparison(scenario, logs)))
-        written = write_outputs(scenario, logs, args.out, plots=False, html=not args.no_html)
-    else:  # each method's figures are drawn by a second process while the next method runs
-        with BackgroundFigures(scenario, args.out) as figures:
-            logs = run_methods(scenario, methods, args.duration, on_done=figures.submit)
-            print(_table(scenario, comparison(scenario, logs)), flush=True)
-            written = figures.finish(logs)
-        if not args.no_html:
-            written.append(record(scenario, logs, args.out))
+    # the runs and their figures in worker processes, one per core; the animation here, while a worker draws the
+    # comparison figure
+    with DemoRuns(scenario, args.out, plots=not args.no_plots) as runs:
+        logs = runs.run(methods, args.duration)
+        print(_table(scenario, comparison(scenario, logs)), flush=True)
+        runs.draw_scenario_figures(logs)
+        animation = [] if args.no_html else [record(scenario, logs, args.out)]
+        written = runs.written() + animation
     for path in written:
         print(f"wrote {path}")
     if args.screenshot:
