@@ -8,6 +8,11 @@ BIN    := $(VENV)/bin
 PYTEST_ARGS ?=
 LOCK   ?= requirements.lock
 export NO_MKDOCS_2_WARNING := 1
+# pip installs without .pyc (--no-compile, below); each module's first import writes its own. A
+# PYTHONDONTWRITEBYTECODE=1 in the caller's environment would stop that, and every later process (the compile's,
+# the demo's and the tests' workers) would compile numpy's, scipy's, matplotlib's and pinocchio's Python sources
+# again: 2-3 s of CPU each. The recipes run without it.
+unexport PYTHONDONTWRITEBYTECODE
 # --no-compile: no .pyc for every installed module up front (Python writes those it imports, on first import)
 PIP    := $(BIN)/python -m pip install -q --no-compile $(if $(LOCK),-c $(LOCK))
 TEST_EXTRAS := test,bench,viz,docs
