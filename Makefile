@@ -19,8 +19,11 @@ TEST_EXTRAS := test,bench,viz,docs
 
 .PHONY: demo compile test test-min bench lint typecheck docs lock clean
 
+# the pip that `python3 -m venv` bundles is as old as the Python (23.2 with 3.11.7) and spends about 7 s of the
+# install below matching wheel tags; the locked pip takes 1 s to install and does not
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
+	$(PIP) --upgrade pip
 
 $(VENV)/.installed: pyproject.toml $(LOCK) | $(BIN)/python
 	$(PIP) -e ".[viz]"
@@ -52,7 +55,7 @@ docs: $(VENV)/.installed-test
 
 lock: $(VENV)/.installed-test
 	@echo "# versions \`make test\` passed with; rewritten by \`make lock\` (pyproject.toml keeps the ranges)" > $(LOCK)
-	$(BIN)/python -m pip freeze --exclude-editable --all | grep -v -E '^(pip|taskqp)==' >> $(LOCK)
+	$(BIN)/python -m pip freeze --exclude-editable --all | grep -v -E '^taskqp==' >> $(LOCK)
 
 
 # make test-min: the suite with every direct dependency (core, test, bench and viz extras) at the lowest version
