@@ -8,7 +8,8 @@ alone for the argument types ``taskqp.solvers.hqp`` passes (``hqp_run_argument_t
 holding its compile lock, then the paper's controllers, while a second process runs the demo's other methods
 and the README's quick start, whose other kernels do not need it; when that second process reaches
 ``hqp_run`` it waits for the lock and loads the kernel from the shared cache. A numba compile is
-single-threaded, so this is one process per core (the two took 17.0 and 15.7 s of CPU).
+single-threaded, so this is one process per core (the two took 17.0 and 15.7 s of CPU): the calling process
+compiles the first group itself while a spawned worker imports taskqp and takes the second.
 
 By default it compiles what ``taskqp demo`` and the README's quick start run (``make demo`` calls it). ``--all``
 adds the kernels of the other obstacle shapes (capsule, box, point cloud); any kernel left out compiles on its
@@ -129,7 +130,8 @@ def _run_group(name: str) -> tuple[float, int]:
 def compile_kernels(processes: int | None = None, announce: Callable[[str], None] | None = None,
                     everything: bool = False) -> CompileReport:
     """Compile (or load from the cache) the kernels the demo and the quick start use (``everything``: also
-    those of every obstacle shape); ``processes`` defaults to the number of cores, at most one per group."""
+    those of every obstacle shape); ``processes`` (this one and spawned workers) defaults to the number of
+    cores, at most one per group."""
     groups = [*GROUPS, *EXTRA_GROUPS] if everything else list(GROUPS)
     processes = max(1, min(processes or os.cpu_count() or 1, len(groups)))
     started = time.perf_counter()
@@ -137,8 +139,13 @@ def compile_kernels(processes: int | None = None, announce: Callable[[str], None
         plural = "process" if processes == 1 else "processes"
         announce(f"taskqp: compiling taskqp's kernels, once per install ({processes} {plural}; {COMPILE_ESTIMATE}"
                  ", a second when they are cached) ...")
-    with ProcessPoolExecutor(max_workers=processes, mp_context=get_context("spawn")) as pool:
-        results = dict(zip(groups, pool.map(_run_group, groups), strict=True))
+    if processes == 1:
+        results = {name: _run_group(name) for name in groups}
+    else:  # this process compiles the first group while spawned workers (importing taskqp meanwhile) take the rest
+        with ProcessPoolExecutor(max_workers=processes - 1, mp_context=get_context("spawn")) as pool:
+            others = {name: pool.submit(_run_group, name) for name in groups[1:]}
+            results = {groups[0]: _run_group(groups[0])}
+            results.update({name: future.result() for name, future in others.items()})
     seconds = time.perf_counter() - started
     return CompileReport(seconds, sum(k for _, k in results.values()), processes, results)
 

@@ -1,13 +1,14 @@
-"""The demo's runs in parallel: each method's simulation and its two figures in one of the worker processes.
+"""The demo's runs in parallel: each method's simulation and its two figures in this process or a worker.
 
 ``taskqp demo`` simulates every method of a scenario (planar5-line: 8 runs of 3301 steps, 1–2 s of CPU each) and
 draws two figures per method (three-panel and arm motion, about 0.5 s each). The runs are independent and
-deterministic, so :class:`DemoRuns` hands each one, with its figures, to a pool of spawned workers (one per core,
-the QP methods first: they take longest); the calling process gathers the logs in the methods' order and prints
-the table. The figures that need every run (the comparison, the scenario's extras) are then drawn by a worker
-while the calling process writes the animation. The logs, the files and their order are those of the
-sequential :func:`taskqp.cli.run_methods` and :func:`taskqp.cli.write_outputs`; on one core everything runs in
-the calling process, one method after the other.
+deterministic, so :class:`DemoRuns` shares them, each with its figures, between the calling process and spawned
+workers (one process per core, the QP methods first: they take longest); the calling process starts at once,
+the workers as soon as they have imported taskqp, and each takes the next run when its last one ends. The
+calling process then prints the table of the logs in the methods' order, and a worker draws the figures that
+need every run (the comparison, the scenario's extras) while the calling process writes the animation. The
+logs, the files and their order are those of the sequential :func:`taskqp.cli.run_methods` and
+:func:`taskqp.cli.write_outputs`; on one core everything runs in the calling process, one method after the other.
 """
 
 from __future__ import annotations
@@ -15,7 +16,9 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import threading
 import time
+from collections import deque
 from collections.abc import Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from multiprocessing import get_context
@@ -114,8 +117,9 @@ def _start_worker(plots: bool) -> None:
 
 
 class DemoRuns:
-    """The runs of ``taskqp demo`` and their figures in a pool of worker processes (``processes``, default one per
-    core, at most one per method; 1: in this process). Use as a context manager; the workers exit with it."""
+    """The runs of ``taskqp demo`` and their figures in this process and a pool of workers (``processes`` in all,
+    default one per core, at most one per method; 1: this process alone). Use as a context manager; the workers
+    exit with it."""
 
     def __init__(self, scenario: Any, out: Path, plots: bool = True, processes: int | None = None) -> None:
         self.scenario, self.out, self.plots = scenario, out, plots
@@ -123,28 +127,52 @@ class DemoRuns:
         self._pool: ProcessPoolExecutor | None = None
         self._method_paths: list[Path] = []
         self._last: Future[list[Path]] | list[Path] = []
+        self._queue: deque[str] = deque()  # the runs not started yet, taken by this process and the workers
+        self._lock = threading.Lock()
 
     def __enter__(self) -> DemoRuns:
         return self
 
     def __exit__(self, *_: object) -> None:
+        with self._lock:  # nothing new starts (after Ctrl-C or an error in a run)
+            self._queue.clear()
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
 
     def run(self, methods: Sequence[str], duration: float | None = None) -> dict[str, SimLog]:
-        """Every method's log, in ``methods``' order (the figures of each are drawn as its run ends)."""
-        workers = min(self._processes, len(methods))
-        if workers <= 1:
-            results = {m: _run_and_draw(self.scenario, m, duration, self.out, self.plots) for m in methods}
-        else:
+        """Every method's log, in ``methods``' order (the figures of each are drawn as its run ends). This process
+        takes runs from the queue too, so that it works while the workers start (import taskqp, load kernels)."""
+        self._queue.extend(sorted(methods, key=lambda m: m not in QP))  # the QP methods first: they take longest
+        futures: dict[str, Future[tuple[SimLog, list[Path]]]] = {}
+
+        def feed(_: object = None) -> None:  # a worker's next run, as its previous one ends
+            with self._lock:
+                if not self._queue or self._pool is None:
+                    return
+                method = self._queue.popleft()
+                future = futures[method] = self._pool.submit(_run_and_draw, self.scenario, method, duration,
+                                                             self.out, self.plots)
+            future.add_done_callback(feed)
+
+        workers = min(self._processes, len(methods)) - 1
+        if workers > 0:
             self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
                                              initializer=_start_worker, initargs=(self.plots,))
-            longest_first = sorted(methods, key=lambda m: m not in QP)
-            futures = {m: self._pool.submit(_run_and_draw, self.scenario, m, duration, self.out, self.plots)
-                       for m in longest_first}
-            results = {m: futures[m].result() for m in methods}
-        self._method_paths = [path for _, paths in results.values() for path in paths]
-        return {m: log for m, (log, _) in results.items()}
+            for _ in range(workers):
+                feed()
+        results: dict[str, tuple[SimLog, list[Path]]] = {}
+        while True:
+            with self._lock:
+                method = self._queue.popleft() if self._queue else None
+            if method is None:
+                break
+            results[method] = _run_and_draw(self.scenario, method, duration, self.out, self.plots)
+        with self._lock:  # the queue is empty: every other method has its future
+            pending = dict(futures)
+        results.update({m: future.result() for m, future in pending.items()})
+        ordered = {m: results[m] for m in methods}
+        self._method_paths = [path for _, paths in ordered.values() for path in paths]
+        return {m: log for m, (log, _) in ordered.items()}
 
     def draw_scenario_figures(self, logs: dict[str, SimLog]) -> None:
         """Start the figures that need every run (in a worker when there is a pool); ``written`` collects them."""
