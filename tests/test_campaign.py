@@ -334,3 +334,27 @@ def test_closed_form_limits_keep_the_paper_controllers_within_the_acceleration_l
     assert jumps > 0
     with pytest.raises(tq.InvalidInputError, match="closed_form_limits"):
         CampaignConfig(closed_form_limits="yes")  # type: ignore[arg-type]
+
+
+def test_a_relaxed_hqp_step_stays_within_the_acceleration_limit_despite_the_solver_tolerance() -> None:
+    """Episode 6221 of the standing 10,000-episode campaign (seed 2026; dual_lwr, hqp, relaxed on most steps)
+    once sent one command 1.03e-5 of the limit above it: the QP solution met its bounds only to the solver's
+    primal tolerance. The solution is now clipped into the hard bounds: no step above the acceleration limit."""
+    from taskqp.campaign.episode import run_episode
+
+    row, _ = run_episode(CampaignConfig(), 2026, 6221)
+    assert (row["robot"], row["method"]) == ("dual_lwr", "hqp") and row["statuses"].get("relaxed", 0) > 400
+    assert row["accel_steps"] == 0 and row["peak_accel_ratio"] <= 1.0 + 1e-9
+
+
+def test_into_bounds_clips_a_tolerance_excess_silently_and_reports_a_larger_one() -> None:
+    """``into_bounds``: inside the bounds x is returned as is; 1e-7 rad/s over is clipped without a word; 1e-3
+    rad/s over is clipped and reported in info["bound_excess"] (rad/s)."""
+    from taskqp.solvers.problem import into_bounds
+
+    lb, ub = np.array([-1.0, -np.inf]), np.array([1.0, 0.5])
+    inside, info = np.array([0.3, -7.0]), {}
+    assert into_bounds(inside, lb, ub, info) is inside and info == {}
+    assert np.array_equal(into_bounds(np.array([1.0 + 1e-7, 0.0]), lb, ub, info), [1.0, 0.0]) and info == {}
+    assert np.array_equal(into_bounds(np.array([0.0, 0.501]), lb, ub, info), [0.0, 0.5])
+    assert info["bound_excess"] == pytest.approx(1e-3)
