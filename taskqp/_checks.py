@@ -150,9 +150,10 @@ def changed(instance: Any) -> int:
 
 
 def frozen(array: np.ndarray) -> np.ndarray:
-    """``array`` as a read-only float array of its own (a copy): stored parameters cannot change in place, past
-    the setters that bump the version."""
-    out = np.array(array, dtype=float)
+    """``array`` as a read-only C-ordered float array of its own (a copy): stored parameters cannot change in
+    place, past the setters that bump the version, and reach the compiled kernels in one memory layout (a
+    pinocchio matrix is column-major; each layout would compile its own specialisation)."""
+    out = np.array(array, dtype=float, order="C")
     out.setflags(write=False)
     return out
 

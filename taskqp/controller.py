@@ -170,8 +170,10 @@ class Controller:
                                       self._no_rows, _EMPTY, _EMPTY, self._no_istarts)
             if run.status == OPTIMAL:
                 x = run.x.copy()  # the caller's: the next step does not change it
-                self._last = (x, {"fused": "hqp", "paths": run.info["paths"]}, start, time.perf_counter(),
-                              compiled, _jit.compile_seconds())
+                outcome = {"fused": "hqp", "paths": run.info["paths"]}
+                if "bound_excess" in run.info:
+                    outcome["bound_excess"] = run.info["bound_excess"]
+                self._last = (x, outcome, start, time.perf_counter(), compiled, _jit.compile_seconds())
                 return x
             return self._solve_slow(q, start, compiled,
                                     f"deferred: the hierarchy ended {run.status!r} (tq.solve diagnoses it)")

@@ -350,7 +350,7 @@ def test_a_relaxed_hqp_step_stays_within_the_acceleration_limit_despite_the_solv
 def test_into_bounds_clips_a_tolerance_excess_silently_and_reports_a_larger_one() -> None:
     """``into_bounds``: inside the bounds x is returned as is; 1e-7 rad/s over is clipped without a word; 1e-3
     rad/s over is clipped and reported in info["bound_excess"] (rad/s)."""
-    from taskqp.solvers.problem import into_bounds
+    from taskqp.solvers.qp import into_bounds
 
     lb, ub = np.array([-1.0, -np.inf]), np.array([1.0, 0.5])
     inside, info = np.array([0.3, -7.0]), {}

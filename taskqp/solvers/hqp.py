@@ -49,7 +49,7 @@ from .backends import (
     available_backends,
     get_backend,
 )
-from .qp import DEFAULT_DAMPING, LinearConstraints, LSQTerm, check_damping, diagnose_infeasibility
+from .qp import DEFAULT_DAMPING, LinearConstraints, LSQTerm, check_damping, diagnose_infeasibility, into_bounds
 
 __all__ = ["HARD_LEVEL", "MIN_QP_REGULARIZATION", "HQPResult", "HierarchySolver", "Level", "solve_hierarchy"]
 
@@ -157,7 +157,9 @@ class HierarchySolver:
             code = kern.hqp_run(*args, code + 1, res.x)
         if code != K:
             raise InvalidInputError("hqp: NaN or inf in the task rows")
-        x = self.x.copy()
+        x = self.x.copy()  # self.x is reused
+        if has_box:
+            x = into_bounds(x, lb, ub, info)
         kern.residual_norms(Jr, vel, starts, x, self.level_res)
         info["level_residuals"] = self.level_res.tolist()
         return HierarchyRun(x, OPTIMAL, None, None, K, self._info(info, K))

@@ -45,9 +45,6 @@ if TYPE_CHECKING:
 _RANK_TOL = 1e-9
 _RELAX_TOL = 1e-7  # a row whose least-violation slack exceeds this (·(1 + |bound|)) counts as relaxed
 _RELAX_MARGIN = 1e-9  # relaxed bounds reach this far past the least-violating point (solver tolerance)
-#: The largest excess (rad/s) of a QP solution over its hard joint bounds put down to the solvers' primal tolerance
-#: (about 1e-6 rad/s) and clipped away; a larger one is clipped too and reported in ``info["bound_excess"]``.
-BOUND_TOLERANCE = 1e-5
 _NO_ROWS = np.zeros(0)
 _PROBLEMS: weakref.WeakKeyDictionary[Any, dict[tuple[str, str], Problem]] = weakref.WeakKeyDictionary()
 
@@ -338,8 +335,6 @@ class Problem:
                 info["reason"] = f"{status} after relaxing the hard rows: the least-violating velocity"
             status = "relaxed"
         info.update(run_info)
-        if has_box and status in (OPTIMAL, "relaxed"):
-            x = into_bounds(x, lb, ub, info)
         breached = self._breached(state) if self.collision else None
         if breached:
             info["breached"] = breached
@@ -395,8 +390,6 @@ class Problem:
             if run.status != OPTIMAL:
                 return None
             x = run.x
-            if kern.box_state(lb, ub) == kern.BOX_OK:
-                x = into_bounds(x, lb, ub, run.info)
             info: dict[str, Any] = {k: v for k, v in run.info.items()
                                     if k in ("paths", "level_residuals", "retried", "bound_excess")}
         elif code in FUSED_PATHS:
@@ -422,15 +415,14 @@ class Problem:
         if self.method == "wqp":
             res = self.weighted.run(self.Jr, self.vel, self.w, lam2, lb, ub, has_box, G, lower, upper)
             info: dict[str, Any] = {"path": res.info.get("path")}
-            if "retried" in res.info:
-                info["retried"] = res.info["retried"]
+            info.update({k: res.info[k] for k in ("retried", "bound_excess") if k in res.info})
             if res.status != OPTIMAL and res.status != INFEASIBLE:
                 info.update(level=0, problem=res.info.get("problem"), reason="the QP solver failed (after retries)")
             return res.x, res.status, info, res.info.get("problem")
         Gi, lower_i, upper_i, istarts = _level_rows(soft_rows, len(self.levels), self.nv)
         run = self.hierarchy.run(self.Jr, self.vel, self.w, self.starts, lam2, _RANK_TOL, lb, ub, has_box, G,
                                  lower, upper, Gi, lower_i, upper_i, istarts)
-        info = {k: v for k, v in run.info.items() if k in ("paths", "level_residuals", "retried")}
+        info = {k: v for k, v in run.info.items() if k in ("paths", "level_residuals", "retried", "bound_excess")}
         if run.status not in (OPTIMAL, INFEASIBLE):
             info.update(level=run.failed_level, problem=run.problem, reason="the QP solver failed at this level "
                         "(after retries); q̇ solves the levels above it")
@@ -529,18 +521,6 @@ def _level_rows(soft_rows: list, K: int, nv: int) -> tuple[np.ndarray, np.ndarra
     order = sorted(soft_rows, key=lambda part: part[0])  # stable: task order inside a level
     return (np.ascontiguousarray(np.concatenate([p[1] for p in order]).reshape(-1, nv)),
             np.concatenate([p[2] for p in order]), np.concatenate([p[3] for p in order]), istarts)
-
-
-def into_bounds(x: np.ndarray, lb: np.ndarray, ub: np.ndarray, info: dict[str, Any]) -> np.ndarray:
-    """x clipped into the hard joint bounds [lb, ub] (rad/s). The QP solvers meet them to their primal tolerance,
-    so an acceleration limit could be passed by 1e-6 rad/s in one step; the robot is sent the clipped command.
-    An excess above ``BOUND_TOLERANCE`` is clipped too and reported in ``info["bound_excess"]`` (rad/s)."""
-    excess = max(float(np.max(lb - x)), float(np.max(x - ub)))
-    if not excess > 0.0:
-        return x
-    if excess > BOUND_TOLERANCE:
-        info["bound_excess"] = excess
-    return np.minimum(np.maximum(x, lb), ub)
 
 
 def _relax_position_bounds(lb_all: np.ndarray, ub_all: np.ndarray, lb_hard: np.ndarray, ub_hard: np.ndarray

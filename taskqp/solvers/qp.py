@@ -307,6 +307,23 @@ def check_damping(damping: float) -> float:
     return lam
 
 
+#: The largest excess (rad/s) of a QP solution over its joint bounds put down to the solvers' primal tolerance
+#: (about 1e-6 rad/s) and clipped away without a word; a larger one is clipped too and reported.
+BOUND_TOLERANCE = 1e-5
+
+
+def into_bounds(x: np.ndarray, lb: np.ndarray, ub: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+    """x clipped into its hard joint bounds [lb, ub] (rad/s). The QP solvers meet them to their primal tolerance,
+    so that one step could pass an acceleration limit by 1e-6 rad/s; the robot is sent the clipped command. An
+    excess above ``BOUND_TOLERANCE`` is clipped too and reported in ``info["bound_excess"]`` (rad/s)."""
+    excess = max(float(np.max(lb - x)), float(np.max(x - ub)))
+    if not excess > 0.0:
+        return x
+    if excess > BOUND_TOLERANCE:
+        info["bound_excess"] = excess
+    return np.minimum(np.maximum(x, lb), ub)
+
+
 class WeightedSolver:
     """One weighted level as a QP, with the buffers and workspace of one size kept across control steps.
 
@@ -347,6 +364,8 @@ class WeightedSolver:
             res = self._retry(H, f, G, upper, lower, blb, bub, res)
         res.objective *= 2.0
         res.info["path"] = "qp"
+        if res.status == OPTIMAL and has_box:
+            res.x = into_bounds(res.x, lb, ub, res.info)
         if res.status != OPTIMAL:
             hard = LinearConstraints.checked(G, lower, upper, blb, bub)
             if res.status == INFEASIBLE:
