@@ -235,6 +235,25 @@ def test_bad_out_is_refused_before_the_simulation(kind, tmp_path, capsys):
     assert "| ex |" not in captured.out, "the simulation ran before the output folder was checked"
 
 
+def test_demo_runs_in_parallel_give_the_sequential_logs_and_files(tmp_path):
+    """``taskqp demo`` shares its runs between its process and a worker: the same q̇ every step and the same
+    figures in the same order as the sequential ``run_methods`` + ``write_outputs`` (a run is deterministic)."""
+    from taskqp.cli import run_methods, write_outputs
+    from taskqp.demo_runs import DemoRuns
+
+    scenario, methods = get_scenario("planar5-line"), ["dls", "ex", "wqp"]
+    sequential = run_methods(scenario, methods, 0.05, progress=False)
+    files = write_outputs(scenario, sequential, tmp_path / "sequential", html=False)
+    with DemoRuns(scenario, tmp_path / "parallel", processes=2) as runs:
+        logs = runs.run(methods, 0.05)
+        runs.draw_scenario_figures(logs)
+        written = runs.written()
+    assert list(logs) == methods
+    for m in methods:
+        assert np.array_equal(logs[m].qdot, sequential[m].qdot) and logs[m].status == sequential[m].status, m
+    assert [p.name for p in written] == [p.name for p in files] and all(p.is_file() for p in written)
+
+
 def test_progress_lines_when_stderr_is_not_a_terminal(capsys):
     assert main(["compare", "planar5-line", "--duration", "0.2", "--methods", "dls", "--json"]) == 0
     captured = capsys.readouterr()
