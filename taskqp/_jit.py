@@ -206,12 +206,16 @@ class _Helper:
         atexit.register(self.stop)
 
     def stop(self) -> None:
-        """At exit: end a helper still compiling (numba writes its cache files atomically)."""
+        """At exit: end a helper still compiling (numba writes its cache files atomically) and close its pipe."""
         process = self._own_process()
-        if process is not None and process.poll() is None:
+        if process is None:
+            return
+        if process.poll() is None:
             process.terminate()
             with contextlib.suppress(subprocess.TimeoutExpired):
                 process.wait(timeout=5)
+        if process.stdout is not None:
+            process.stdout.close()
 
     def _own_process(self) -> subprocess.Popen[str] | None:
         """The helper this process started (not one inherited through ``fork``)."""

@@ -60,9 +60,11 @@ print(json.dumps({"compiled": compiled, "status": sol.status, "residual": sol.re
 
 
 def _run(program: str, cache: Path, helper: bool) -> tuple[dict, str]:
+    """The program's last stdout line (JSON) and its stderr, run with ResourceWarnings shown."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
     env.update(NUMBA_CACHE_DIR=str(cache), PYTHONPATH=str(ROOT), TASKQP_COMPILE_HELPER="1" if helper else "0")
-    run = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True, env=env, timeout=900)
+    run = subprocess.run([sys.executable, "-W", "always::ResourceWarning", "-c", program], capture_output=True,
+                         text=True, env=env, timeout=900)
     assert run.returncode == 0, run.stderr
     return json.loads(run.stdout.strip().splitlines()[-1]), run.stderr
 
@@ -86,3 +88,4 @@ def test_first_use_compiles_hqp_run_in_a_second_process_and_counts_the_wait(tmp_
     assert out["first_call"] > 0.0 and out["seconds"] >= out["first_call"]
     lines = [line for line in stderr.splitlines() if line.startswith("taskqp:")]
     assert len(lines) == 2 and "by a second process at the same time" in lines[1], stderr
+    assert "ResourceWarning" not in stderr, "the helper's pipe was left open"

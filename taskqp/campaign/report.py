@@ -204,8 +204,10 @@ def goals(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
          sum(1 for r in lwr_slow_qp if first_breach_kind(r) == "outrunnable"), len(lwr_slow_qp), "episodes"),
         ("wqp/hqp: no step above the acceleration limit", sum(_n(r, "accel_steps") for r in qp),
          sum(_n(r, "steps") for r in qp), "steps"),
-        ("no chattering (sign change with a jump above the acceleration limit)",
-         sum(_n(r, "chatter_steps") for r in rows), sum(_n(r, "steps") for r in rows), "steps"),
+        ("wqp/hqp: no chattering (sign change with a jump above the acceleration limit)",
+         sum(_n(r, "chatter_steps") for r in qp), sum(_n(r, "steps") for r in qp), "steps"),
+        ("closed forms: no chattering (the paper's commands; within the limits with --closed-form-limits)",
+         sum(_n(r, "chatter_steps") for r in closed), sum(_n(r, "steps") for r in closed), "steps"),
         ("no status failed", sum(_n(r.get("statuses") or {}, "failed") for r in rows),
          sum(_n(r, "steps") for r in rows), "steps"),
     ]
