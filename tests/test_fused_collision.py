@@ -98,6 +98,15 @@ def _case(rng: np.random.Generator, count: int = 8) -> tuple[tq.State, list, lis
     return state, [[ee, posture]], constraints
 
 
+def _fused_and_general(robot, stack, constraints, method, state):
+    """The fused Problem, and one step of the same stack by it and by the general path (fused part switched off)."""
+    fused = Problem(robot, stack, constraints, method, None)
+    general = Problem(robot, stack, constraints, method, None)
+    assert fused.fused is not None
+    general.fused = None
+    return fused, fused.solve(state, 1e-3, DT, None), general.solve(state, 1e-3, DT, None)
+
+
 def test_fused_collision_step_equals_the_general_path_and_meets_kkt():
     """Random states with 8 spheres near the arm: the fused Problem gives the general path's q̇ (1e-12), status,
     binding rows and residuals; its multipliers satisfy the KKT conditions of the QP it solved; several collision
@@ -108,12 +117,8 @@ def test_fused_collision_step_equals_the_general_path_and_meets_kkt():
     binding, dual_steps, compared = [], 0, 0
     for _ in range(40):
         state, stack, constraints = _case(rng)
-        fused = Problem(robot, stack, constraints, "wqp", None)
-        general = Problem(robot, stack, constraints, "wqp", None)
-        assert fused.fused is not None
-        general.fused = None
-        x_f, status_f, residuals_f, active_f, _, info_f = fused.solve(state, 1e-3, DT, None)
-        x_g, status_g, residuals_g, active_g, _, info_g = general.solve(state, 1e-3, DT, None)
+        fused, (x_f, status_f, residuals_f, active_f, _, info_f), (x_g, status_g, residuals_g, active_g, _, info_g) \
+            = _fused_and_general(robot, stack, constraints, "wqp", state)
         assert status_f == status_g
         assert np.abs(x_f - x_g).max() <= 1e-12 * max(1.0, np.abs(x_g).max())
         if status_g != "ok":  # a pair inside d_s: the fused kernel left it to the general path
@@ -254,12 +259,8 @@ def test_fused_hqp_with_collision_rows_equals_the_general_path():
     for _ in range(12):
         state, stack, constraints = _case(rng)
         stack = [task for level in stack for task in level]  # two levels
-        fused = Problem(robot, stack, constraints, "hqp", None)
-        general = Problem(robot, stack, constraints, "hqp", None)
-        assert fused.fused is not None
-        general.fused = None
-        x_f, status_f, _, active_f, _, info_f = fused.solve(state, 1e-3, DT, None)
-        x_g, status_g, _, active_g, _, info_g = general.solve(state, 1e-3, DT, None)
+        _, (x_f, status_f, _, active_f, _, info_f), (x_g, status_g, _, active_g, _, info_g) = \
+            _fused_and_general(robot, stack, constraints, "hqp", state)
         assert status_f == status_g == "ok"
         assert np.abs(x_f - x_g).max() <= 1e-10 * max(1.0, np.abs(x_g).max())
         assert np.allclose(info_f["level_residuals"], info_g["level_residuals"], rtol=1e-9, atol=1e-12)
