@@ -251,8 +251,8 @@ def _demo(args: argparse.Namespace) -> int:
         require("taskqp demo's figures, animation and live view", "viz", "meshcat", "matplotlib")
     print(f"scenario {scenario.name}: {scenario.description}")
     print("parameters:\n" + format_params(scenario), flush=True)
-    # the runs and their figures in worker processes, one per core; the animation here, while a worker draws the
-    # comparison figure
+    # the runs and their figures shared between this process and workers (one process per core); the animation
+    # here, while a worker draws the comparison figure
     with DemoRuns(scenario, args.out, plots=not args.no_plots) as runs:
         logs = runs.run(methods, args.duration)
         print(_table(scenario, comparison(scenario, logs)), flush=True)

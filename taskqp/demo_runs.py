@@ -28,7 +28,7 @@ from typing import Any
 from .sim import SimLog
 from .solve import QP
 
-_SETUPS: dict[str, Any] = {}  # per worker process: scenario name -> (robot, scene), built once
+_SETUPS: dict[str, Any] = {}  # per process: scenario name -> (robot, scene), built once
 
 
 class ProgressLines:
@@ -103,7 +103,7 @@ def scenario_figures(scenario: Any, logs: dict[str, SimLog], out: Path) -> list[
 
 def _run_and_draw(scenario: Any, method: str, duration: float | None, out: Path, plots: bool
                   ) -> tuple[SimLog, list[Path]]:
-    """A worker's task: one run (progress lines, not a bar: several workers share the terminal) and its figures."""
+    """One run (progress lines, not a bar: several processes share the terminal) and its figures."""
     log = run_one(scenario, method, duration, bar=False)
     return log, method_figures(scenario, method, log, out) if plots else []
 
