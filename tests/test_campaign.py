@@ -358,3 +358,19 @@ def test_into_bounds_clips_a_tolerance_excess_silently_and_reports_a_larger_one(
     assert np.array_equal(into_bounds(np.array([1.0 + 1e-7, 0.0]), lb, ub, info), [1.0, 0.0]) and info == {}
     assert np.array_equal(into_bounds(np.array([0.0, 0.501]), lb, ub, info), [0.0, 0.5])
     assert info["bound_excess"] == pytest.approx(1e-3)
+
+
+def test_rows_count_the_steps_whose_collision_rows_were_relaxed_before_the_first_breach() -> None:
+    """``collision_relaxed_before_breach``: the steps before the first breach of d_s on which the QP relaxed
+    collision rows (they could not all hold within the velocity and acceleration limits). Seed 77 on lwr up to
+    1 m/s: episode 20 (wqp, 4 moving obstacles) has such steps before it breaches first on a point that could
+    outrun its obstacle alone; episode 33 (wqp, 1 obstacle) never needs them and never breaches."""
+    from taskqp.campaign.episode import run_episode
+    from taskqp.campaign.report import first_breach_kind
+
+    config = CampaignConfig(robots=("lwr",), methods=("hqp", "wqp"), speed=(0.1, 1.0))
+    trapped, _ = run_episode(config, 77, 20)
+    assert (trapped["method"], trapped["obstacles"]) == ("wqp", 4)
+    assert first_breach_kind(trapped) == "outrunnable" and trapped["collision_relaxed_before_breach"] > 0
+    clear, _ = run_episode(config, 77, 33)
+    assert first_breach_kind(clear) == "none" and clear["collision_relaxed_before_breach"] == 0

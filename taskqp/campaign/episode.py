@@ -231,6 +231,9 @@ def _run(ep: _Episode, log: Trace | None) -> dict[str, Any]:
             step_times.append(time.perf_counter() - started)
             qdot, status = solution.qdot, solution.status
             statuses[status] += 1
+            if not m.first_breach and any(str(name).startswith("collision") for name in
+                                          solution.info.get("relaxed", ())):
+                m.relaxed_before_breach += 1  # the collision rows could not all hold, before any breach
             verdict = referee.judge(q)
             library = referee.library_distances(state)
             m.referee(verdict, library, referee, t)
@@ -293,6 +296,7 @@ class _Measures:
         self.max_joint_speed = 0.0
         self.below_ds_movable = self.below_ds_outrun = 0
         self.first_breach: dict[str, Any] = {}
+        self.relaxed_before_breach = 0
 
     def breach(self, verdict: Any, referee: Referee, state: tq.State, velocities: dict[str, np.ndarray],
                v_max: np.ndarray, t: float) -> None:
@@ -380,6 +384,7 @@ class _Measures:
                 "steps_below_zero": self.below_zero, "steps_below_zero_ok": self.below_zero_ok,
                 "steps_below_ds_movable": self.below_ds_movable, "steps_below_ds_outrun": self.below_ds_outrun,
                 "first_breach": self.first_breach,
+                "collision_relaxed_before_breach": self.relaxed_before_breach,
                 "frozen_steps_below_ds": self.frozen_steps,
                 "frozen_steps_below_ds_ok": self.frozen_ok_steps,
                 "referee_diff_primitive": self.referee_primitive, "referee_diff_box": self.referee_box,
