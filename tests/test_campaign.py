@@ -364,7 +364,8 @@ def test_rows_count_the_steps_whose_collision_rows_were_relaxed_before_the_first
     """``collision_relaxed_before_breach``: the steps before the first breach of d_s on which the QP relaxed
     collision rows (they could not all hold within the velocity and acceleration limits). Seed 77 on lwr up to
     1 m/s: episode 20 (wqp, 4 moving obstacles) has such steps before it breaches first on a point that could
-    outrun its obstacle alone; episode 33 (wqp, 1 obstacle) never needs them and never breaches."""
+    outrun its obstacle alone, and could have opened every near pair at once within the velocity limits
+    (``first_breach["joint_margin"]`` > 0); episode 33 (wqp, 1 obstacle) never needs them and never breaches."""
     from taskqp.campaign.episode import run_episode
     from taskqp.campaign.report import first_breach_kind
 
@@ -372,5 +373,8 @@ def test_rows_count_the_steps_whose_collision_rows_were_relaxed_before_the_first
     trapped, _ = run_episode(config, 77, 20)
     assert (trapped["method"], trapped["obstacles"]) == ("wqp", 4)
     assert first_breach_kind(trapped) == "outrunnable" and trapped["collision_relaxed_before_breach"] > 0
+    # one velocity within the limits opened every pair within d_s + 5 cm at once (the LP of joint_retreat_margin):
+    # the rows could not all hold because of the acceleration limit, not of the geometry
+    assert trapped["first_breach"]["joint_margin"] > 0
     clear, _ = run_episode(config, 77, 33)
     assert first_breach_kind(clear) == "none" and clear["collision_relaxed_before_breach"] == 0

@@ -238,7 +238,7 @@ def _run(ep: _Episode, log: Trace | None) -> dict[str, Any]:
             library = referee.library_distances(state)
             m.referee(verdict, library, referee, t)
             if verdict.min_distance < d_s:
-                m.breach(verdict, referee, state, ep.velocities, v_max, t)
+                m.breach(verdict, referee, state, ep.velocities, v_max, t, d_s + REFEREE_MARGIN)
             positions = [state.frame_position(task.frame) for task in ep.tools]
             error = max(float(np.linalg.norm((p - x)[ep.axes])) for p, x in zip(targets, positions, strict=True))
             errors.append(error)
@@ -275,6 +275,29 @@ def _run(ep: _Episode, log: Trace | None) -> dict[str, Any]:
             "step_us_median": float(np.median(step_times) * 1e6) if step_times else None}
 
 
+def joint_retreat_margin(state: tq.State, velocities: dict[str, np.ndarray], v_max: np.ndarray, near: float
+                         ) -> float | None:
+    """The largest rate (m/s) at which one joint velocity within the velocity limits opens every robot–obstacle
+    pair closer than ``near`` (m) at once, relative to its obstacle: max t subject to n_iᵀ(J_i q̇ − v_i) ≥ t and
+    |q̇| ≤ v_max (a linear program, HiGHS). ≥ 0: the arm could have outrun all its near obstacles together; < 0:
+    no motion within the limits opens them all. None when no pair is that near or the program fails."""
+    from scipy.optimize import linprog
+
+    cs = state.critical_set(near)
+    rows = [i for i, name in enumerate(cs.obstacles) if name in velocities]
+    if not rows:
+        return None
+    nv = state.robot.nv
+    approach = np.array([cs.normal[i] @ velocities[cs.obstacles[i]] for i in rows])  # n_iᵀ v_i, m/s
+    A = np.hstack([-cs.jacobian_1d[rows], np.ones((len(rows), 1))])                  # −n_iᵀJ_i q̇ + t ≤ −n_iᵀv_i
+    limit = np.where(np.isfinite(v_max), v_max, 1e3)
+    bounds = [(-v, v) for v in limit] + [(None, 1e3)]
+    cost = np.zeros(nv + 1)
+    cost[-1] = -1.0
+    result = linprog(cost, A_ub=A, b_ub=-approach, bounds=bounds, method="highs")
+    return float(result.x[-1]) if result.status == 0 else None
+
+
 class _Measures:
     """Running counts and extremes of one episode."""
 
@@ -299,7 +322,7 @@ class _Measures:
         self.relaxed_before_breach = 0
 
     def breach(self, verdict: Any, referee: Referee, state: tq.State, velocities: dict[str, np.ndarray],
-               v_max: np.ndarray, t: float) -> None:
+               v_max: np.ndarray, t: float, near: float) -> None:
         """Classify a step below d_s by the referee's closest pair: is its robot point movable (|n^T J_o| >
         MOVABLE_THRESHOLD) and could it outrun the obstacle (its fastest retreat along n, Σ_c |n^T J_o,c| v_max,c,
         at least the obstacle's approach speed n^T v_obstacle)?"""
@@ -313,7 +336,8 @@ class _Measures:
         if not self.first_breach:
             self.first_breach = {"t": t, "link": link, "obstacle": obstacle, "distance": verdict.min_distance,
                                  "normal_rate": float(np.linalg.norm(rate)), "approach_speed": approach,
-                                 "retreat_speed": retreat}
+                                 "retreat_speed": retreat,
+                                 "joint_margin": joint_retreat_margin(state, velocities, v_max, near)}
 
     def referee(self, verdict: Any, library: np.ndarray, referee: Referee, t: float) -> None:
         judged = ~np.isnan(verdict.distance)  # the keys the referee computed exactly (within its ``near``)
