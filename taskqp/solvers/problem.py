@@ -45,6 +45,8 @@ if TYPE_CHECKING:
 _RANK_TOL = 1e-9
 _RELAX_TOL = 1e-7  # a row whose least-violation slack exceeds this (·(1 + |bound|)) counts as relaxed
 _RELAX_MARGIN = 1e-9  # relaxed bounds reach this far past the least-violating point (solver tolerance)
+#: What a step's ``info`` keeps of the hierarchy solver's (fused or general path alike).
+_HIERARCHY_INFO = ("paths", "level_residuals", "retried", "bound_excess")
 _NO_ROWS = np.zeros(0)
 _PROBLEMS: weakref.WeakKeyDictionary[Any, dict[tuple[str, str], Problem]] = weakref.WeakKeyDictionary()
 
@@ -390,8 +392,7 @@ class Problem:
             if run.status != OPTIMAL:
                 return None
             x = run.x
-            info: dict[str, Any] = {k: v for k, v in run.info.items()
-                                    if k in ("paths", "level_residuals", "retried", "bound_excess")}
+            info: dict[str, Any] = {k: v for k, v in run.info.items() if k in _HIERARCHY_INFO}
         elif code in FUSED_PATHS:
             x = rows.x.copy()
             info = {"path": FUSED_PATHS[code]}
@@ -422,7 +423,7 @@ class Problem:
         Gi, lower_i, upper_i, istarts = _level_rows(soft_rows, len(self.levels), self.nv)
         run = self.hierarchy.run(self.Jr, self.vel, self.w, self.starts, lam2, _RANK_TOL, lb, ub, has_box, G,
                                  lower, upper, Gi, lower_i, upper_i, istarts)
-        info = {k: v for k, v in run.info.items() if k in ("paths", "level_residuals", "retried", "bound_excess")}
+        info = {k: v for k, v in run.info.items() if k in _HIERARCHY_INFO}
         if run.status not in (OPTIMAL, INFEASIBLE):
             info.update(level=run.failed_level, problem=run.problem, reason="the QP solver failed at this level "
                         "(after retries); q̇ solves the levels above it")

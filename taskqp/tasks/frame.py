@@ -272,7 +272,7 @@ class FrameTask(Task):
         if self.target_position is None:
             self.target_position = np.array(pose.translation)
         if self.target_rotation is None:
-            self.target_rotation = np.array(pose.rotation, order="C")
+            self.target_rotation = np.array(pose.rotation)
         return pose
 
     def targets(self, state: State) -> tuple[np.ndarray, np.ndarray]:
