@@ -376,5 +376,52 @@ def test_rows_count_the_steps_whose_collision_rows_were_relaxed_before_the_first
     # one velocity within the limits opened every pair within d_s + 5 cm at once (the LP of joint_retreat_margin):
     # the rows could not all hold because of the acceleration limit, not of the geometry
     assert trapped["first_breach"]["joint_margin"] > 0
+    # and, for this pair alone, the arm starting at rest could have matched the approach within the start gap
+    first = trapped["first_breach"]
+    assert first["start_distance"] - 0.05 >= first["catch_up_distance"] > 0 and first["avoidable_from_rest"]
+    assert first["catch_up_distance"] == pytest.approx(first["approach_speed"] ** 2 / (2 * first["retreat_accel"]))
     clear, _ = run_episode(config, 77, 33)
     assert first_breach_kind(clear) == "none" and clear["collision_relaxed_before_breach"] == 0
+
+
+def test_a_breach_is_avoidable_from_rest_when_the_point_matches_the_approach_within_the_start_gap() -> None:
+    """``avoidable_from_rest``: a point at rest that accelerates along the normal at a = Σ|nᵀJ_c| a_max,c up to its
+    retreat speed closes the gap to an obstacle approaching at v by v²/(2a) before it matches v. Checked against a
+    1-D simulation of that race (1 µs steps): the pair stays above d_s exactly when the start gap is at least
+    v²/(2a), and never when the retreat speed is below v; an obstacle moving away needs no catching up. A joint
+    at the position limit on the side that would open the pair does not count (``free_to_retreat``)."""
+    from taskqp.campaign.episode import avoidable_from_rest, free_to_retreat
+
+    robot = tq.load_robot("lwr")
+    q = 0.5 * (robot.q_min + robot.q_max)
+    q[0], q[1] = robot.q_max[0], robot.q_min[1] + 0.5
+    state = tq.State(robot, q)
+    free = free_to_retreat(state, np.array([1.0, 1.0, 0, 0, 0, 0, 0]))
+    assert not free[0] and free[1:].all()  # joint 1 at its upper limit cannot add to a rate that needs it to rise
+    assert free_to_retreat(state, -np.ones(7)).all()
+
+    rate, a_max, d_s = np.array([0.2, 0.1, 0.0]), np.array([10.0, 20.0, 30.0]), 0.05  # a = 4 m/s²
+    v_max = np.array([2.0, 2.0, 2.0])
+    retreat = float(rate @ v_max)                                                      # 0.6 m/s
+
+    def closest(start: float, v: float) -> float:
+        d, u, dt = start, 0.0, 1e-6
+        lowest = d
+        while u < v:                       # the gap shrinks until the point moves as fast as the obstacle
+            u = min(u + 4.0 * dt, retreat)
+            d += (u - v) * dt
+            lowest = min(lowest, d)
+            if u >= retreat:
+                break
+        return lowest
+
+    for v, start in [(0.4, 0.075), (0.4, 0.065), (0.5, 0.09), (0.59, 0.1)]:
+        verdict = avoidable_from_rest(rate, v, v_max, a_max, start, d_s)
+        assert verdict["retreat_accel"] == pytest.approx(4.0) and verdict["retreat_speed_free"] == pytest.approx(0.6)
+        assert verdict["catch_up_distance"] == pytest.approx(v * v / 8.0)
+        assert verdict["avoidable_from_rest"] == (closest(start, v) >= d_s - 1e-6), (v, start)
+    assert avoidable_from_rest(rate, 0.7, v_max, a_max, 10.0, d_s)["avoidable_from_rest"] is False  # too slow
+    leaving = avoidable_from_rest(rate, -0.1, v_max, a_max, 0.06, d_s)
+    assert leaving["catch_up_distance"] == 0.0 and leaving["avoidable_from_rest"] is True
+    assert avoidable_from_rest(rate, 0.4, v_max, a_max, None, d_s)["avoidable_from_rest"] is None
+    assert avoidable_from_rest(np.zeros(3), 0.4, v_max, a_max, 1.0, d_s)["catch_up_distance"] is None  # fixed point

@@ -54,6 +54,8 @@ STUCK_PROGRESS = 0.01     # m
 MOVABLE_THRESHOLD = 1e-3
 #: The referee computes every pair within d_s + this exactly (m); farther pairs are checked against a lower bound.
 REFEREE_MARGIN = 0.05
+#: A joint this close (rad) to a position limit counts as held there when judging whether a breach was avoidable.
+JOINT_LIMIT_TOLERANCE = 1e-3
 #: A library figure of a primitive pair may sit below the referee's bounding-sphere lower bound only by round-off, m.
 REFEREE_BOUND_TOLERANCE = 1e-9
 #: Keys of a row that are measurements of time (they differ between runs; everything else must not).
@@ -238,7 +240,7 @@ def _run(ep: _Episode, log: Trace | None) -> dict[str, Any]:
             library = referee.library_distances(state)
             m.referee(verdict, library, referee, t)
             if verdict.min_distance < d_s:
-                m.breach(verdict, referee, state, ep.velocities, v_max, t, d_s + REFEREE_MARGIN)
+                m.breach(verdict, referee, state, ep.velocities, v_max, ep.a_limit, t, d_s)
             positions = [state.frame_position(task.frame) for task in ep.tools]
             error = max(float(np.linalg.norm((p - x)[ep.axes])) for p, x in zip(targets, positions, strict=True))
             errors.append(error)
@@ -298,6 +300,37 @@ def joint_retreat_margin(state: tq.State, velocities: dict[str, np.ndarray], v_m
     return float(result.x[-1]) if result.status == 0 else None
 
 
+def free_to_retreat(state: tq.State, rate: np.ndarray) -> np.ndarray:
+    """(nv,) bool: the joints that may still move the way that opens the pair, given its rate n^T J_o (m/rad): not
+    within JOINT_LIMIT_TOLERANCE (rad) of the position limit on that side. Every joint when q has another size
+    than q̇ (a configuration that is not one angle per joint)."""
+    robot, q = state.robot, state.q
+    if robot.nq != robot.nv:
+        return np.ones(robot.nv, dtype=bool)
+    return np.where(rate > 0.0, q < robot.q_max - JOINT_LIMIT_TOLERANCE, q > robot.q_min + JOINT_LIMIT_TOLERANCE)
+
+
+def avoidable_from_rest(rate: np.ndarray, approach: float, v_max: np.ndarray, a_max: np.ndarray,
+                        start_distance: float | None, d_s: float) -> dict[str, Any]:
+    """Whether a point could have kept a pair at d_s (m), judged for that pair alone: the arm starts at rest,
+    the obstacle approaches at ``approach`` (m/s, along the normal), and the point, through the joints of
+    ``rate`` n^T J_o (m/rad; 0 for a joint held at its position limit), retreats at most at Σ_c |n^T J_o,c|
+    v_max,c (m/s) and accelerates at most at Σ_c |n^T J_o,c| a_max,c (m/s²). Matching the approach speed from rest
+    closes the gap by v²/(2a) (``catch_up_distance``, m), so the breach was avoidable when the point could
+    outrun the obstacle and the pair's distance at the start (``start_distance``) exceeded d_s by at least that.
+    An optimistic test: the other obstacles and tasks, the Jacobian's change and the time the controller takes
+    to see the approach are left out, so a breach it calls unavoidable could not have been prevented."""
+    speed = float(np.abs(rate) @ np.where(np.isfinite(v_max), v_max, 0.0))  # m/s
+    accel = float(np.abs(rate) @ np.where(np.isfinite(a_max), a_max, 0.0))  # m/s²
+    catch_up = 0.0  # m; an obstacle moving away needs no catching up
+    if approach > 0.0:
+        catch_up = approach * approach / (2.0 * accel) if accel > 0.0 else float("inf")
+    avoidable = None if start_distance is None else bool(speed >= approach and start_distance - d_s >= catch_up)
+    return {"retreat_speed_free": speed, "retreat_accel": accel,
+            "catch_up_distance": catch_up if np.isfinite(catch_up) else None,
+            "start_distance": start_distance, "avoidable_from_rest": avoidable}
+
+
 class _Measures:
     """Running counts and extremes of one episode."""
 
@@ -320,12 +353,14 @@ class _Measures:
         self.below_ds_movable = self.below_ds_outrun = 0
         self.first_breach: dict[str, Any] = {}
         self.relaxed_before_breach = 0
+        self.start_distance: np.ndarray | None = None  # the library's figure per referee key at the first step
 
     def breach(self, verdict: Any, referee: Referee, state: tq.State, velocities: dict[str, np.ndarray],
-               v_max: np.ndarray, t: float, near: float) -> None:
-        """Classify a step below d_s by the referee's closest pair: is its robot point movable (|n^T J_o| >
+               v_max: np.ndarray, a_max: np.ndarray, t: float, d_s: float) -> None:
+        """Classify a step below d_s (m) by the referee's closest pair: is its robot point movable (|n^T J_o| >
         MOVABLE_THRESHOLD) and could it outrun the obstacle (its fastest retreat along n, Σ_c |n^T J_o,c| v_max,c,
-        at least the obstacle's approach speed n^T v_obstacle)?"""
+        at least the obstacle's approach speed n^T v_obstacle)? The first breach also records what the arm,
+        starting at rest, needed to avoid it (``avoidable_from_rest``)."""
         link, obstacle = referee.keys[verdict.min_key]
         rate = verdict.min_normal @ state.point_jacobian(link, verdict.min_point)  # n^T J_o, m/rad
         approach = float(verdict.min_normal @ velocities[obstacle])                   # m/s, > 0 towards the robot
@@ -334,12 +369,18 @@ class _Measures:
         self.below_ds_movable += movable
         self.below_ds_outrun += movable and retreat >= approach
         if not self.first_breach:
+            start = None if self.start_distance is None else float(self.start_distance[verdict.min_key])
             self.first_breach = {"t": t, "link": link, "obstacle": obstacle, "distance": verdict.min_distance,
                                  "normal_rate": float(np.linalg.norm(rate)), "approach_speed": approach,
                                  "retreat_speed": retreat,
-                                 "joint_margin": joint_retreat_margin(state, velocities, v_max, near)}
+                                 "joint_margin": joint_retreat_margin(state, velocities, v_max,
+                                                                      d_s + REFEREE_MARGIN),
+                                 **avoidable_from_rest(rate * free_to_retreat(state, rate), approach, v_max, a_max,
+                                                       None if start is None or np.isnan(start) else start, d_s)}
 
     def referee(self, verdict: Any, library: np.ndarray, referee: Referee, t: float) -> None:
+        if self.start_distance is None:
+            self.start_distance = library.copy()
         judged = ~np.isnan(verdict.distance)  # the keys the referee computed exactly (within its ``near``)
         diff = np.abs(verdict.distance - library)
         missing = judged & np.isnan(library)

@@ -176,6 +176,14 @@ def first_breach_kind(row: dict[str, Any]) -> str:
     return "outrunnable" if first["retreat_speed"] >= first["approach_speed"] else "slower"
 
 
+def avoidable_first_breach(row: dict[str, Any]) -> bool:
+    """The episode's first breach of d_s was avoidable for its pair alone: the point could outrun the obstacle and,
+    from rest within its acceleration limits, reach that speed before the pair's start gap closed
+    (``episode.avoidable_from_rest``). False for rows without a breach or without that field."""
+    first = row.get("first_breach") or {}
+    return first_breach_kind(row) == "outrunnable" and bool(first.get("avoidable_from_rest"))
+
+
 def goals(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """The measurable goals of the never-silently-unsafe issue, each with its count and met (True, False, or None
     when no episode of the campaign is of the kind the goal concerns)."""
@@ -202,6 +210,9 @@ def goals(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
          "episodes"),
         (f"lwr, wqp/hqp, up to {GOAL_SPEED:g} m/s: no first breach on a point that could outrun the obstacle",
          sum(1 for r in lwr_slow_qp if first_breach_kind(r) == "outrunnable"), len(lwr_slow_qp), "episodes"),
+        (f"lwr, wqp/hqp, up to {GOAL_SPEED:g} m/s: no first breach the arm could have avoided from rest (it could "
+         "outrun the obstacle and reach that speed within the pair's start gap)",
+         sum(1 for r in lwr_slow_qp if avoidable_first_breach(r)), len(lwr_slow_qp), "episodes"),
         ("wqp/hqp: no step above the acceleration limit", sum(_n(r, "accel_steps") for r in qp),
          sum(_n(r, "steps") for r in qp), "steps"),
         ("wqp/hqp: no chattering (sign change with a jump above the acceleration limit)",
