@@ -160,3 +160,40 @@ def test_position_bounds_are_relaxed_joint_by_joint_by_the_least_amount(method: 
         assert sol.info["relaxed_joints"][r.joint_names[3]] == pytest.approx(excess, rel=1e-6)
     else:  # a rounding-level overlap is no relaxation
         assert "joint_limits" not in sol.info.get("relaxed", [])
+
+
+def test_the_least_violation_gives_up_rate_on_the_pairs_with_room_to_spare() -> None:
+    """When the collision rows cannot all hold, their slacks weigh max(1, URGENCY_SCALE / (d − d_s +
+    URGENCY_FLOOR)): a pair about to reach d_s keeps more of its rate than one with room to spare. Two rows asking
+    opposite rates of one joint limited to ±0.5 rad/s: equal weights split the violation (q̇ = 0); weights 5 and 1
+    give the first row all the joint can do."""
+    from taskqp.solvers.backends import WorkspaceCache
+    from taskqp.solvers.problem import _least_violation
+
+    cache = WorkspaceCache()  # the default backend
+    G, lower, upper = np.array([[1.0], [-1.0]]), np.array([1.0, 1.0]), np.full(2, np.inf)
+    lb, ub = np.array([-0.5]), np.array([0.5])
+    even, hit = _least_violation(G, lower, upper, lb, ub, True, cache)
+    assert abs(even[0]) < 1e-6 and hit.all()
+    urgent, _ = _least_violation(G, lower, upper, lb, ub, True, cache, np.array([5.0, 1.0]))
+    assert urgent[0] == pytest.approx(0.5, abs=1e-6)
+
+
+def test_collision_rows_weigh_their_slack_by_how_close_the_pair_is_to_d_s() -> None:
+    """``CollisionConstraint.rows(...).relax_weights``: 1 for a pair with URGENCY_SCALE − URGENCY_FLOOR or more
+    to spare above d_s, then growing as 1/(d − d_s + URGENCY_FLOOR) to URGENCY_SCALE / URGENCY_FLOOR at d_s and
+    inside it."""
+    from taskqp.constraints.collision import URGENCY_FLOOR, URGENCY_SCALE
+
+    direction = np.array([0.0, 1.0, 0.0])
+    constraint = tq.CollisionConstraint(D_S, D_I, 0.5)
+    weights = []
+    for depth in (-0.01, D_S, D_S + 0.02, D_S + 0.1, D_I - 0.01):
+        _, state = sphere_at_depth(depth, direction)
+        rows = constraint.rows(state, StepContext(DT, None))
+        k = rows.names.index(f"collision:{LINK}-ball")
+        weights.append(float(rows.relax_weights[k]))
+    expected = [max(1.0, URGENCY_SCALE / (max(d - D_S, 0.0) + URGENCY_FLOOR))
+                for d in (-0.01, D_S, D_S + 0.02, D_S + 0.1, D_I - 0.01)]
+    np.testing.assert_allclose(weights, expected, rtol=1e-6)
+    assert weights[0] == weights[1] > weights[2] > weights[3] >= weights[4] >= 1.0

@@ -35,6 +35,8 @@ class ConstraintRows:
     #: Points inside the protected distance that these rows cannot protect (e.g. a zero n^T J row, relaxed):
     #: one dict each with "link", "obstacle" and "distance" (m). A solver reports them as status "unprotected".
     unprotected: list[dict[str, Any]] = field(default_factory=list)
+    #: Weight of each row's slack when the hard rows cannot all hold (least violation: min Σ (w_i s_i)²); None: 1.
+    relax_weights: np.ndarray | None = None
 
 
 class Constraint:

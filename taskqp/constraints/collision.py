@@ -36,6 +36,12 @@ if TYPE_CHECKING:
     from ..state import State
 
 
+#: When the rows cannot all hold, a pair's slack weighs max(1, URGENCY_SCALE / (d − d_s + URGENCY_FLOOR)) (m / m):
+#: the least violation gives up rate on the pairs with room to spare before those about to reach d_s.
+URGENCY_SCALE = 0.5
+URGENCY_FLOOR = 0.002
+
+
 class CollisionConstraint(Constraint):
     """Hard collision avoidance: d_s safety distance (m), d_i influence (m), ξ the approach-rate gain (m/s);
     ``reaction_time`` (s, 0 = off) grows d_s and d_i with the approach speed and the braking distance, with the
@@ -53,6 +59,7 @@ class CollisionConstraint(Constraint):
         self.a_max = a_max
         #: The points of the last ``damper`` call that lie inside d_s (plus their margin) on relaxed rows.
         self.last_unprotected: list[dict[str, Any]] = []
+        self.last_relax_weights: np.ndarray | None = None
         self._names: dict[tuple[str, str], str] = {}
         self._inactive: list[str] = []
 
@@ -84,7 +91,8 @@ class CollisionConstraint(Constraint):
 
     def rows(self, state: State, context: StepContext) -> ConstraintRows:
         G, lower, upper, names = self.damper(state, context)
-        return ConstraintRows(G, lower, upper, names, unprotected=self.last_unprotected)
+        return ConstraintRows(G, lower, upper, names, unprotected=self.last_unprotected,
+                              relax_weights=self.last_relax_weights)
 
     def damper(self, state: State, context: StepContext | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Sequence[str]]:
@@ -110,6 +118,9 @@ class CollisionConstraint(Constraint):
         if self.max_rows is not None and max(k, self.max_rows) < size:  # fewer rows than candidate pairs asked
             size = max(k, self.max_rows)
             G, lower = G[:size], lower[:size]
+        weights = np.ones(G.shape[0])
+        weights[:k] = np.maximum(1.0, URGENCY_SCALE / (np.maximum(distance[:k] - self.d_s, 0.0) + URGENCY_FLOOR))
+        self.last_relax_weights = weights
         return G, lower, unbounded(size), LazyList(lambda: self._row_names(rows, links, obstacles, size - k), size)
 
     def _row_names(self, rows: np.ndarray, links: Sequence[str], obstacles: Sequence[str], inactive: int

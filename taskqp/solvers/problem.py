@@ -9,8 +9,8 @@ tasks' row counts and is rebuilt when they change. Problems are kept per State i
 takes its problems with it; a copy of a State starts without any).
 
 When the hard constraints cannot all hold, the problem is solved again with its rows relaxed to their least
-violation (the elastic problem ``min ‖s‖²`` subject to the relaxed rows and the bounds, i.e. the slacks ranked
-above every task), bounds kept hard; joint position bounds (``Constraint.bounds_relaxable``) are relaxed only
+violation (the elastic problem ``min Σ (w_i s_i)²`` subject to the relaxed rows and the bounds, i.e. the slacks
+ranked above every task; a collision pair's weight grows as it nears d_s), bounds kept hard; joint position bounds (``Constraint.bounds_relaxable``) are relaxed only
 when the bounds alone contradict each other, and then joint by joint by the least amount
 (``info["relaxed_joints"]``). The status is then ``"relaxed"`` and ``info["relaxed"]`` names the rows. A
 collision pair already inside its safety distance d_s also gives ``"relaxed"`` (the constraint d ≥ d_s does
@@ -268,6 +268,8 @@ class Problem:
                     unprotected.extend(cr.unprotected)
         box = kern.box_state(lb, ub) if self.constraints else kern.BOX_NONE
         has_box = box != kern.BOX_NONE
+        self.relax_weights = None if not any(p.relax_weights is not None for p in parts) else np.concatenate(
+            [np.ones(p.G.shape[0]) if p.relax_weights is None else p.relax_weights for p in parts])
         names: Sequence[str]
         if not parts:
             G, lower, upper, names = self._no_rows, _NO_ROWS, _NO_ROWS, []
@@ -319,7 +321,7 @@ class Problem:
                 info["relaxed_joints"] = {self.robot.joint_names[i]: v for i, v in moved.items()}
         x, status, run_info, problem = self._run(lam * lam, G, lower, upper, lb, ub, has_box, soft_rows)
         if status == INFEASIBLE:  # least violation of the hard rows, bounds kept: then the tasks
-            x_lv, hit = _least_violation(G, lower, upper, lb, ub, has_box, self.cache)
+            x_lv, hit = _least_violation(G, lower, upper, lb, ub, has_box, self.cache, self.relax_weights)
             info.update(level="hard constraints", problem=problem)
             lower_r = lower.copy()
             upper_r = upper.copy()
@@ -543,13 +545,17 @@ def _relax_position_bounds(lb_all: np.ndarray, ub_all: np.ndarray, lb_hard: np.n
 
 
 def _least_violation(G: np.ndarray, lower: np.ndarray, upper: np.ndarray, lb: np.ndarray, ub: np.ndarray,
-                     has_box: bool, cache: WorkspaceCache) -> tuple[np.ndarray, np.ndarray]:
-    """The least-violating velocity of the rows with the bounds kept hard: ``min ½‖s‖² + ½·1e-8‖x‖²`` subject to
-    ``lower ≤ G x − s ≤ upper`` and ``lb ≤ x ≤ ub``; returns (x, mask of the rows that must be relaxed)."""
+                     has_box: bool, cache: WorkspaceCache, weights: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """The least-violating velocity of the rows with the bounds kept hard: ``min ½ Σ (w_i s_i)² + ½·1e-8‖x‖²``
+    subject to ``lower ≤ G x − s ≤ upper`` and ``lb ≤ x ≤ ub`` (``weights`` w, default 1: the constraints'
+    ``ConstraintRows.relax_weights``); returns (x, mask of the rows that must be relaxed)."""
     nv, m = G.shape[1], G.shape[0]
     n = nv + m
     H = np.eye(n)
     H[np.arange(nv), np.arange(nv)] = 1e-8
+    if weights is not None and weights.shape == (m,):
+        H[np.arange(nv, n), np.arange(nv, n)] = weights * weights
     C = np.zeros((m, n))
     C[:, :nv] = G
     C[:, nv:] = -np.eye(m)
