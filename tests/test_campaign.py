@@ -363,21 +363,26 @@ def test_into_bounds_clips_a_tolerance_excess_silently_and_reports_a_larger_one(
 def test_rows_count_the_steps_whose_collision_rows_were_relaxed_before_the_first_breach() -> None:
     """``collision_relaxed_before_breach``: the steps before the first breach of d_s on which the QP relaxed
     collision rows (they could not all hold within the velocity and acceleration limits). Seed 77 on lwr up to
-    1 m/s: episode 20 (wqp, 4 moving obstacles) has such steps before it breaches first on a point that could
-    outrun its obstacle alone, and could have opened every near pair at once within the velocity limits
-    (``first_breach["joint_margin"]`` > 0); episode 33 (wqp, 1 obstacle) never needs them and never breaches."""
+    1 m/s: episodes 18 (wqp, 6 moving obstacles) and 20 (wqp, 4) have such steps before they breach first on a
+    point that could outrun its obstacle alone. In 18 one velocity within the limits could have opened every
+    near pair at once (``first_breach["joint_margin"]`` > 0); in 20 none could, though that pair alone was
+    avoidable from rest. Episode 33 (wqp, 1 obstacle) never needs them and never breaches."""
     from taskqp.campaign.episode import run_episode
-    from taskqp.campaign.report import first_breach_kind
+    from taskqp.campaign.report import avoidable_first_breach, first_breach_kind
 
     config = CampaignConfig(robots=("lwr",), methods=("hqp", "wqp"), speed=(0.1, 1.0))
+    together, _ = run_episode(config, 77, 18)
+    assert (together["method"], together["obstacles"]) == ("wqp", 6)
+    assert first_breach_kind(together) == "outrunnable" and together["collision_relaxed_before_breach"] > 0
+    # one velocity within the limits opened every pair within d_s + 5 cm at once (the LP of joint_retreat_margin):
+    # the rows could not all hold because of the acceleration limit, not of the geometry
+    assert together["first_breach"]["joint_margin"] > 0
     trapped, _ = run_episode(config, 77, 20)
     assert (trapped["method"], trapped["obstacles"]) == ("wqp", 4)
     assert first_breach_kind(trapped) == "outrunnable" and trapped["collision_relaxed_before_breach"] > 0
-    # one velocity within the limits opened every pair within d_s + 5 cm at once (the LP of joint_retreat_margin):
-    # the rows could not all hold because of the acceleration limit, not of the geometry
-    assert trapped["first_breach"]["joint_margin"] > 0
-    # and, for this pair alone, the arm starting at rest could have matched the approach within the start gap
     first = trapped["first_breach"]
+    assert first["joint_margin"] < 0 and avoidable_first_breach(trapped)
+    # that pair alone: the arm starting at rest could have matched the approach within the start gap
     assert first["start_distance"] - 0.05 >= first["catch_up_distance"] > 0 and first["avoidable_from_rest"]
     assert first["catch_up_distance"] == pytest.approx(first["approach_speed"] ** 2 / (2 * first["retreat_accel"]))
     clear, _ = run_episode(config, 77, 33)

@@ -197,3 +197,37 @@ def test_collision_rows_weigh_their_slack_by_how_close_the_pair_is_to_d_s() -> N
                 for d in (-0.01, D_S, D_S + 0.02, D_S + 0.1, D_I - 0.01)]
     np.testing.assert_allclose(weights, expected, rtol=1e-6)
     assert weights[0] == weights[1] > weights[2] > weights[3] >= weights[4] >= 1.0
+
+
+class Opposed(Constraint):
+    """Two rows asking opposite rates of joint 1 beyond its velocity limit, with the given slack weights."""
+
+    name = "opposed"
+
+    def __init__(self, weights: np.ndarray | None) -> None:
+        self.weights = weights
+
+    def rows(self, state: tq.State, context: StepContext) -> ConstraintRows:
+        G = np.zeros((2, state.robot.nv))
+        G[0, 0], G[1, 0] = 1.0, -1.0
+        return ConstraintRows(G, np.full(2, 10.0), np.full(2, np.inf), ["push", "pull"],
+                              relax_weights=self.weights)
+
+
+@pytest.mark.parametrize("method", ["wqp", "hqp"])
+def test_a_constraint_sets_how_its_rows_share_the_violation(method: str) -> None:
+    """``ConstraintRows.relax_weights`` reach the least violation of "wqp" and "hqp": with weights (9, 1) the first
+    of two contradictory rows gets joint 1 to its velocity limit, with none the two cancel; weights of the wrong
+    size or not positive are a clear error."""
+    robot = lwr()
+    state = tq.State(robot, robot.q_home)
+    stack = [tq.PostureTask(robot.q_home, weight=1e-3)]
+    stack = [stack] if method == "wqp" else stack
+    limits = tq.VelocityLimits()
+    favoured = tq.solve(state, stack, method=method, constraints=[limits, Opposed(np.array([9.0, 1.0]))])
+    even = tq.solve(state, stack, method=method, constraints=[limits, Opposed(None)])
+    assert favoured.status == even.status == "relaxed"
+    assert favoured.qdot[0] == pytest.approx(robot.v_max[0], rel=1e-6) and abs(even.qdot[0]) < 1e-6
+    for bad in (np.array([1.0]), np.array([1.0, 0.0]), np.array([1.0, np.nan])):
+        with pytest.raises(tq.InvalidInputError, match="relax_weights"):
+            tq.solve(state, stack, method=method, constraints=[limits, Opposed(bad)])

@@ -14,6 +14,9 @@ largest deceleration a_r = Σ|n^T J_o|_c a_max,c from the joint acceleration lim
 ``robot.a_max``) and its stopping time T_s = v_r/a_r (s); see ``taskqp._pair_kernels.damper_rows``.
 The number of rows is fixed (``max_rows``, default: every candidate pair): pairs beyond d_i are relaxed rows
 (−inf lower bound), so a solver kept alive across steps sees the same problem size and warm-starts.
+When the rows cannot all hold, the solvers relax them to their least weighted violation; a pair's weight
+(``ConstraintRows.relax_weights``) grows as it nears d_s (``URGENCY_SCALE``, ``URGENCY_FLOOR``), so that the
+pairs about to be breached keep their rate before those with room to spare.
 
 The fused step (``tq.Controller``, and ``tq.solve`` for built-in stacks: ``solvers.fused.FusedRows.run_state``)
 writes the same rows with the same kernel (``damper_rows``) inside its compiled call, without ``reaction_time``;

@@ -10,8 +10,9 @@ takes its problems with it; a copy of a State starts without any).
 
 When the hard constraints cannot all hold, the problem is solved again with its rows relaxed to their least
 violation (the elastic problem ``min Σ (w_i s_i)²`` subject to the relaxed rows and the bounds, i.e. the slacks
-ranked above every task; a collision pair's weight grows as it nears d_s), bounds kept hard; joint position bounds (``Constraint.bounds_relaxable``) are relaxed only
-when the bounds alone contradict each other, and then joint by joint by the least amount
+ranked above every task; a collision pair's weight grows as it nears d_s), bounds kept hard; joint position
+bounds (``Constraint.bounds_relaxable``) are relaxed only when the bounds alone contradict each other, and then
+joint by joint by the least amount
 (``info["relaxed_joints"]``). The status is then ``"relaxed"`` and ``info["relaxed"]`` names the rows. A
 collision pair already inside its safety distance d_s also gives ``"relaxed"`` (the constraint d ≥ d_s does
 not hold at that state; its damper row asks for recovery), with ``info["breached"]``.
@@ -113,6 +114,7 @@ class Problem:
         self._no_rows = np.zeros((0, nv))
         self.layout: tuple[int, ...] = ()
         self.bound_steps: list[tuple[str, np.ndarray, np.ndarray]] = []
+        self.row_parts: list[ConstraintRows] = []
         self._set_layout([0] * len(self.tasks))
         # built-in tasks, joint limits and a collision constraint: their rows, bounds and ("wqp") the QP in one
         # compiled call ("hqp": then the hierarchy solver on them)
@@ -268,8 +270,7 @@ class Problem:
                     unprotected.extend(cr.unprotected)
         box = kern.box_state(lb, ub) if self.constraints else kern.BOX_NONE
         has_box = box != kern.BOX_NONE
-        self.relax_weights = None if not any(p.relax_weights is not None for p in parts) else np.concatenate(
-            [np.ones(p.G.shape[0]) if p.relax_weights is None else p.relax_weights for p in parts])
+        self.row_parts = parts  # for the slack weights, read only when the rows cannot all hold
         names: Sequence[str]
         if not parts:
             G, lower, upper, names = self._no_rows, _NO_ROWS, _NO_ROWS, []
@@ -321,7 +322,8 @@ class Problem:
                 info["relaxed_joints"] = {self.robot.joint_names[i]: v for i, v in moved.items()}
         x, status, run_info, problem = self._run(lam * lam, G, lower, upper, lb, ub, has_box, soft_rows)
         if status == INFEASIBLE:  # least violation of the hard rows, bounds kept: then the tasks
-            x_lv, hit = _least_violation(G, lower, upper, lb, ub, has_box, self.cache, self.relax_weights)
+            x_lv, hit = _least_violation(G, lower, upper, lb, ub, has_box, self.cache,
+                                         _relax_weights(self.row_parts))
             info.update(level="hard constraints", problem=problem)
             lower_r = lower.copy()
             upper_r = upper.copy()
@@ -544,18 +546,40 @@ def _relax_position_bounds(lb_all: np.ndarray, ub_all: np.ndarray, lb_hard: np.n
     return lb, ub, moved
 
 
+def _relax_weights(parts: Sequence[ConstraintRows]) -> np.ndarray | None:
+    """The slack weights of the stacked rows of ``parts`` (1 where a part gives none); None when no part has any.
+
+    Raises InvalidInputError for weights that are not one finite positive number per row."""
+    if all(p.relax_weights is None for p in parts):
+        return None
+    out = []
+    for p in parts:
+        m = p.G.shape[0]
+        if p.relax_weights is None:
+            out.append(np.ones(m))
+            continue
+        w = np.asarray(p.relax_weights, dtype=float)
+        if w.shape != (m,) or not np.all(np.isfinite(w)) or not np.all(w > 0.0):
+            raise InvalidInputError(f"constraint rows: expected relax_weights of {m} finite positive values, one per "
+                                    f"row, received shape {w.shape}")
+        out.append(w)
+    return np.concatenate(out)
+
+
 def _least_violation(G: np.ndarray, lower: np.ndarray, upper: np.ndarray, lb: np.ndarray, ub: np.ndarray,
                      has_box: bool, cache: WorkspaceCache, weights: np.ndarray | None = None
                      ) -> tuple[np.ndarray, np.ndarray]:
     """The least-violating velocity of the rows with the bounds kept hard: ``min ½ Σ (w_i s_i)² + ½·1e-8‖x‖²``
-    subject to ``lower ≤ G x − s ≤ upper`` and ``lb ≤ x ≤ ub`` (``weights`` w, default 1: the constraints'
-    ``ConstraintRows.relax_weights``); returns (x, mask of the rows that must be relaxed)."""
+    subject to ``lower ≤ G x − s ≤ upper`` and ``lb ≤ x ≤ ub`` (``weights`` w of the first rows, the constraints'
+    ``ConstraintRows.relax_weights``; 1 elsewhere); returns (x, mask of the rows that must be relaxed)."""
     nv, m = G.shape[1], G.shape[0]
     n = nv + m
     H = np.eye(n)
     H[np.arange(nv), np.arange(nv)] = 1e-8
-    if weights is not None and weights.shape == (m,):
-        H[np.arange(nv, n), np.arange(nv, n)] = weights * weights
+    if weights is not None:  # the constraints' rows come first; rows appended after them (wqp's inequality
+        w = np.ones(m)       # tasks) weigh 1
+        w[:weights.shape[0]] = weights
+        H[np.arange(nv, n), np.arange(nv, n)] = w * w
     C = np.zeros((m, n))
     C[:, :nv] = G
     C[:, nv:] = -np.eye(m)
