@@ -347,6 +347,18 @@ def test_a_relaxed_hqp_step_stays_within_the_acceleration_limit_despite_the_solv
     assert row["accel_steps"] == 0 and row["peak_accel_ratio"] <= 1.0 + 1e-9
 
 
+def test_a_level_pinned_below_relaxed_rows_is_solved_after_widening_not_failed() -> None:
+    """Episode 4040 of the standing campaign's seed with ``--reaction-time 0.1`` (lwr, hqp, 9 obstacles): at
+    step 323 the posture level, below relaxed collision rows and the levels above pinned at their optimum, was
+    refused by every installed backend (rounding left z = 0, feasible by construction, just outside the rows).
+    The last retry widens its rows and bounds by 1e-7 relative: no step is "failed"."""
+    from taskqp.campaign.episode import run_episode
+
+    row, _ = run_episode(CampaignConfig(reaction_time=0.1), 2026, 4040)
+    assert (row["robot"], row["method"], row["obstacles"]) == ("lwr", "hqp", 9)
+    assert row["statuses"].get("relaxed", 0) > 100 and "failed" not in row["statuses"]
+
+
 def test_into_bounds_clips_a_tolerance_excess_silently_and_reports_a_larger_one() -> None:
     """``into_bounds``: inside the bounds x is returned as is; 1e-7 rad/s over is clipped without a word; 1e-3
     rad/s over is clipped and reported in info["bound_excess"] (rad/s)."""

@@ -20,8 +20,9 @@ lexicographic solution).
 
 The levels run in one compiled kernel (``_kernels.hqp_run``); the solver is called only for a level whose
 unconstrained minimiser violates a row or bound. A level whose QP the solver fails on although it is feasible
-is retried with more regularization, then with every other installed backend, before it counts as
-``"failed"`` (``info["retried"]`` says what was tried). Only the hard constraints can make the hierarchy
+is retried with more regularization, then with every other installed backend, then with its rows and bounds
+widened by 1e-7 relative (``RETRY_WIDENING``), before it counts as ``"failed"`` (``info["retried"]`` says what
+was tried). Only the hard constraints can make the hierarchy
 infeasible (every later level is feasible at z = 0 by construction): then x = 0 and the rows involved are named.
 """
 
@@ -57,6 +58,10 @@ __all__ = ["HARD_LEVEL", "MIN_QP_REGULARIZATION", "HQPResult", "HierarchySolver"
 HARD_LEVEL = -1
 #: λ² floor of the retry of a feasible level the solver failed on, relative to max(1, ‖√W A‖²_F).
 RETRY_REGULARIZATION = 1e-7
+#: Relative widening of a level's rows and bounds for its last retry: the rows of the levels above are pinned at
+#: their optimum, and rounding can leave z = 0 (feasible by construction) outside them by more than the
+#: solvers' tolerance.
+RETRY_WIDENING = 1e-7
 _PATHS = ("closed_form", "qp", "fixed")
 _NO_ZS = np.zeros(0)
 
@@ -191,7 +196,21 @@ class HierarchySolver:
                 continue
             res = get_backend(name).solve_once(H, g, C, hi, lo, lbz, ubz, check=False)
             tried.append({"level": k, "regularization": delta, "backend": name, "ok": res.ok})
+        if not res.ok:  # the same problem with its rows and bounds widened by rounding's margin
+            hi, lo = _widened(hi, 1.0), _widened(lo, -1.0)
+            lbz, ubz = (None, None) if lbz is None or ubz is None else (_widened(lbz, -1.0), _widened(ubz, 1.0))
+            for name in [self.cache.backend.name] + [b for b in available_backends() if b != self.cache.backend.name]:
+                res = get_backend(name).solve_once(H, g, C, hi, lo, lbz, ubz, check=False)
+                tried.append({"level": k, "regularization": delta, "backend": name, "widened": RETRY_WIDENING,
+                              "ok": res.ok})
+                if res.ok:
+                    break
         return res
+
+
+def _widened(bound: np.ndarray, side: float) -> np.ndarray:
+    """``bound`` moved outward (side +1: up, −1: down) by RETRY_WIDENING · (1 + |bound|); infinite entries stay."""
+    return bound + side * RETRY_WIDENING * (1.0 + np.abs(np.where(np.isfinite(bound), bound, 0.0)))
 
 
 def _hard_constraints(G: np.ndarray, lower: np.ndarray, upper: np.ndarray, lb: np.ndarray, ub: np.ndarray,
