@@ -297,6 +297,18 @@ def _start_child() -> tuple[subprocess.Popen, dict]:
     return child, info
 
 
+def _exit_of(child: subprocess.Popen, timeout: float = 30.0) -> int:
+    """The child's exit code, its pipes drained while it exits (a full stderr pipe would block it); a loaded
+    machine takes a while to tear an interpreter down."""
+    try:
+        child.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        child.kill()
+        _, err = child.communicate()
+        pytest.fail(f"the child did not exit within {timeout:.0f} s; its stderr ends: {err.decode()[-2000:]}")
+    return child.returncode
+
+
 def _wait_gone(pid: int, ports: list[int], timeout: float = 5.0) -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -312,10 +324,7 @@ def test_signal_leaves_no_orphaned_server(signum):
     ports = [_ports(info["url"]), _ports(info["zmq"])]
     assert not _gone(info["pid"]) and not _refused(ports[0])
     child.send_signal(signum)
-    child.wait(10)
-    child.stdout.close()
-    child.stderr.close()
-    assert child.returncode == -signum                # the child still dies of its signal
+    assert _exit_of(child) == -signum                 # the child still dies of its signal
     assert _wait_gone(info["pid"], ports, timeout=10.0)  # a loaded machine takes a while
 
 
@@ -323,9 +332,7 @@ def test_server_exits_when_its_parent_is_killed():
     child, info = _start_child()
     ports = [_ports(info["url"]), _ports(info["zmq"])]
     child.kill()                                      # SIGKILL: no handler runs, the server's watchdog does
-    child.wait(10)
-    child.stdout.close()
-    child.stderr.close()
+    _exit_of(child)
     assert _wait_gone(info["pid"], ports, timeout=5.0)
 
 
