@@ -288,7 +288,10 @@ _CHILD = textwrap.dedent("""
 
 def _start_child() -> tuple[subprocess.Popen, dict]:
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
-    child = subprocess.Popen([sys.executable, "-c", _CHILD], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    # SIGINT restored to its default in the child: a shell's background job ignores it, and a view leaves an
+    # ignored signal alone
+    child = subprocess.Popen([sys.executable, "-c", _CHILD], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     ready, _, _ = select.select([child.stdout], [], [], 30.0)
     if not ready:
         child.kill()
