@@ -187,14 +187,14 @@ def test_collision_rows_weigh_their_slack_by_how_close_the_pair_is_to_d_s() -> N
 
     direction = np.array([0.0, 1.0, 0.0])
     constraint = tq.CollisionConstraint(D_S, D_I, 0.5)
+    distances = (-0.01, D_S, D_S + 0.02, D_S + 0.1, D_I - 0.01)
     weights = []
-    for depth in (-0.01, D_S, D_S + 0.02, D_S + 0.1, D_I - 0.01):
+    for depth in distances:
         _, state = sphere_at_depth(depth, direction)
         rows = constraint.rows(state, StepContext(DT, None))
         k = rows.names.index(f"collision:{LINK}-ball")
         weights.append(float(rows.relax_weights[k]))
-    expected = [max(1.0, URGENCY_SCALE / (max(d - D_S, 0.0) + URGENCY_FLOOR))
-                for d in (-0.01, D_S, D_S + 0.02, D_S + 0.1, D_I - 0.01)]
+    expected = [max(1.0, URGENCY_SCALE / (max(d - D_S, 0.0) + URGENCY_FLOOR)) for d in distances]
     np.testing.assert_allclose(weights, expected, rtol=1e-6)
     assert weights[0] == weights[1] > weights[2] > weights[3] >= weights[4] >= 1.0
 

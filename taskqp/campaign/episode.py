@@ -369,14 +369,14 @@ class _Measures:
         self.below_ds_movable += movable
         self.below_ds_outrun += movable and retreat >= approach
         if not self.first_breach:
-            start = None if self.start_distance is None else float(self.start_distance[verdict.min_key])
+            start = np.nan if self.start_distance is None else float(self.start_distance[verdict.min_key])
             self.first_breach = {"t": t, "link": link, "obstacle": obstacle, "distance": verdict.min_distance,
                                  "normal_rate": float(np.linalg.norm(rate)), "approach_speed": approach,
                                  "retreat_speed": retreat,
                                  "joint_margin": joint_retreat_margin(state, velocities, v_max,
                                                                       d_s + REFEREE_MARGIN),
                                  **avoidable_from_rest(rate * free_to_retreat(state, rate), approach, v_max, a_max,
-                                                       None if start is None or np.isnan(start) else start, d_s)}
+                                                       None if np.isnan(start) else start, d_s)}
 
     def referee(self, verdict: Any, library: np.ndarray, referee: Referee, t: float) -> None:
         if self.start_distance is None:

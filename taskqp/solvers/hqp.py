@@ -22,8 +22,8 @@ The levels run in one compiled kernel (``_kernels.hqp_run``); the solver is call
 unconstrained minimiser violates a row or bound. A level whose QP the solver fails on although it is feasible
 is retried with more regularization, then with every other installed backend, then with its rows and bounds
 widened by 1e-7 relative (``RETRY_WIDENING``), before it counts as ``"failed"`` (``info["retried"]`` says what
-was tried). Only the hard constraints can make the hierarchy
-infeasible (every later level is feasible at z = 0 by construction): then x = 0 and the rows involved are named.
+was tried). Only the hard constraints can make the hierarchy infeasible (every later level is feasible at z = 0
+by construction): then x = 0 and the rows involved are named.
 """
 
 from __future__ import annotations
@@ -189,22 +189,22 @@ class HierarchySolver:
         res = ws.solve(H, g, C, hi, lo, lbz, ubz, check=False)
         tried = info.setdefault("retried", [])
         tried.append({"level": k, "regularization": delta, "backend": self.cache.backend.name, "ok": res.ok})
-        for name in available_backends():
-            if res.ok:
-                break
-            if name == self.cache.backend.name:
-                continue
-            res = get_backend(name).solve_once(H, g, C, hi, lo, lbz, ubz, check=False)
-            tried.append({"level": k, "regularization": delta, "backend": name, "ok": res.ok})
-        if not res.ok:  # the same problem with its rows and bounds widened by rounding's margin
-            hi, lo = _widened(hi, 1.0), _widened(lo, -1.0)
-            lbz, ubz = (None, None) if lbz is None or ubz is None else (_widened(lbz, -1.0), _widened(ubz, 1.0))
-            for name in [self.cache.backend.name] + [b for b in available_backends() if b != self.cache.backend.name]:
-                res = get_backend(name).solve_once(H, g, C, hi, lo, lbz, ubz, check=False)
-                tried.append({"level": k, "regularization": delta, "backend": name, "widened": RETRY_WIDENING,
-                              "ok": res.ok})
-                if res.ok:
+
+        def first_solved(result: QPResult, names: list[str], hi: np.ndarray, lo: np.ndarray, lbz: np.ndarray | None,
+                         ubz: np.ndarray | None, **note: float) -> QPResult:
+            for name in names:
+                if result.ok:
                     break
+                result = get_backend(name).solve_once(H, g, C, hi, lo, lbz, ubz, check=False)
+                tried.append({"level": k, "regularization": delta, "backend": name, **note, "ok": result.ok})
+            return result
+
+        others = [name for name in available_backends() if name != self.cache.backend.name]
+        res = first_solved(res, others, hi, lo, lbz, ubz)
+        if not res.ok:  # the same problem with its rows and bounds widened by rounding's margin, every backend
+            res = first_solved(res, [self.cache.backend.name, *others], _widened(hi, 1.0), _widened(lo, -1.0),
+                               None if lbz is None else _widened(lbz, -1.0),
+                               None if ubz is None else _widened(ubz, 1.0), widened=RETRY_WIDENING)
         return res
 
 

@@ -12,10 +12,10 @@ When the hard constraints cannot all hold, the problem is solved again with its 
 violation (the elastic problem ``min Σ (w_i s_i)²`` subject to the relaxed rows and the bounds, i.e. the slacks
 ranked above every task; a collision pair's weight grows as it nears d_s), bounds kept hard; joint position
 bounds (``Constraint.bounds_relaxable``) are relaxed only when the bounds alone contradict each other, and then
-joint by joint by the least amount
-(``info["relaxed_joints"]``). The status is then ``"relaxed"`` and ``info["relaxed"]`` names the rows. A
-collision pair already inside its safety distance d_s also gives ``"relaxed"`` (the constraint d ≥ d_s does
-not hold at that state; its damper row asks for recovery), with ``info["breached"]``.
+joint by joint by the least amount (``info["relaxed_joints"]``). The status is then ``"relaxed"`` and
+``info["relaxed"]`` names the rows. A collision pair already inside its safety distance d_s also gives
+``"relaxed"`` (the constraint d ≥ d_s does not hold at that state; its damper row asks for recovery), with
+``info["breached"]``.
 """
 
 from __future__ import annotations
