@@ -407,7 +407,7 @@ def test_a_breach_is_avoidable_from_rest_when_the_point_matches_the_approach_wit
     1-D simulation of that race (1 µs steps): the pair stays above d_s exactly when the start gap is at least
     v²/(2a), and never when the retreat speed is below v; an obstacle moving away needs no catching up. A joint
     at the position limit on the side that would open the pair does not count (``free_to_retreat``)."""
-    from taskqp.campaign.episode import avoidable_from_rest, free_to_retreat
+    from taskqp.campaign.avoidability import avoidable_from_rest, free_to_retreat
 
     robot = tq.load_robot("lwr")
     q = 0.5 * (robot.q_min + robot.q_max)

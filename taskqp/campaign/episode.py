@@ -28,6 +28,15 @@ import numpy as np
 
 import taskqp as tq
 
+from .avoidability import (
+    MOVABLE_THRESHOLD,
+    PASS_HOLD,
+    avoidable_from_rest,
+    free_to_retreat,
+    joint_retreat_margin,
+    pass_time,
+    search_avoiding_motion,
+)
 from .config import QP_METHODS, CampaignConfig
 from .draw import EpisodeSpec, build_obstacle, draw_episode, draw_robot_name
 from .referee import Referee
@@ -50,12 +59,8 @@ EXTREME_FACTOR = 10.0
 GOAL_TOLERANCE = 0.01     # m
 STUCK_WINDOW = 0.5        # s
 STUCK_PROGRESS = 0.01     # m
-#: A point is *movable* when |n^T J_o| exceeds this (m/rad): some joint moves it along the normal.
-MOVABLE_THRESHOLD = 1e-3
 #: The referee computes every pair within d_s + this exactly (m); farther pairs are checked against a lower bound.
 REFEREE_MARGIN = 0.05
-#: A joint this close (rad) to a position limit counts as held there when judging whether a breach was avoidable.
-JOINT_LIMIT_TOLERANCE = 1e-3
 #: A library figure of a primitive pair may sit below the referee's bounding-sphere lower bound only by round-off, m.
 REFEREE_BOUND_TOLERANCE = 1e-9
 #: Keys of a row that are measurements of time (they differ between runs; everything else must not).
@@ -217,6 +222,8 @@ def _run(ep: _Episode, log: Trace | None) -> dict[str, Any]:
     gaps: list[float] = []
     goal = {f: ep.target(f, spec.move_time) for f in robot.end_effectors}
     steps_done = 0
+    times: list[float] = []       # s, and the configuration at each step: the motion the breach search starts from
+    path: list[np.ndarray] = []
     try:
         for k in range(spec.steps):
             t = k * dt
@@ -258,6 +265,8 @@ def _run(ep: _Episode, log: Trace | None) -> dict[str, Any]:
                 for o in ep.obstacles:
                     log.obstacle_positions.setdefault(o.name, []).append(np.array(o.position))
             steps_done = k + 1
+            times.append(t)
+            path.append(q.copy())
             if not np.all(np.isfinite(qdot)):
                 break  # integrating a NaN would only hide where it came from
             q = robot.integrate(q, qdot, dt)
@@ -265,70 +274,27 @@ def _run(ep: _Episode, log: Trace | None) -> dict[str, Any]:
     except Exception as exc:  # the campaign records every exception with its type, message and place
         exception = {"type": type(exc).__name__, "message": str(exc)[:500],
                      "where": traceback.format_exc(limit=-2).strip().splitlines()[-3:]}
+    first = m.first_breach
+    if first.get("avoidable_from_rest") and spec.method in QP_METHODS and exception is None:
+        # the pair alone could have been kept: could every movable pair, until that obstacle has passed?
+        drawn = spec.obstacles[[o.name for o in ep.obstacles].index(first["obstacle"])]
+        velocity = np.asarray(drawn["velocity"], float)
+        passed = pass_time(first["t"], np.asarray(first["point"]),
+                           np.asarray(drawn["position"], float) + velocity * first["t"], velocity)
+        first["search_horizon"] = min(spec.duration, passed + PASS_HOLD)
+        first.update(search_avoiding_motion(state, ep.move_obstacles, spec.q0, first["search_horizon"], v_max,
+                                            ep.a_limit, d_s, (np.array(times), np.array(path))).row())
     window = max(1, round(STUCK_WINDOW / dt))
     final_gap = gaps[-1] if gaps else float("nan")
     progress = (gaps[-min(window, len(gaps))] - final_gap) if gaps else 0.0
     reached = bool(gaps) and final_gap <= GOAL_TOLERANCE
     return {**m.row(referee), "steps": steps_done, "exception": exception, "statuses": dict(sorted(statuses.items())),
+            "acceleration_limited": spec.method in QP_METHODS or config.closed_form_limits,
             "max_tracking_error": max(errors) if errors else None,
             "rms_tracking_error": float(np.sqrt(np.mean(np.square(errors)))) if errors else None,
             "final_goal_distance": final_gap if gaps else None,
             "reached_goal": reached, "stuck": bool(gaps) and not reached and progress < STUCK_PROGRESS,
             "step_us_median": float(np.median(step_times) * 1e6) if step_times else None}
-
-
-def joint_retreat_margin(state: tq.State, velocities: dict[str, np.ndarray], v_max: np.ndarray, near: float
-                         ) -> float | None:
-    """The largest rate (m/s) at which one joint velocity within the velocity limits opens every robot–obstacle
-    pair closer than ``near`` (m) at once, relative to its obstacle: max t subject to n_iᵀ(J_i q̇ − v_i) ≥ t and
-    |q̇| ≤ v_max (a linear program, HiGHS). ≥ 0: the arm could have outrun all its near obstacles together; < 0:
-    no motion within the limits opens them all. None when no pair is that near or the program fails."""
-    from scipy.optimize import linprog
-
-    cs = state.critical_set(near)
-    rows = [i for i, name in enumerate(cs.obstacles) if name in velocities]
-    if not rows:
-        return None
-    nv = state.robot.nv
-    approach = np.array([cs.normal[i] @ velocities[cs.obstacles[i]] for i in rows])  # n_iᵀ v_i, m/s
-    A = np.hstack([-cs.jacobian_1d[rows], np.ones((len(rows), 1))])                  # −n_iᵀJ_i q̇ + t ≤ −n_iᵀv_i
-    limit = np.where(np.isfinite(v_max), v_max, 1e3)
-    bounds = [(-v, v) for v in limit] + [(None, 1e3)]
-    cost = np.zeros(nv + 1)
-    cost[-1] = -1.0
-    result = linprog(cost, A_ub=A, b_ub=-approach, bounds=bounds, method="highs")
-    return float(result.x[-1]) if result.status == 0 else None
-
-
-def free_to_retreat(state: tq.State, rate: np.ndarray) -> np.ndarray:
-    """(nv,) bool: the joints that may still move the way that opens the pair, given its rate n^T J_o (m/rad): not
-    within JOINT_LIMIT_TOLERANCE (rad) of the position limit on that side. Every joint when q has another size
-    than q̇ (a configuration that is not one angle per joint)."""
-    robot, q = state.robot, state.q
-    if robot.nq != robot.nv:
-        return np.ones(robot.nv, dtype=bool)
-    return np.where(rate > 0.0, q < robot.q_max - JOINT_LIMIT_TOLERANCE, q > robot.q_min + JOINT_LIMIT_TOLERANCE)
-
-
-def avoidable_from_rest(rate: np.ndarray, approach: float, v_max: np.ndarray, a_max: np.ndarray,
-                        start_distance: float | None, d_s: float) -> dict[str, Any]:
-    """Whether a point could have kept a pair at d_s (m), judged for that pair alone: the arm starts at rest,
-    the obstacle approaches at ``approach`` (m/s, along the normal), and the point, through the joints of
-    ``rate`` n^T J_o (m/rad; 0 for a joint held at its position limit), retreats at most at Σ_c |n^T J_o,c|
-    v_max,c (m/s) and accelerates at most at Σ_c |n^T J_o,c| a_max,c (m/s²). Matching the approach speed from rest
-    closes the gap by v²/(2a) (``catch_up_distance``, m), so the breach was avoidable when the point could
-    outrun the obstacle and the pair's distance at the start (``start_distance``) exceeded d_s by at least that.
-    An optimistic test: the other obstacles and tasks, the Jacobian's change and the time the controller takes
-    to see the approach are left out, so a breach it calls unavoidable could not have been prevented."""
-    speed = float(np.abs(rate) @ np.where(np.isfinite(v_max), v_max, 0.0))  # m/s
-    accel = float(np.abs(rate) @ np.where(np.isfinite(a_max), a_max, 0.0))  # m/s²
-    catch_up = 0.0  # m; an obstacle moving away needs no catching up
-    if approach > 0.0:
-        catch_up = approach * approach / (2.0 * accel) if accel > 0.0 else float("inf")
-    avoidable = None if start_distance is None else bool(speed >= approach and start_distance - d_s >= catch_up)
-    return {"retreat_speed_free": speed, "retreat_accel": accel,
-            "catch_up_distance": catch_up if np.isfinite(catch_up) else None,
-            "start_distance": start_distance, "avoidable_from_rest": avoidable}
 
 
 class _Measures:
@@ -360,7 +326,7 @@ class _Measures:
         """Classify a step below d_s (m) by the referee's closest pair: is its robot point movable (|n^T J_o| >
         MOVABLE_THRESHOLD) and could it outrun the obstacle (its fastest retreat along n, Σ_c |n^T J_o,c| v_max,c,
         at least the obstacle's approach speed n^T v_obstacle)? The first breach also records what the arm,
-        starting at rest, needed to avoid it (``avoidable_from_rest``)."""
+        starting at rest, needed to avoid it, for that pair alone (``avoidable_from_rest``)."""
         link, obstacle = referee.keys[verdict.min_key]
         rate = verdict.min_normal @ state.point_jacobian(link, verdict.min_point)  # n^T J_o, m/rad
         approach = float(verdict.min_normal @ velocities[obstacle])                   # m/s, > 0 towards the robot
@@ -371,6 +337,7 @@ class _Measures:
         if not self.first_breach:
             start = np.nan if self.start_distance is None else float(self.start_distance[verdict.min_key])
             self.first_breach = {"t": t, "link": link, "obstacle": obstacle, "distance": verdict.min_distance,
+                                 "point": verdict.min_point.tolist(),
                                  "normal_rate": float(np.linalg.norm(rate)), "approach_speed": approach,
                                  "retreat_speed": retreat,
                                  "joint_margin": joint_retreat_margin(state, velocities, v_max,

@@ -184,11 +184,21 @@ def avoidable_first_breach(row: dict[str, Any]) -> bool:
     return first_breach_kind(row) == "outrunnable" and bool(first.get("avoidable_from_rest"))
 
 
+def avoided_by_a_motion(row: dict[str, Any]) -> bool:
+    """A motion within the limits was found that keeps every movable pair beyond d_s until the obstacle of the
+    episode's first breach has passed (``avoidability.search_avoiding_motion``, run on the QP episodes whose
+    first breach was avoidable from rest): a witness that the breach was avoidable."""
+    return bool((row.get("first_breach") or {}).get("avoiding_motion"))
+
+
 def goals(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """The measurable goals of the never-silently-unsafe issue, each with its count and met (True, False, or None
-    when no episode of the campaign is of the kind the goal concerns)."""
+    when no episode of the campaign is of the kind the goal concerns; "reported" for a figure the issue asks to
+    report rather than to bring to zero)."""
     qp = [r for r in rows if r.get("method") in QP_METHODS]
     closed = [r for r in rows if r.get("method") not in QP_METHODS]
+    limited = [r for r in closed if r.get("acceleration_limited")]
+    paper = [r for r in closed if not r.get("acceleration_limited")]
     lwr_slow_qp = [r for r in qp if r.get("robot") == "lwr" and float(r.get("max_speed") or 0.0) <= GOAL_SPEED]
     items = [
         ("no exception and no NaN/inf", sum(1 for r in rows if _FLAG["exception"](r) or _FLAG["nonfinite"](r)),
@@ -213,22 +223,35 @@ def goals(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         (f"lwr, wqp/hqp, up to {GOAL_SPEED:g} m/s: no first breach the arm could have avoided from rest (it could "
          "outrun the obstacle and reach that speed within the pair's start gap)",
          sum(1 for r in lwr_slow_qp if avoidable_first_breach(r)), len(lwr_slow_qp), "episodes"),
+        (f"lwr, wqp/hqp, up to {GOAL_SPEED:g} m/s: no first breach that a motion within the limits avoids (found "
+         "and verified: every movable pair kept beyond d_s until that obstacle has passed)",
+         sum(1 for r in lwr_slow_qp if avoided_by_a_motion(r)), len(lwr_slow_qp), "episodes"),
         ("wqp/hqp: no step above the acceleration limit", sum(_n(r, "accel_steps") for r in qp),
          sum(_n(r, "steps") for r in qp), "steps"),
         ("wqp/hqp: no chattering (sign change with a jump above the acceleration limit)",
          sum(_n(r, "chatter_steps") for r in qp), sum(_n(r, "steps") for r in qp), "steps"),
-        ("closed forms: no chattering (the paper's commands; within the limits with --closed-form-limits)",
-         sum(_n(r, "chatter_steps") for r in closed), sum(_n(r, "steps") for r in closed), "steps"),
+        ("closed forms with --closed-form-limits: no step above the acceleration limit, no chattering",
+         sum(_n(r, "accel_steps") + _n(r, "chatter_steps") for r in limited), sum(_n(r, "steps") for r in limited),
+         "steps"),
         ("no status failed", sum(_n(r.get("statuses") or {}, "failed") for r in rows),
          sum(_n(r, "steps") for r in rows), "steps"),
     ]
-    return [{"goal": goal, "count": count, "of": total, "unit": unit, "met": None if total == 0 else count == 0}
-            for goal, count, total, unit in items]
+    reported = [
+        ("closed forms, the paper's commands (no acceleration limit): steps with a sign change above the limit "
+         "(their peak accelerations are in the method table)",
+         sum(_n(r, "chatter_steps") for r in paper), sum(_n(r, "steps") for r in paper), "steps"),
+    ]
+    return ([{"goal": goal, "count": count, "of": total, "unit": unit, "met": None if total == 0 else count == 0}
+             for goal, count, total, unit in items]
+            + [{"goal": goal, "count": count, "of": total, "unit": unit, "met": "reported" if total else None}
+               for goal, count, total, unit in reported])
 
 
 # -- text ------------------------------------------------------------------------------------------------------
-def _verdict(met: bool | None) -> str:
-    """A goal's cell: met, not met, or n/a when the campaign has no episode it applies to."""
+def _verdict(met: bool | str | None) -> str:
+    """A goal's cell: met, not met, reported (a figure, not a goal), or n/a when no episode is of its kind."""
+    if met == "reported":
+        return "reported"
     return "n/a (no such episode)" if met is None else "met" if met else "not met"
 
 

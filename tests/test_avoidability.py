@@ -1,0 +1,99 @@
+"""The campaign's judgments of a breach: could a motion within the limits have avoided it?
+
+``search_avoiding_motion`` must only call a breach avoidable with a witness: the motion it returns is checked
+here independently, knot by knot against the velocity, acceleration and position limits and on a 1 ms grid
+against the referee's (coal's) distances; and where one pair alone shows that no motion can avoid the breach
+(the point cannot retreat as fast as the obstacle approaches), it must find none.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import taskqp as tq
+from taskqp.campaign.avoidability import avoidable_from_rest, pass_time, search_avoiding_motion
+from taskqp.campaign.referee import Referee
+
+D_S = 0.05  # m
+
+
+def _moving_sphere(start: np.ndarray, velocity: np.ndarray) -> tuple[tq.Sphere, object]:
+    sphere = tq.Sphere(0.05, start, name="ball")
+
+    def place(t: float) -> None:
+        sphere.position = start + velocity * t
+
+    return sphere, place
+
+
+def test_pass_time_is_the_closest_approach_of_the_obstacle_path() -> None:
+    """An obstacle at c moving at v is closest to p at t + (p − c)·v/|v|²; one moving away, or static, at t."""
+    p, v = np.array([1.0, 2.0, 0.0]), np.array([0.5, 0.0, 0.0])
+    assert pass_time(1.0, p, np.array([0.0, 0.0, 0.0]), v) == pytest.approx(3.0)
+    assert pass_time(1.0, p, np.array([2.0, 0.0, 0.0]), v) == 1.0
+    assert pass_time(1.0, p, np.zeros(3), np.zeros(3)) == 1.0
+
+
+def test_a_motion_found_past_a_slow_sphere_keeps_every_limit_and_d_s_on_the_referee() -> None:
+    """A sphere at 0.4 m/s runs through lwr's tool at rest. The search finds a motion that lets it pass, and that
+    motion, replayed independently, starts at rest, keeps |q̇| ≤ v_max, |Δq̇| ≤ a_max τ and the position limits at
+    every knot, and keeps every pair at least d_s away on a 1 ms grid by the referee's coal distances."""
+    robot = tq.load_robot("lwr")
+    q0 = robot.q_home.copy()
+    state = tq.State(robot, q0)
+    tool = state.frame_position(robot.end_effectors[0])
+    start, velocity = tool + np.array([0.45, 0.0, 0.0]), np.array([-0.4, 0.0, 0.0])
+    sphere, place = _moving_sphere(start, velocity)
+    state = tq.State(robot, q0, tq.Scene([sphere]))
+    horizon = pass_time(0.0, tool, start, velocity) + 0.2
+    referee = Referee(robot, [sphere], near=0.2)
+
+    def lowest_at_rest() -> float:
+        lowest = np.inf
+        for t in np.arange(0.0, horizon, 0.01):
+            place(t)
+            lowest = min(lowest, referee.judge(q0).min_distance)
+        return lowest
+
+    assert lowest_at_rest() < 0.0  # standing still, the sphere runs into the arm
+
+    search = search_avoiding_motion(state, place, q0, horizon, robot.v_max, robot.a_max, D_S)
+    assert search.found is True and search.margin >= 0.0
+    times, Q = search.times, search.configurations
+    tau = times[1] - times[0]
+    U = np.diff(Q, axis=0) / tau
+    assert times[-1] == pytest.approx(horizon) and np.array_equal(Q[0], q0)
+    assert np.all(np.abs(U) <= robot.v_max + 1e-9)
+    assert np.all(np.abs(np.diff(np.vstack([np.zeros(robot.nv), U]), axis=0)) <= robot.a_max * tau + 1e-9)
+    assert np.all(np.abs(Q - 0.5 * (robot.q_min + robot.q_max)) <= 0.5 * (robot.q_max - robot.q_min) + 1e-9)
+    lowest = np.inf
+    for t in np.arange(0.0, horizon, 0.001):
+        place(t)
+        k = min(int(t / tau), len(U) - 1)
+        lowest = min(lowest, referee.judge(Q[k] + (t - times[k]) * U[k]).min_distance)
+    assert lowest >= D_S - 1e-3  # the search verifies on a 2 ms grid; between its points the sphere moves 0.8 mm
+
+
+def test_no_motion_is_found_where_the_point_cannot_retreat_as_fast_as_the_obstacle_approaches() -> None:
+    """A sphere at 3 m/s aimed at lwr's elbow from 0.12 m: the elbow's fastest retreat along the normal,
+    Σ|nᵀJ_c| v_max,c, is below 3 m/s, so no motion can keep d_s (``avoidable_from_rest`` is False for that pair
+    alone), and the search, which looks at every pair, finds none either."""
+    robot = tq.load_robot("lwr")
+    q0 = robot.q_home.copy()
+    state = tq.State(robot, q0)
+    elbow = state.frame_position("lwr_link_4")
+    direction = np.array([-1.0, 0.0, 0.0])
+    start = elbow - direction * (0.065 + 0.05 + 0.12)
+    sphere, place = _moving_sphere(start, 3.0 * direction)
+    state = tq.State(robot, q0, tq.Scene([sphere]))
+    cs = state.critical_set(1.0)
+    k = int(np.argmin(cs.distance))
+    rate = cs.jacobian_1d[k]
+    approach = float(cs.normal[k] @ (3.0 * direction))
+    assert float(np.abs(rate) @ robot.v_max) < approach
+    assert avoidable_from_rest(rate, approach, robot.v_max, robot.a_max, float(cs.distance[k]), D_S)[
+        "avoidable_from_rest"] is False
+    horizon = pass_time(0.0, elbow, start, 3.0 * direction) + 0.2
+    search = search_avoiding_motion(state, place, q0, horizon, robot.v_max, robot.a_max, D_S)
+    assert search.found is False and search.margin < 0.0
