@@ -97,3 +97,23 @@ def test_no_motion_is_found_where_the_point_cannot_retreat_as_fast_as_the_obstac
     horizon = pass_time(0.0, elbow, start, 3.0 * direction) + 0.2
     search = search_avoiding_motion(state, place, q0, horizon, robot.v_max, robot.a_max, D_S)
     assert search.found is False and search.margin < 0.0
+
+
+def test_a_campaign_row_carries_the_witness_of_its_avoidable_first_breach() -> None:
+    """Episode 8105 of seed 2026 (lwr, wqp, 6 obstacles): the controller breaches d_s on a point that could
+    have avoided it from rest, and the campaign's search finds a motion within the limits that keeps every
+    movable pair beyond d_s until that obstacle has passed (1.7 cm to spare when recorded); the report's goal
+    line counts the episode."""
+    from taskqp.campaign.config import CampaignConfig
+    from taskqp.campaign.episode import run_episode
+    from taskqp.campaign.report import avoided_by_a_motion, goals
+
+    row, _ = run_episode(CampaignConfig(), 2026, 8105)
+    first = row["first_breach"]
+    assert (row["robot"], row["method"]) == ("lwr", "wqp")
+    assert first["avoidable_from_rest"] is True
+    assert first["t"] < first["search_horizon"] <= row["duration"]
+    assert first["avoiding_motion"] is True and first["avoiding_margin"] >= 0.0
+    assert avoided_by_a_motion(row)
+    line = next(g for g in goals([row]) if "a motion within the limits avoids" in g["goal"])
+    assert (line["count"], line["met"]) == (1, False)
