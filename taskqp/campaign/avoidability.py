@@ -9,8 +9,9 @@ no controller within the limits could have prevented):
   acceleration limits (a closed form).
 
 Where these leave the breach possibly avoidable, ``search_avoiding_motion`` looks for a witness: a joint motion
-from rest, within the position, velocity and acceleration limits, that keeps *every* pair beyond d_s for the
-whole episode, found by sequential linear programming on the exact distances and verified on a fine time grid.
+from rest, within the position, velocity and acceleration limits, that keeps *every* movable pair beyond d_s
+until the breaching obstacle has passed, found by sequential linear programming on the exact distances and
+verified on a fine time grid.
 A motion found is a proof that the breach was avoidable; none found is evidence, not proof, that it was not.
 """
 
@@ -98,8 +99,6 @@ def avoidable_from_rest(rate: np.ndarray, approach: float, v_max: np.ndarray, a_
     return {"retreat_speed_free": speed, "retreat_accel": accel,
             "catch_up_distance": catch_up if np.isfinite(catch_up) else None,
             "start_distance": start_distance, "avoidable_from_rest": avoidable}
-
-
 
 
 def _movable(rate: np.ndarray) -> bool:
