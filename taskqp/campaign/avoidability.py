@@ -101,32 +101,40 @@ def avoidable_from_rest(rate: np.ndarray, approach: float, v_max: np.ndarray, a_
             "start_distance": start_distance, "avoidable_from_rest": avoidable}
 
 
-def _movable(rate: np.ndarray) -> bool:
+def movable(rate: np.ndarray) -> bool:
     """A pair some joint can open: |n^T J_o| above MOVABLE_THRESHOLD (m/rad)."""
     return float(np.linalg.norm(rate)) > MOVABLE_THRESHOLD
+
+
+def _movable_pairs(state: tq.State, place: Callable[[float], None], t: float, q: np.ndarray, near: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The distances (m) and rates n^T J_o (m/rad) of the movable pairs closer than ``near`` (m) at time ``t`` (s)
+    and configuration ``q``."""
+    place(t)
+    state.update(q)
+    cs = state.critical_set(near)
+    keep = np.array([movable(rate) for rate in cs.jacobian_1d], dtype=bool)
+    return cs.distance[keep], cs.jacobian_1d[keep]
 
 
 def _min_distance(state: tq.State, place: Callable[[float], None], t: float, q: np.ndarray, near: float) -> float:
     """The smallest distance (m) over every movable pair at time ``t`` (s) and configuration ``q``; ``near`` when
     none is closer."""
-    place(t)
-    state.update(q)
-    cs = state.critical_set(near)
-    distance = cs.distance[[_movable(rate) for rate in cs.jacobian_1d]]
+    distance, _ = _movable_pairs(state, place, t, q, near)
     return float(distance.min()) if len(distance) else near
 
 
-def _motion_program(state: tq.State, place: Callable[[float], None], q0: np.ndarray, Q: np.ndarray, tau: float,
-                    trust: float, v_max: np.ndarray, a_max: np.ndarray, d_s: float) -> np.ndarray | None:
+def _motion_program(robot: tq.Robot, q0: np.ndarray, Q: np.ndarray, pairs: list[tuple[np.ndarray, np.ndarray]],
+                    tau: float, trust: float, v_max: np.ndarray, a_max: np.ndarray, d_s: float) -> np.ndarray | None:
     """One linear program of ``search_avoiding_motion`` around the knots ``Q`` ((N + 1) × nv, Q[0] = q0): the
     knot velocities U (N × nv) and positions P_k = q_k − q0 (k = 1..N) with P_k = P_{k−1} + τ U_{k−1},
     |U| ≤ v_max, |U_k − U_{k−1}| ≤ a_max τ (U_{−1} = 0), q0 + P_k within the position limits and within
-    ``trust`` of Q[k], and every pair within d_s + SEARCH_RELEVANCE of Q[k] linearized there,
-    d + nᵀJ (P_k − (Q[k] − q0)) ≥ d_s + SEARCH_MARGIN + m; maximises m ≤ SEARCH_MARGIN. The new knots, or None."""
+    ``trust`` of Q[k], and the movable pairs of each knot linearized at Q[k] (``pairs[k]``: distances d and rates
+    nᵀJ, ``_movable_pairs``), d + nᵀJ (P_k − (Q[k] − q0)) ≥ d_s + SEARCH_MARGIN + m; maximises m ≤
+    SEARCH_MARGIN. The new knots, or None."""
     from scipy.optimize import linprog
     from scipy.sparse import coo_array
 
-    robot = state.robot
     N, nv = Q.shape[0] - 1, robot.nv
     n_u = N * nv
     m_col = 2 * n_u
@@ -135,12 +143,7 @@ def _motion_program(state: tq.State, place: Callable[[float], None], q0: np.ndar
     vals: list[float] = []
     bound: list[float] = []
     for k in range(1, N + 1):  # pair rows: −nᵀJ P_k + m ≤ d − nᵀJ (Q[k] − q0) − d_s − margin
-        place(k * tau)
-        state.update(Q[k])
-        cs = state.critical_set(d_s + SEARCH_RELEVANCE)
-        for d, rate in zip(cs.distance, cs.jacobian_1d, strict=True):
-            if not _movable(rate):
-                continue
+        for d, rate in zip(*pairs[k], strict=True):
             r = len(bound)
             rows += [r] * (nv + 1)
             cols += [*range(n_u + (k - 1) * nv, n_u + k * nv), m_col]
@@ -227,27 +230,32 @@ def search_avoiding_motion(state: tq.State, place: Callable[[float], None], q0: 
     near = d_s + SEARCH_RELEVANCE
     q0 = np.asarray(q0, float)
 
-    def knots_margin(Q: np.ndarray) -> float:
-        return min(_min_distance(state, place, k * tau, Q[k], near) for k in range(N + 1)) - d_s
+    def linearized(Q: np.ndarray) -> tuple[float, list[tuple[np.ndarray, np.ndarray]]]:
+        """The knots' smallest margin over d_s (m) and their movable pairs, the next program's rows."""
+        pairs = [_movable_pairs(state, place, k * tau, Q[k], near) for k in range(N + 1)]
+        return min(float(d.min()) if len(d) else near for d, _ in pairs) - d_s, pairs
 
     Q = np.tile(q0, (N + 1, 1))
-    best = knots_margin(Q)
+    best, pairs = linearized(Q)
     if start is not None:  # the controller's motion at the knots, if it keeps more distance than standing still
         times, configurations = start
         sampled = np.column_stack([np.interp(tau * np.arange(N + 1), times, configurations[:, j])
                                    for j in range(robot.nv)])
-        sampled_margin = knots_margin(sampled)
+        sampled_margin, sampled_pairs = linearized(sampled)
         if sampled_margin > best:
-            Q, best = sampled, sampled_margin
+            Q, best, pairs = sampled, sampled_margin, sampled_pairs
     trust, iterations, found = SEARCH_TRUST, 0, False
     while iterations < SEARCH_ITERATIONS:
         iterations += 1
-        candidate = _motion_program(state, place, q0, Q, tau, trust, v_max, a_max, d_s)
-        margin = -np.inf if candidate is None else knots_margin(candidate)
-        if candidate is None or margin <= best:
+        candidate = _motion_program(robot, q0, Q, pairs, tau, trust, v_max, a_max, d_s)
+        if candidate is None:
             trust *= 0.5
             continue
-        Q, best = candidate, margin
+        margin, candidate_pairs = linearized(candidate)
+        if margin <= best:
+            trust *= 0.5
+            continue
+        Q, best, pairs = candidate, margin, candidate_pairs
         if best >= 0.0:  # every knot keeps d_s: verify between them
             steps = max(1, int(np.ceil(tau / SEARCH_CHECK_STEP)))
             best = min(_min_distance(state, place, (k + s / steps) * tau, Q[k] + (s / steps) * (Q[k + 1] - Q[k]),

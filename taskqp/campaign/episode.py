@@ -29,11 +29,11 @@ import numpy as np
 import taskqp as tq
 
 from .avoidability import (
-    MOVABLE_THRESHOLD,
     PASS_HOLD,
     avoidable_from_rest,
     free_to_retreat,
     joint_retreat_margin,
+    movable,
     pass_time,
     search_avoiding_motion,
 )
@@ -331,9 +331,9 @@ class _Measures:
         rate = verdict.min_normal @ state.point_jacobian(link, verdict.min_point)  # n^T J_o, m/rad
         approach = float(verdict.min_normal @ velocities[obstacle])                   # m/s, > 0 towards the robot
         retreat = float(np.abs(rate) @ np.where(np.isfinite(v_max), v_max, 0.0))      # m/s
-        movable = float(np.linalg.norm(rate)) > MOVABLE_THRESHOLD
-        self.below_ds_movable += movable
-        self.below_ds_outrun += movable and retreat >= approach
+        point_movable = movable(rate)
+        self.below_ds_movable += point_movable
+        self.below_ds_outrun += point_movable and retreat >= approach
         if not self.first_breach:
             start = np.nan if self.start_distance is None else float(self.start_distance[verdict.min_key])
             self.first_breach = {"t": t, "link": link, "obstacle": obstacle, "distance": verdict.min_distance,

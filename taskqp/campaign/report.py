@@ -15,8 +15,9 @@ from typing import Any
 
 import numpy as np
 
+from .avoidability import MOVABLE_THRESHOLD
 from .config import QP_METHODS
-from .episode import EXTREME_FACTOR, MOVABLE_THRESHOLD
+from .episode import EXTREME_FACTOR
 
 #: Upper edges of the obstacle-speed bands, m/s (an episode's band is that of its fastest obstacle).
 SPEED_BANDS = (0.5, 1.0, 1.5)
