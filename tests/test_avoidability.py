@@ -117,3 +117,25 @@ def test_a_campaign_row_carries_the_witness_of_its_avoidable_first_breach() -> N
     assert avoided_by_a_motion(row)
     line = next(g for g in goals([row]) if "a motion within the limits avoids" in g["goal"])
     assert (line["count"], line["met"]) == (1, False)
+
+
+def test_a_breach_judged_unavoidable_at_its_configuration_can_still_have_a_witness() -> None:
+    """Episode 23 of the README's single-obstacle table (seed 16, 0.5–1.0 m/s, lead time 0.5 s, reaction time
+    0.1 s): ``wqp`` breaches d_s on lwr_link_3 by the shoulder, where the point's fastest retreat at that
+    configuration is slower than the point cloud approaches, so the per-pair test calls it unavoidable from rest.
+    Yet a motion from the episode's start that keeps every movable pair beyond d_s exists (6.7 cm to spare when
+    recorded): the campaign searches every movable first breach, and the goal line counts this one."""
+    from taskqp.campaign.config import CampaignConfig
+    from taskqp.campaign.episode import run_episode
+    from taskqp.campaign.report import avoided_by_a_motion, first_breach_kind, goals
+
+    config = CampaignConfig(robots=("lwr",), methods=("hqp", "wqp"), speed=(0.5, 1.0), static_fraction=0.0,
+                            dt=(0.001, 0.005), duration=(1.0, 1.5), obstacles=(1, 1), lead_time=0.5,
+                            reaction_time=0.1)
+    row, _ = run_episode(config, 16, 23)
+    first = row["first_breach"]
+    assert (row["method"], first["link"]) == ("wqp", "lwr_link_3")
+    assert first_breach_kind(row) == "slower" and first["avoidable_from_rest"] is False
+    assert first["avoiding_motion"] is True and first["avoiding_margin"] >= 0.0
+    line = next(g for g in goals([row]) if "a motion within the limits avoids" in g["goal"])
+    assert avoided_by_a_motion(row) and (line["count"], line["met"]) == (1, False)

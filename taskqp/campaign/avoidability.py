@@ -1,17 +1,19 @@
 """Could the arm have avoided a breach? Judgments of the campaign's first breaches against what the arm can do.
 
-Three tests, from the cheapest to the most complete, each *optimistic* about the arm (what it calls unavoidable
-no controller within the limits could have prevented):
+Three tests, from the cheapest to the most complete:
 
 - ``joint_retreat_margin``: one joint velocity within the velocity limits that opens every near pair at once,
   at the breach (an LP).
 - ``avoidable_from_rest``: the breaching pair alone, from rest at the episode's start, within the velocity and
-  acceleration limits (a closed form).
+  acceleration limits (a closed form), with the point's Jacobian *at the breach*.
+- ``search_avoiding_motion`` (run by the campaign on every ``wqp``/``hqp`` first breach on a movable point): a
+  witness, a joint motion from rest, within the position, velocity and acceleration limits, that keeps *every*
+  movable pair beyond d_s until the breaching obstacle has passed, found by sequential linear programming on the
+  exact distances and verified on a fine time grid.
 
-Where these leave the breach possibly avoidable, ``search_avoiding_motion`` looks for a witness: a joint motion
-from rest, within the position, velocity and acceleration limits, that keeps *every* movable pair beyond d_s
-until the breaching obstacle has passed, found by sequential linear programming on the exact distances and
-verified on a fine time grid.
+The first two judge the configuration the controller reached: they are optimistic about that configuration
+only. An earlier, different motion changes which point meets the obstacle and how fast it can retreat, so a
+breach they call unavoidable may still have a witness (the README's single-obstacle table shows three).
 A motion found is a proof that the breach was avoidable; none found is evidence, not proof, that it was not.
 """
 
@@ -88,8 +90,10 @@ def avoidable_from_rest(rate: np.ndarray, approach: float, v_max: np.ndarray, a_
     v_max,c (m/s) and accelerates at most at Σ_c |n^T J_o,c| a_max,c (m/s²). Matching the approach speed from rest
     closes the gap by v²/(2a) (``catch_up_distance``, m), so the breach was avoidable when the point could
     outrun the obstacle and the pair's distance at the start (``start_distance``) exceeded d_s by at least that.
-    An optimistic test: the other obstacles and tasks, the Jacobian's change and the time the controller takes
-    to see the approach are left out, so a breach it calls unavoidable could not have been prevented."""
+    Optimistic for the configuration reached (the other obstacles and tasks, the Jacobian's change and the time
+    the controller takes to see the approach are left out), not for the motion: from another configuration the
+    point might have retreated faster, so a breach it calls unavoidable may still have a witness
+    (``search_avoiding_motion``)."""
     speed = float(np.abs(rate) @ _finite_or(v_max, 0.0))  # m/s
     accel = float(np.abs(rate) @ _finite_or(a_max, 0.0))  # m/s²
     catch_up = 0.0  # m; an obstacle moving away needs no catching up

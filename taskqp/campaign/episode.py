@@ -29,6 +29,7 @@ import numpy as np
 import taskqp as tq
 
 from .avoidability import (
+    MOVABLE_THRESHOLD,
     PASS_HOLD,
     avoidable_from_rest,
     free_to_retreat,
@@ -275,8 +276,10 @@ def _run(ep: _Episode, log: Trace | None) -> dict[str, Any]:
         exception = {"type": type(exc).__name__, "message": str(exc)[:500],
                      "where": traceback.format_exc(limit=-2).strip().splitlines()[-3:]}
     first = m.first_breach
-    if first.get("avoidable_from_rest") and spec.method in QP_METHODS and exception is None:
-        # the pair alone could have been kept: could every movable pair, until that obstacle has passed?
+    if first and first["normal_rate"] > MOVABLE_THRESHOLD and spec.method in QP_METHODS and exception is None:
+        # a point some joint moves: could a motion from the start have kept every movable pair, until that
+        # obstacle has passed? (also where the breach's own configuration could not outrun it: an earlier motion
+        # changes that configuration)
         drawn = spec.obstacles[[o.name for o in ep.obstacles].index(first["obstacle"])]
         velocity = np.asarray(drawn["velocity"], float)
         passed = pass_time(first["t"], np.asarray(first["point"]),

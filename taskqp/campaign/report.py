@@ -188,7 +188,7 @@ def avoidable_first_breach(row: dict[str, Any]) -> bool:
 def avoided_by_a_motion(row: dict[str, Any]) -> bool:
     """A motion within the limits was found that keeps every movable pair beyond d_s until the obstacle of the
     episode's first breach has passed (``avoidability.search_avoiding_motion``, run on the QP episodes whose
-    first breach was avoidable from rest): a witness that the breach was avoidable."""
+    first breach is on a movable point): a witness that the breach was avoidable."""
     return bool((row.get("first_breach") or {}).get("avoiding_motion"))
 
 
