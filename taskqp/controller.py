@@ -21,7 +21,7 @@ call, one fused kernel, then the hierarchy's own calls.
 
 What it fuses: tasks FrameTask / PositionTask / OrientationTask, PostureTask and JointTask (their own row
 methods, not a subclass's), constraints JointLimits, VelocityLimits and one CollisionConstraint without
-``reaction_time`` ("hqp": its rows are hard rows of the hierarchy), a robot with nq = nv. A
+``reaction_time`` or ``lookahead`` ("hqp": its rows are hard rows of the hierarchy), a robot with nq = nv. A
 stack it cannot fuse is solved by ``tq.solve`` every step, with ``info["fused"] = "fell back: <why>"`` on the first
 step. A step the kernel cannot decide (contradictory bounds or collision rows, which ``tq.solve`` relaxes; a
 collision pair inside d_s, which it reports; λ = 0 with rank-deficient rows; a task parameter not in its

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import ctypes
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -300,6 +301,43 @@ class State:
         return (G, lower, rows, self._pair_links, self._pair_obstacles, self._table[rows, kernels.DISTANCE],
                 margins[:k])
 
+    def _lookahead_rows(self, horizon: float, d_s: float, d_i: float, G: np.ndarray, lower: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """Damper rows at the moving obstacles' positions ``horizon`` (s) ahead, each moved on at its velocity, the
+        arm where it is: ``n_τ^T J_o q̇ ≥ (d_s − d_τ)/τ`` for the pairs whose predicted distance d_τ is below
+        ``d_i`` (m), i.e. the pair keeps d_s (m) at t + τ if the arm holds q̇ (first order in the arm's motion).
+        Written into the first K rows of ``G`` / ``lower`` (one row per robot–obstacle pair, the rest relaxed);
+        returns the K rows' pair indices and predicted distances (m). Static obstacles and self-collision pairs
+        get no rows (the present dampers cover them); mesh links are read as their containing capsule (a lower
+        bound of the distance)."""
+        n_points, n_solids = self._point_table.shape[0], self._solid_table.shape[0]
+        n = n_points + n_solids
+        table = self._ahead_table
+        if table is None or table.shape[0] != n:
+            table = self._ahead_table = np.empty((n, kernels.TABLE_COLUMNS))
+        placements = self._placements if self._placements is not None else _copy_placement_rows(self.data.oMi)
+        moving = np.zeros(n, dtype=bool)
+        if n_points:
+            points = self._points.copy()
+            points[:, :3] += horizon * points[:, 4:]
+            points[:, 4:] = 0.0
+            kernels.pair_table(placements, self._capsules, self._capsule_joint, points, self._groups, table[:n_points])
+            group_moving = [bool(np.any(self._points[start:start + size, 4:])) for start, size in self._groups]
+            moving[:n_points] = np.tile(group_moving, len(self._capsule_names))
+        if n_solids:
+            solids = self._solids.copy()
+            solids[:, 1:4] += horizon * solids[:, 16:19]
+            solids[:, 16:19] = 0.0
+            solid_kernels.solid_table(placements, self._capsules, self._capsule_joint, solids, table[n_points:])
+            moving[n_points:] = np.tile(np.any(self._solids[:, 16:19] != 0.0, axis=1), len(self._capsule_names))
+        table[~moving, kernels.DISTANCE] = math.inf
+        nv = self.robot.nv
+        rows = np.empty(n, dtype=np.int64)
+        k = kernels.damper_rows(table, self._base_joints[:n], self._support, self._joint_jacobians(), float(d_s),
+                                float(d_i), (d_i - d_s) / horizon, G, lower, rows, np.zeros(nv), np.full(nv, 1e30),
+                                0.0, np.empty(n))
+        return rows[:k], table[rows[:k], kernels.DISTANCE]
+
     def critical_points(self, influence: float = np.inf) -> Sequence[CriticalPoint]:
         """One critical point per (robot link, obstacle) pair closer than ``influence`` (m), eq. (9): a
         list-like sequence of CriticalPoint views, made on first access."""
@@ -395,6 +433,9 @@ class State:
                 row[0], shape = solid_kernels.BOX, 0.5 * solid.size
             row[1:4], row[4:13], row[13:16], row[16:19] = (solid.position, solid.rotation.ravel(order="F"), shape,
                                                            solid.velocity)
+
+    #: The pair table of ``_lookahead_rows`` (robot–obstacle rows), allocated at its first call.
+    _ahead_table: np.ndarray | None = None
 
     #: (links, graph) of ``hull_table.pack`` for this robot, made at the first update (the robot never changes).
     _hull_pack: tuple[np.ndarray, np.ndarray] | None = None

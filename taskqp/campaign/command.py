@@ -26,6 +26,7 @@ from .config import (
     MAX_DT,
     MAX_DURATION,
     MAX_LEAD_TIME,
+    MAX_LOOKAHEAD,
     MAX_OBSTACLES,
     MAX_REACTION_TIME,
     MAX_SPEED,
@@ -74,6 +75,15 @@ def _robots(text: str) -> tuple[str, ...]:
         except tq.TaskqpError as exc:  # an unknown name, or a real arm without example-robot-data
             raise argparse.ArgumentTypeError(str(exc)) from None
     return names
+
+
+def _horizons(text: str) -> tuple[float, ...]:
+    """``--lookahead``: comma-separated horizons in (0, MAX_LOOKAHEAD] s."""
+    parse = _float_in(0.0, MAX_LOOKAHEAD, "--lookahead", "s", open_low=True)
+    values = tuple(sorted({parse(part.strip()) for part in text.split(",") if part.strip()}))
+    if not values:
+        raise argparse.ArgumentTypeError("--lookahead: give at least one horizon in s, e.g. 0.1,0.25,0.5")
+    return values
 
 
 def _methods(text: str) -> tuple[str, ...]:
@@ -128,6 +138,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    default=d.reaction_time, help="reaction time of the QP methods' collision constraint, s: d_s and "
                                                  "d_i grow with approach speed × it plus the braking distance "
                                                  f"(default {d.reaction_time:g} = off)")
+    p.add_argument("--lookahead", type=_horizons, default=d.lookahead, metavar="T1,T2,...",
+                   help="look-ahead horizons of the QP methods' collision constraint, s, e.g. 0.1,0.25,0.5: rows "
+                        "at the moving obstacles' positions that far ahead (default none = off)")
     p.add_argument("--lead-time", type=_float_in(0.0, MAX_LEAD_TIME, "--lead-time", "s", open_low=False),
                    default=d.lead_time, help="start every moving obstacle this long upstream on its path, s, so "
                                              "that it approaches from farther away (default 0 = at its drawn "
@@ -156,7 +169,7 @@ def _config(args: argparse.Namespace) -> CampaignConfig:
                               static_fraction=args.static_fraction, dt=tuple(args.dt), duration=tuple(args.duration),
                               obstacles=tuple(args.obstacles), accel_limit=args.accel_limit,
                               reaction_time=args.reaction_time, lead_time=args.lead_time,
-                              closed_form_limits=args.closed_form_limits)
+                              closed_form_limits=args.closed_form_limits, lookahead=tuple(args.lookahead))
     except tq.InvalidInputError as exc:
         args.campaign_parser.error(str(exc))  # exits 2 with the usage
         raise
@@ -170,6 +183,8 @@ def _option_text(args: argparse.Namespace) -> str:
              f"--obstacles {args.obstacles[0]} {args.obstacles[1]}", f"--accel-limit {args.accel_limit:g}"]
     if args.reaction_time:
         parts.append(f"--reaction-time {args.reaction_time:g}")
+    if args.lookahead:
+        parts.append("--lookahead " + ",".join(f"{h:g}" for h in args.lookahead))
     if args.lead_time:
         parts.append(f"--lead-time {args.lead_time:g}")
     if args.closed_form_limits:

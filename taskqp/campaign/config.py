@@ -28,6 +28,7 @@ MAX_DURATION = 60.0   # s
 MAX_OBSTACLES = 50
 MAX_REACTION_TIME = 1.0  # s
 MAX_LEAD_TIME = 10.0  # s
+MAX_LOOKAHEAD = 5.0  # s, as CollisionConstraint accepts
 
 
 @dataclass(frozen=True)
@@ -40,7 +41,9 @@ class CampaignConfig:
     avoidance task's critical and influence distances. ``accel_limit`` (rad/s²) is used for the robots that
     carry no acceleration limits of their own (``AccelerationLimits`` of the QP methods, and the referee's
     peak-acceleration check). ``reaction_time`` (s, 0 = off) is ``CollisionConstraint(reaction_time=...)`` of
-    the QP methods: d_s and d_i grow with the approach speed and the arm's braking distance. ``lead_time`` (s,
+    the QP methods: d_s and d_i grow with the approach speed and the arm's braking distance; ``lookahead`` (s,
+    horizons, empty = off) is ``CollisionConstraint(lookahead=...)`` of the QP methods: rows at the moving
+    obstacles' predicted positions. ``lead_time`` (s,
     0 = off) starts every moving obstacle that many seconds upstream on its path (its drawn place reached after
     ``lead_time``), so that it comes from outside the protective distance instead of appearing inside it.
     ``closed_form_limits`` runs the closed forms with ``scale_to_limits`` and the previous command (every command
@@ -62,6 +65,7 @@ class CampaignConfig:
     reaction_time: float = 0.0
     lead_time: float = 0.0
     closed_form_limits: bool = False
+    lookahead: tuple[float, ...] = ()
     kinds: tuple[str, ...] = field(default=OBSTACLE_KINDS)
 
     def __post_init__(self) -> None:
@@ -100,18 +104,25 @@ class CampaignConfig:
             raise InvalidInputError(f"campaign: lead_time must lie in [0, {MAX_LEAD_TIME:g}] s, received "
                                     f"{self.lead_time}")
 
+        horizons = tuple(self.lookahead)
+        if not all(isinstance(h, (int, float)) and math.isfinite(h) and 0.0 < h <= MAX_LOOKAHEAD for h in horizons):
+            raise InvalidInputError(f"campaign: lookahead horizons must lie in (0, {MAX_LOOKAHEAD:g}] s, received "
+                                    f"{self.lookahead}")
+
         if not isinstance(self.closed_form_limits, bool):
             raise InvalidInputError(f"campaign: closed_form_limits must be True or False, received "
                                     f"{self.closed_form_limits!r}")
 
     def to_dict(self) -> dict:
-        """The settings as JSON-ready data (lists for the ranges; ``lead_time`` and ``closed_form_limits`` only
-        when set, so that the fingerprints of earlier results files stay valid)."""
+        """The settings as JSON-ready data (lists for the ranges; ``lead_time``, ``closed_form_limits`` and
+        ``lookahead`` only when set, so that the fingerprints of earlier results files stay valid)."""
         data = json.loads(json.dumps(asdict(self)))
         if not self.lead_time:
             data.pop("lead_time")
         if not self.closed_form_limits:
             data.pop("closed_form_limits")
+        if not self.lookahead:
+            data.pop("lookahead")
         return data
 
     @classmethod

@@ -159,7 +159,8 @@ class _Episode:
         if method in QP_METHODS:
             self.constraints = [tq.JointLimits(), tq.VelocityLimits(),
                                 tq.CollisionConstraint(d_s=config.d_s, d_i=config.d_i, xi=XI,
-                                                        reaction_time=config.reaction_time, a_max=self.a_limit),
+                                                        reaction_time=config.reaction_time, a_max=self.a_limit,
+                                                        lookahead=config.lookahead),
                                 tq.AccelerationLimits(self.a_limit)]
             self.options = {"damping": QP_DAMPING}
         elif config.closed_form_limits:

@@ -12,6 +12,14 @@ separation monitoring): each pair's d_s and d_i grow by ``v_h (T_r + T_s) + v_r 
 obstacle's approach speed v_h (m/s), the robot point's approach speed v_r from the previous q̇ (m/s), the point's
 largest deceleration a_r = Σ|n^T J_o|_c a_max,c from the joint acceleration limits (rad/s², default
 ``robot.a_max``) and its stopping time T_s = v_r/a_r (s); see ``taskqp._pair_kernels.damper_rows``.
+``lookahead`` (a few horizons τ in s, e.g. ``(0.1, 0.25, 0.5)``; empty = off) adds foresight of the moving
+obstacles' paths: per horizon, one row per robot–obstacle pair at the obstacle's position τ ahead (moved on at
+its present velocity), the arm where it is, ``n_τ^T J_o q̇ ≥ (d_s − d_τ)/τ`` while the predicted distance d_τ is
+below d_i: the pair keeps d_s at t + τ if the arm holds this q̇ (``State._lookahead_rows``). A point that meets
+the obstacle later, or on a side the present normal does not show, starts moving before the present damper
+sees it. The rows are named ``collision:<link>-<obstacle>@<τ>s``; their slacks weigh ``LOOKAHEAD_WEIGHT`` × the
+urgency of their predicted distance. They are predictions: a relaxed one is reported in ``info["relaxed"]``,
+never as unprotected.
 The number of rows is fixed (``max_rows``, default: every candidate pair): pairs beyond d_i are relaxed rows
 (−inf lower bound), so a solver kept alive across steps sees the same problem size and warm-starts.
 When the rows cannot all hold, the solvers relax them to their least weighted violation; a pair's weight
@@ -19,7 +27,8 @@ When the rows cannot all hold, the solvers relax them to their least weighted vi
 pairs about to be breached keep their rate before those with room to spare.
 
 The fused step (``tq.Controller``, and ``tq.solve`` for built-in stacks: ``solvers.fused.FusedRows.run_state``)
-writes the same rows with the same kernel (``damper_rows``) inside its compiled call, without ``reaction_time``;
+writes the same rows with the same kernel (``damper_rows``) inside its compiled call, without ``reaction_time``
+or ``lookahead``;
 a step with a pair inside d_s, or with speed margins, is left to :meth:`damper` and the general path.
 """
 
@@ -43,23 +52,30 @@ if TYPE_CHECKING:
 #: the least violation gives up rate on the pairs with room to spare before those about to reach d_s.
 URGENCY_SCALE = 0.5
 URGENCY_FLOOR = 0.002
+#: The slack weight of a look-ahead row relative to a present row at the same distance.
+LOOKAHEAD_WEIGHT = 1.0
+#: The longest look-ahead horizon accepted, s.
+MAX_LOOKAHEAD = 5.0
 
 
 class CollisionConstraint(Constraint):
     """Hard collision avoidance: d_s safety distance (m), d_i influence (m), ξ the approach-rate gain (m/s);
     ``reaction_time`` (s, 0 = off) grows d_s and d_i with the approach speed and the braking distance, with the
-    joint acceleration limits ``a_max`` (rad/s², scalar or per joint; default: the robot's ``a_max``)."""
+    joint acceleration limits ``a_max`` (rad/s², scalar or per joint; default: the robot's ``a_max``);
+    ``lookahead`` (s, horizons; empty = off) adds rows at the moving obstacles' predicted positions."""
 
     name = "collision"
 
     def __init__(self, d_s: float = 0.05, d_i: float = 0.3, xi: float = 0.5, max_rows: int | None = None,
-                 reaction_time: float = 0.0, a_max: float | np.ndarray | None = None) -> None:
+                 reaction_time: float = 0.0, a_max: float | np.ndarray | None = None,
+                 lookahead: Sequence[float] = ()) -> None:
         self.d_s = d_s
         self.d_i = d_i
         self.xi = xi
         self.max_rows = max_rows
         self.reaction_time = reaction_time
         self.a_max = a_max
+        self.lookahead = lookahead
         #: The points of the last ``damper`` call that lie inside d_s (plus their margin) on relaxed rows.
         self.last_unprotected: list[dict[str, Any]] = []
         self.last_relax_weights: np.ndarray | None = None
@@ -91,6 +107,8 @@ class CollisionConstraint(Constraint):
     reaction_time = Checked(lambda _, value: positive(value, "CollisionConstraint.reaction_time", allow_zero=True))
     #: Joint acceleration limits (rad/s², > 0; None: the robot's ``a_max``).
     a_max = Checked(lambda _, value: None if value is None else _acceleration(value))
+    #: Look-ahead horizons (s, each in (0, MAX_LOOKAHEAD]; a sorted tuple, empty = off).
+    lookahead = Checked(lambda _, value: _horizons(value))
 
     def rows(self, state: State, context: StepContext) -> ConstraintRows:
         G, lower, upper, names = self.damper(state, context)
@@ -122,9 +140,40 @@ class CollisionConstraint(Constraint):
             size = max(k, self.max_rows)
             G, lower = G[:size], lower[:size]
         weights = np.ones(G.shape[0])
-        weights[:k] = np.maximum(1.0, URGENCY_SCALE / (np.maximum(distance[:k] - self.d_s, 0.0) + URGENCY_FLOOR))
+        weights[:k] = _urgency(distance[:k], self.d_s)
+        names = LazyList(lambda: self._row_names(rows, links, obstacles, size - k), size)
+        if self.lookahead:
+            G, lower, weights, names = self._with_lookahead(state, G, lower, weights, names, links, obstacles)
         self.last_relax_weights = weights
-        return G, lower, unbounded(size), LazyList(lambda: self._row_names(rows, links, obstacles, size - k), size)
+        return G, lower, unbounded(G.shape[0]), names
+
+    def _with_lookahead(self, state: State, G: np.ndarray, lower: np.ndarray, weights: np.ndarray,
+                        names: Sequence[str], links: Sequence[str], obstacles: Sequence[str]
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Sequence[str]]:
+        """The present rows followed, per horizon of ``lookahead``, by one block of look-ahead rows (one row per
+        robot–obstacle pair; the inactive ones relaxed), their slack weights and names."""
+        nv = state.robot.nv
+        per = state._point_table.shape[0] + state._solid_table.shape[0]
+        blocks_G, blocks_lower, blocks_w, blocks_names = [G], [lower], [weights], [names]
+        for tau in self.lookahead:
+            G_tau, lower_tau = np.empty((per, nv)), np.empty(per)
+            rows, predicted = state._lookahead_rows(tau, self.d_s, self.d_i, G_tau, lower_tau)
+            w = np.ones(per)
+            w[:len(rows)] = LOOKAHEAD_WEIGHT * _urgency(predicted, self.d_s)
+            blocks_G.append(G_tau)
+            blocks_lower.append(lower_tau)
+            blocks_w.append(w)
+            blocks_names.append(self._ahead_names(tau, rows, links, obstacles, per))
+        total = sum(len(block) for block in blocks_names)
+        return (np.vstack(blocks_G), np.concatenate(blocks_lower), np.concatenate(blocks_w),
+                LazyList(lambda: [name for block in blocks_names for name in block], total))
+
+    @staticmethod
+    def _ahead_names(tau: float, rows: np.ndarray, links: Sequence[str], obstacles: Sequence[str], size: int
+                     ) -> Sequence[str]:
+        """``collision:<link>-<obstacle>@<τ>s`` per active look-ahead row, then ``collision:ahead<τ>s[i]``."""
+        return LazyList(lambda: [f"collision:{links[r]}-{obstacles[r]}@{tau:g}s" for r in rows]
+                        + [f"collision:ahead{tau:g}s[{i}]" for i in range(size - len(rows))], size)
 
     def _row_names(self, rows: np.ndarray, links: Sequence[str], obstacles: Sequence[str], inactive: int
                    ) -> list[str]:
@@ -140,6 +189,28 @@ class CollisionConstraint(Constraint):
         while len(self._inactive) < inactive:
             self._inactive.append(f"collision:inactive[{len(self._inactive)}]")
         return names + self._inactive[:inactive]
+
+
+def _urgency(distance: np.ndarray, d_s: float) -> np.ndarray:
+    """Slack weights max(1, URGENCY_SCALE / (d − d_s + URGENCY_FLOOR)) of rows at distances ``distance`` (m)."""
+    return np.maximum(1.0, URGENCY_SCALE / (np.maximum(distance - d_s, 0.0) + URGENCY_FLOOR))
+
+
+def _horizons(value: Sequence[float]) -> tuple[float, ...]:
+    """``lookahead``: finite horizons in (0, MAX_LOOKAHEAD] s (one number: one horizon), as a sorted tuple
+    without repeats."""
+    if isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool):
+        value = (value,)
+    try:
+        horizons = [float(v) for v in value]
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"CollisionConstraint.lookahead: expected a sequence of horizons in s, received "
+                                f"{value!r}") from None
+    bad = [h for h in horizons if not (math.isfinite(h) and 0.0 < h <= MAX_LOOKAHEAD)]
+    if bad:
+        raise InvalidInputError(f"CollisionConstraint.lookahead: each horizon must lie in (0, {MAX_LOOKAHEAD:g}] s, "
+                                f"received {bad}")
+    return tuple(sorted(set(horizons)))
 
 
 def _row_count(value: int | None) -> int | None:

@@ -14,8 +14,8 @@ kinematics (``oMi`` rows and ``data.J``) and, for "wqp", solves the QP: the same
 What it fuses: tasks FrameTask / PositionTask / OrientationTask, PostureTask and JointTask (their own row methods,
 not a subclass's), constraints JointLimits and VelocityLimits and one CollisionConstraint (its dampers written
 from the State's pair table in the same kernel, ``run_state``; "hqp" takes them as hard rows), a robot with nq = nv
-(``unfusable_reason``). A CollisionConstraint with ``reaction_time`` > 0 (speed margins) is not fused: its
-steps are deferred to the general path. Hull (mesh) links are refined up to d_i (``State._refine``, once,
+(``unfusable_reason``). A CollisionConstraint with ``reaction_time`` > 0 (speed margins) or ``lookahead`` is
+not fused: its steps are deferred to the general path. Hull (mesh) links are refined up to d_i (``State._refine``, once,
 before the kernel), as ``CollisionConstraint.damper`` does.
 """
 
@@ -365,6 +365,8 @@ class FusedRows:
         if isinstance(con, CollisionConstraint):
             if con.reaction_time > 0.0:
                 return "CollisionConstraint.reaction_time > 0: its speed margins are not fused"
+            if con.lookahead:
+                return "CollisionConstraint.lookahead: its look-ahead rows are not fused"
             self._collision_params[:] = con.d_s, con.d_i, con.xi
             self._con_seen[c].version = version
             return None
