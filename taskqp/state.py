@@ -305,7 +305,8 @@ class State:
                         ) -> tuple[np.ndarray, np.ndarray]:
         """Damper rows at the moving obstacles' positions ``horizon`` (s) ahead, each moved on at its velocity, the
         arm where it is: ``n_τ^T J_o q̇ ≥ (d_s − d_τ)/τ`` for the pairs whose predicted distance d_τ is below
-        ``d_i`` (m), i.e. the pair keeps d_s (m) at t + τ if the arm holds q̇ (first order in the arm's motion).
+        ``d_i`` (m) whose obstacle still approaches the point there (n_τ^T v > 0), i.e. the pair keeps d_s (m) at
+        t + τ if the arm holds q̇ (first order in the arm's motion).
         Written into the first K rows of ``G`` / ``lower`` (one row per robot–obstacle pair, the rest relaxed);
         returns the K rows' pair indices and predicted distances (m). Static obstacles and self-collision pairs
         get no rows (the present dampers cover them); mesh links are read as their containing capsule (a lower
@@ -330,7 +331,11 @@ class State:
             solids[:, 16:19] = 0.0
             solid_kernels.solid_table(placements, self._capsules, self._capsule_joint, solids, table[n_points:])
             moving[n_points:] = np.tile(np.any(self._solids[:, 16:19] != 0.0, axis=1), len(self._capsule_names))
-        table[~moving, kernels.DISTANCE] = math.inf
+        # a pair whose obstacle would be receding from the robot point at t + τ has passed it by, or through it
+        # (the predicted normal then points back at the obstacle as it comes): no row
+        velocity = self._base_table[:n, kernels.VELOCITY]
+        receding = np.einsum("ij,ij->i", table[:, kernels.NORMAL], velocity) <= 0.0
+        table[~moving | receding, kernels.DISTANCE] = math.inf
         nv = self.robot.nv
         rows = np.empty(n, dtype=np.int64)
         k = kernels.damper_rows(table, self._base_joints[:n], self._support, self._joint_jacobians(), float(d_s),

@@ -42,11 +42,12 @@ def _moved(obstacles: list[tq.Obstacle], tau: float) -> list[tq.Obstacle]:
     return moved
 
 
-@pytest.mark.parametrize("tau", [0.1, 0.3, 0.6])
+@pytest.mark.parametrize("tau", [0.1, 0.2, 0.35])
 def test_a_lookahead_row_is_the_damper_of_the_scene_moved_ahead(tau: float) -> None:
     """Per horizon τ, the active look-ahead rows equal the dampers of a State whose moving obstacles stand τ
-    ahead, with gain ξ_τ = (d_i − d_s)/τ (the velocity term vanishes: the motion is in the position); the
-    static obstacle gets none; every horizon has one row per robot–obstacle pair."""
+    ahead, with gain ξ_τ = (d_i − d_s)/τ (the velocity term vanishes: the motion is in the position), for the
+    pairs whose obstacle is still approaching its point there (n_τᵀv > 0); the static obstacle gets none; every
+    horizon has one row per robot–obstacle pair."""
     robot = tq.load_robot("lwr")
     q = robot.q_home.copy()
     obstacles, _ = _scene(robot, q)
@@ -64,12 +65,31 @@ def test_a_lookahead_row_is_the_damper_of_the_scene_moved_ahead(tau: float) -> N
 
     reference = tq.State(robot, q, tq.Scene(_moved(obstacles, tau)))
     G, lower, _, names = tq.CollisionConstraint(d_s=D_S, d_i=D_I, xi=(D_I - D_S) / tau).damper(reference)
+    velocity = {o.name: o.velocity for o in obstacles}
+    approaching = {f"collision:{p.link}-{p.obstacle}": float(p.normal @ velocity[p.obstacle]) > 0.0
+                   for p in reference.critical_points(D_I)}
     expected = {f"{name}@{tau:g}s": (g, low) for name, g, low in zip(names, G, lower, strict=False)
-                if np.isfinite(low)}
+                if np.isfinite(low) and approaching[name]}
     assert set(ahead) == set(expected)
     for name, (g, low) in ahead.items():
         np.testing.assert_allclose(g, expected[name][0], atol=1e-12)
         assert low == pytest.approx(expected[name][1], abs=1e-12)
+
+
+def test_no_lookahead_row_for_an_obstacle_that_would_have_passed_through_the_link() -> None:
+    """A sphere 0.3 m in front of the elbow coming straight at it at 1 m/s: at τ = 0.1 s it still approaches (a
+    row pushing the elbow away from it); at τ = 0.6 s the prediction has it 0.3 m past the elbow, where the normal
+    would point back at the sphere as it comes: that horizon gives the elbow no row."""
+    robot = tq.load_robot("lwr")
+    q = robot.q_home.copy()
+    elbow = tq.State(robot, q).frame_position("lwr_link_4")
+    direction = np.array([-1.0, 0.0, 0.0])
+    ball = tq.Sphere(0.05, elbow - 0.3 * direction, velocity=direction, name="ball")
+    state = tq.State(robot, q, tq.Scene([ball]))
+    rows = tq.CollisionConstraint(d_s=D_S, d_i=D_I, lookahead=(0.1, 0.6)).rows(state, StepContext(0.002))
+    active = [name for name, low in zip(rows.names, rows.lower, strict=True) if np.isfinite(low)]
+    assert "collision:lwr_link_4-ball@0.1s" in active
+    assert "collision:lwr_link_4-ball@0.6s" not in active
 
 
 def test_a_lookahead_row_is_the_first_order_change_of_the_predicted_distance() -> None:

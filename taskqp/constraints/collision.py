@@ -15,7 +15,9 @@ largest deceleration a_r = Σ|n^T J_o|_c a_max,c from the joint acceleration lim
 ``lookahead`` (a few horizons τ in s, e.g. ``(0.1, 0.25, 0.5)``; empty = off) adds foresight of the moving
 obstacles' paths: per horizon, one row per robot–obstacle pair at the obstacle's position τ ahead (moved on at
 its present velocity), the arm where it is, ``n_τ^T J_o q̇ ≥ (d_s − d_τ)/τ`` while the predicted distance d_τ is
-below d_i: the pair keeps d_s at t + τ if the arm holds this q̇ (``State._lookahead_rows``). A point that meets
+below d_i and the obstacle still approaches the point there (n_τ^T v > 0; one that would be receding has
+passed the point by, or through it, and its predicted normal would point back at the obstacle as it comes):
+the pair keeps d_s at t + τ if the arm holds this q̇ (``State._lookahead_rows``). A point that meets
 the obstacle later, or on a side the present normal does not show, starts moving before the present damper
 sees it. The rows are named ``collision:<link>-<obstacle>@<τ>s``; their slacks weigh ``LOOKAHEAD_WEIGHT`` × the
 urgency of their predicted distance. They are predictions: a relaxed one is reported in ``info["relaxed"]``,
