@@ -301,14 +301,14 @@ class State:
         return (G, lower, rows, self._pair_links, self._pair_obstacles, self._table[rows, kernels.DISTANCE],
                 margins[:k])
 
-    def _lookahead_rows(self, horizon: float, d_s: float, d_i: float, G: np.ndarray, lower: np.ndarray
-                        ) -> tuple[np.ndarray, np.ndarray]:
+    def _lookahead_rows(self, horizon: float, d_s: float, d_i: float
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Damper rows at the moving obstacles' positions ``horizon`` (s) ahead, each moved on at its velocity, the
         arm where it is: ``n_τ^T J_o q̇ ≥ (d_s − d_τ)/τ`` for the pairs whose predicted distance d_τ is below
         ``d_i`` (m) whose obstacle still approaches the point there (n_τ^T v > 0), i.e. the pair keeps d_s (m) at
         t + τ if the arm holds q̇ (first order in the arm's motion).
-        Written into the first K rows of ``G`` / ``lower`` (one row per robot–obstacle pair, the rest relaxed);
-        returns the K rows' pair indices and predicted distances (m). Static obstacles and self-collision pairs
+        Returns (G, lower) with one row per robot–obstacle pair, the K active ones first and the rest relaxed,
+        then the K rows' pair indices and predicted distances (m). Static obstacles and self-collision pairs
         get no rows (the present dampers cover them); mesh links are read as their containing capsule (a lower
         bound of the distance)."""
         n_points, n_solids = self._point_table.shape[0], self._solid_table.shape[0]
@@ -337,11 +337,11 @@ class State:
         receding = np.einsum("ij,ij->i", table[:, kernels.NORMAL], velocity) <= 0.0
         table[~moving | receding, kernels.DISTANCE] = math.inf
         nv = self.robot.nv
-        rows = np.empty(n, dtype=np.int64)
+        G, lower, rows = np.empty((n, nv)), np.empty(n), np.empty(n, dtype=np.int64)
         k = kernels.damper_rows(table, self._base_joints[:n], self._support, self._joint_jacobians(), float(d_s),
                                 float(d_i), (d_i - d_s) / horizon, G, lower, rows, np.zeros(nv), np.full(nv, 1e30),
                                 0.0, np.empty(n))
-        return rows[:k], table[rows[:k], kernels.DISTANCE]
+        return G, lower, rows[:k], table[rows[:k], kernels.DISTANCE]
 
     def critical_points(self, influence: float = np.inf) -> Sequence[CriticalPoint]:
         """One critical point per (robot link, obstacle) pair closer than ``influence`` (m), eq. (9): a

@@ -12,6 +12,7 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from ..constraints.collision import MAX_LOOKAHEAD
 from ..exceptions import InvalidInputError
 
 #: The methods a campaign can run: QPs with hard limits and collision constraints, closed forms with avoidance.
@@ -28,7 +29,6 @@ MAX_DURATION = 60.0   # s
 MAX_OBSTACLES = 50
 MAX_REACTION_TIME = 1.0  # s
 MAX_LEAD_TIME = 10.0  # s
-MAX_LOOKAHEAD = 5.0  # s, as CollisionConstraint accepts
 
 
 @dataclass(frozen=True)

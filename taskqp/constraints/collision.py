@@ -154,12 +154,10 @@ class CollisionConstraint(Constraint):
                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Sequence[str]]:
         """The present rows followed, per horizon of ``lookahead``, by one block of look-ahead rows (one row per
         robot–obstacle pair; the inactive ones relaxed), their slack weights and names."""
-        nv = state.robot.nv
-        per = state._point_table.shape[0] + state._solid_table.shape[0]
         blocks_G, blocks_lower, blocks_w, blocks_names = [G], [lower], [weights], [names]
         for tau in self.lookahead:
-            G_tau, lower_tau = np.empty((per, nv)), np.empty(per)
-            rows, predicted = state._lookahead_rows(tau, self.d_s, self.d_i, G_tau, lower_tau)
+            G_tau, lower_tau, rows, predicted = state._lookahead_rows(tau, self.d_s, self.d_i)
+            per = G_tau.shape[0]
             w = np.ones(per)
             w[:len(rows)] = LOOKAHEAD_WEIGHT * _urgency(predicted, self.d_s)
             blocks_G.append(G_tau)
