@@ -54,8 +54,11 @@ if TYPE_CHECKING:
 #: the least violation gives up rate on the pairs with room to spare before those about to reach d_s.
 URGENCY_SCALE = 0.5
 URGENCY_FLOOR = 0.002
-#: The slack weight of a look-ahead row relative to a present row at the same distance.
-LOOKAHEAD_WEIGHT = 1.0
+#: The slack weight of a look-ahead row relative to a present row at the same distance: a look-ahead row binds
+#: while every row can hold and, when they cannot, gives way to the present rows first (measured on the
+#: campaign's lwr episodes with 1-10 obstacles: at weight 1 the predictions took rate from the pairs about to
+#: be breached, and first breaches on points that could outrun their obstacle rose from 86 to 152 of 722).
+LOOKAHEAD_WEIGHT = 0.01
 #: The longest look-ahead horizon accepted, s.
 MAX_LOOKAHEAD = 5.0
 
