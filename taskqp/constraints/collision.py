@@ -73,7 +73,7 @@ class CollisionConstraint(Constraint):
 
     def __init__(self, d_s: float = 0.05, d_i: float = 0.3, xi: float = 0.5, max_rows: int | None = None,
                  reaction_time: float = 0.0, a_max: float | np.ndarray | None = None,
-                 lookahead: Sequence[float] = ()) -> None:
+                 lookahead: Sequence[float] | float = ()) -> None:
         self.d_s = d_s
         self.d_i = d_i
         self.xi = xi
@@ -146,7 +146,7 @@ class CollisionConstraint(Constraint):
             G, lower = G[:size], lower[:size]
         weights = np.ones(G.shape[0])
         weights[:k] = _urgency(distance[:k], self.d_s)
-        names = LazyList(lambda: self._row_names(rows, links, obstacles, size - k), size)
+        names: Sequence[str] = LazyList(lambda: self._row_names(rows, links, obstacles, size - k), size)
         if self.lookahead:
             G, lower, weights, names = self._with_lookahead(state, G, lower, weights, names, links, obstacles)
         self.last_relax_weights = weights
@@ -199,13 +199,13 @@ def _urgency(distance: np.ndarray, d_s: float) -> np.ndarray:
     return np.maximum(1.0, URGENCY_SCALE / (np.maximum(distance - d_s, 0.0) + URGENCY_FLOOR))
 
 
-def _horizons(value: Sequence[float]) -> tuple[float, ...]:
+def _horizons(value: Sequence[float] | float) -> tuple[float, ...]:
     """``lookahead``: finite horizons in (0, MAX_LOOKAHEAD] s (one number: one horizon), as a sorted tuple
     without repeats."""
-    if isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool):
-        value = (value,)
+    values: Any = (value,) if isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(
+        value, bool) else value
     try:
-        horizons = [float(v) for v in value]
+        horizons = [float(v) for v in values]
     except (TypeError, ValueError):
         raise InvalidInputError(f"CollisionConstraint.lookahead: expected a sequence of horizons in s, received "
                                 f"{value!r}") from None
