@@ -13,7 +13,8 @@ Three tests, from the cheapest to the most complete:
 
 The first two judge the configuration the controller reached: they are optimistic about that configuration
 only. An earlier, different motion changes which point meets the obstacle and how fast it can retreat, so a
-breach they call unavoidable may still have a witness (the README's single-obstacle table shows three).
+breach they call unavoidable may still have a witness (the README's single-obstacle table shows 13 with the
+speed-scaled option, nearly all on lwr_link_3 by the shoulder).
 A motion found is a proof that the breach was avoidable; none found is evidence, not proof, that it was not.
 """
 
