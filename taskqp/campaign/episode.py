@@ -29,7 +29,6 @@ import numpy as np
 import taskqp as tq
 
 from .avoidability import (
-    MOVABLE_THRESHOLD,
     PASS_HOLD,
     avoidable_from_rest,
     free_to_retreat,
@@ -277,7 +276,7 @@ def _run(ep: _Episode, log: Trace | None) -> dict[str, Any]:
         exception = {"type": type(exc).__name__, "message": str(exc)[:500],
                      "where": traceback.format_exc(limit=-2).strip().splitlines()[-3:]}
     first = m.first_breach
-    if first and first["normal_rate"] > MOVABLE_THRESHOLD and spec.method in QP_METHODS and exception is None:
+    if m.first_breach_movable and spec.method in QP_METHODS and exception is None:
         # a point some joint moves: could a motion from the start have kept every movable pair, until that
         # obstacle has passed? (also where the breach's own configuration could not outrun it: an earlier motion
         # changes that configuration)
@@ -322,6 +321,7 @@ class _Measures:
         self.max_joint_speed = 0.0
         self.below_ds_movable = self.below_ds_outrun = 0
         self.first_breach: dict[str, Any] = {}
+        self.first_breach_movable = False  # its point passes ``movable``: the witness search is run for it
         self.relaxed_before_breach = 0
         self.start_distance: np.ndarray | None = None  # the library's figure per referee key at the first step
 
@@ -339,6 +339,7 @@ class _Measures:
         self.below_ds_movable += point_movable
         self.below_ds_outrun += point_movable and retreat >= approach
         if not self.first_breach:
+            self.first_breach_movable = point_movable
             start = np.nan if self.start_distance is None else float(self.start_distance[verdict.min_key])
             self.first_breach = {"t": t, "link": link, "obstacle": obstacle, "distance": verdict.min_distance,
                                  "point": verdict.min_point.tolist(),
