@@ -317,25 +317,22 @@ class State:
         if table is None or table.shape[0] != n:
             table = self._ahead_table = np.empty((n, kernels.TABLE_COLUMNS))
         placements = self._placements if self._placements is not None else _copy_placement_rows(self.data.oMi)
-        moving = np.zeros(n, dtype=bool)
         if n_points:
             points = self._points.copy()
             points[:, :3] += horizon * points[:, 4:]
             points[:, 4:] = 0.0
             kernels.pair_table(placements, self._capsules, self._capsule_joint, points, self._groups, table[:n_points])
-            group_moving = [bool(np.any(self._points[start:start + size, 4:])) for start, size in self._groups]
-            moving[:n_points] = np.tile(group_moving, len(self._capsule_names))
         if n_solids:
             solids = self._solids.copy()
             solids[:, 1:4] += horizon * solids[:, 16:19]
             solids[:, 16:19] = 0.0
             solid_kernels.solid_table(placements, self._capsules, self._capsule_joint, solids, table[n_points:])
-            moving[n_points:] = np.tile(np.any(self._solids[:, 16:19] != 0.0, axis=1), len(self._capsule_names))
-        # a pair whose obstacle would be receding from the robot point at t + τ has passed it by, or through it
-        # (the predicted normal then points back at the obstacle as it comes): no row
+        # no row where the obstacle would not be approaching the robot point at t + τ: static (its velocity in the
+        # present table is zero), or receding, having passed the point by or through it (the predicted normal then
+        # points back at the obstacle as it comes)
         velocity = self._base_table[:n, kernels.VELOCITY]
-        receding = np.einsum("ij,ij->i", table[:, kernels.NORMAL], velocity) <= 0.0
-        table[~moving | receding, kernels.DISTANCE] = math.inf
+        approaching = np.einsum("ij,ij->i", table[:, kernels.NORMAL], velocity) > 0.0
+        table[~approaching, kernels.DISTANCE] = math.inf
         nv = self.robot.nv
         G, lower, rows = np.empty((n, nv)), np.empty(n), np.empty(n, dtype=np.int64)
         k = kernels.damper_rows(table, self._base_joints[:n], self._support, self._joint_jacobians(), float(d_s),
